@@ -1,0 +1,1 @@
+//! vibe-calib (being written)

@@ -1,0 +1,11 @@
+//! Every file format of the architecture, each with its reader, writer and validation.
+//!
+//! Readers take a path (or, for tests and fuzzing, text plus the name to report) and return a
+//! [`FormatError`](crate::FormatError) naming the file, the line and the field; none panics.
+
+pub mod camera;
+pub mod config;
+pub mod landmarks;
+pub mod mot;
+pub mod scene;
+pub mod trajectory;

@@ -1,0 +1,22 @@
+//! `vibe-shared`: the vocabulary every vibe crate speaks, and every file format, once.
+//!
+//! - [`class`]: road-user classes and their default heights above the ground.
+//! - [`geom`]: typed image and ground points, boxes.
+//! - [`types`]: detections, tracks and trajectory points.
+//! - [`formats`]: readers, writers and validation for MOTChallenge text, trajectory CSV
+//!   (INTERACTION columns), landmarks CSV, camera TOML, scene GeoJSON and TOML configuration.
+//! - [`onnx`]: a small writer of ONNX models (the trainer exports policies with it).
+//!
+//! Nothing here knows of ort, opencv, tch or iceoryx2.
+
+pub mod class;
+pub mod error;
+pub mod formats;
+pub mod geom;
+pub mod onnx;
+pub mod types;
+
+pub use class::RoadUserClass;
+pub use error::{FormatError, Location};
+pub use geom::{BBox, GroundPoint, ImagePoint};
+pub use types::{Detection, Track, TrajectoryPoint};
