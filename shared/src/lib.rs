@@ -14,6 +14,7 @@ pub mod error;
 pub mod formats;
 pub mod geom;
 pub mod onnx;
+pub mod testdata;
 pub mod types;
 
 pub use class::RoadUserClass;

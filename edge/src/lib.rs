@@ -1,0 +1,11 @@
+//! `vibe-edge`: what runs on the roadside box. Library first, so every stage is testable without
+//! the binary.
+//!
+//! - [`runtime`]: loading ONNX Runtime (dynamically, from the library `scripts/setup` installs)
+//!   with one clear line when it is missing.
+//! - [`pipeline`]: the iceoryx2 message layouts that join the stages.
+//! - [`doctor`]: a self-check of the native stack on this host.
+
+pub mod doctor;
+pub mod pipeline;
+pub mod runtime;

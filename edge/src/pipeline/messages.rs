@@ -1,0 +1,153 @@
+//! Message layouts shared between processes: plain `#[repr(C)]` data with a fixed capacity, so a
+//! sample is loaned from shared memory once and never allocates.
+
+use iceoryx2::prelude::ZeroCopySend;
+use vibe_shared::{BBox, RoadUserClass};
+
+/// Most detections one frame can carry; the detector keeps the highest scores beyond this.
+pub const MAX_DETECTIONS: usize = 256;
+/// Most tracks one frame can carry.
+pub const MAX_TRACKS: usize = 256;
+
+/// Class code for "unknown" in message layouts.
+pub const NO_CLASS: u8 = u8::MAX;
+
+/// One detection as it travels between stages.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct DetectionMsg {
+    /// Box in pixels: top-left x, y and size w, h.
+    pub bbox: [f32; 4],
+    pub score: f32,
+    /// Ground point in metres (NaN when no camera is configured).
+    pub ground: [f32; 2],
+    /// `RoadUserClass::code()`, or [`NO_CLASS`].
+    pub class: u8,
+    pub _pad: [u8; 3],
+    /// Index of the appearance embedding in the frame's embedding block (u32::MAX: none).
+    pub embedding: u32,
+}
+
+impl DetectionMsg {
+    /// The message for a box of a class.
+    pub fn new(bbox: BBox, score: f32, class: Option<RoadUserClass>) -> Self {
+        Self {
+            bbox: [bbox.x as f32, bbox.y as f32, bbox.w as f32, bbox.h as f32],
+            score,
+            ground: [f32::NAN; 2],
+            class: class.map_or(NO_CLASS, RoadUserClass::code),
+            _pad: [0; 3],
+            embedding: u32::MAX,
+        }
+    }
+
+    /// The class, if known.
+    pub fn class(&self) -> Option<RoadUserClass> {
+        RoadUserClass::from_code(self.class as i64)
+    }
+
+    /// The box in pixels.
+    pub fn bbox(&self) -> BBox {
+        BBox::new(self.bbox[0] as f64, self.bbox[1] as f64, self.bbox[2] as f64, self.bbox[3] as f64)
+    }
+}
+
+/// All detections of one frame.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct DetectionBatch {
+    /// Frame sequence number from the source (0-based).
+    pub frame: u64,
+    /// Capture time, nanoseconds since the Unix epoch.
+    pub timestamp_ns: u64,
+    /// How many entries of `items` are valid.
+    pub len: u32,
+    /// Detections the detector had to leave out because the batch was full.
+    pub overflow: u32,
+    pub items: [DetectionMsg; MAX_DETECTIONS],
+}
+
+impl Default for DetectionBatch {
+    fn default() -> Self {
+        Self { frame: 0, timestamp_ns: 0, len: 0, overflow: 0, items: [DetectionMsg::default(); MAX_DETECTIONS] }
+    }
+}
+
+impl DetectionBatch {
+    /// The valid detections.
+    pub fn as_slice(&self) -> &[DetectionMsg] {
+        &self.items[..(self.len as usize).min(MAX_DETECTIONS)]
+    }
+
+    /// Empties the batch for a new frame (keeps the memory).
+    pub fn clear(&mut self, frame: u64, timestamp_ns: u64) {
+        self.frame = frame;
+        self.timestamp_ns = timestamp_ns;
+        self.len = 0;
+        self.overflow = 0;
+    }
+
+    /// Appends a detection; returns false (and counts it) when the batch is full.
+    pub fn push(&mut self, det: DetectionMsg) -> bool {
+        match self.items.get_mut(self.len as usize) {
+            Some(slot) => {
+                *slot = det;
+                self.len += 1;
+                true
+            }
+            None => {
+                self.overflow += 1;
+                false
+            }
+        }
+    }
+}
+
+/// One confirmed track as it travels to the exporter.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct TrackMsg {
+    pub id: u32,
+    /// `RoadUserClass::code()`, or [`NO_CLASS`].
+    pub class: u8,
+    pub _pad: [u8; 3],
+    pub bbox: [f32; 4],
+    /// Ground position (m) and velocity (m/s); NaN without a camera.
+    pub ground: [f32; 2],
+    pub velocity: [f32; 2],
+}
+
+/// All confirmed tracks of one frame.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct TrackBatch {
+    pub frame: u64,
+    pub timestamp_ns: u64,
+    pub len: u32,
+    pub overflow: u32,
+    pub items: [TrackMsg; MAX_TRACKS],
+}
+
+impl Default for TrackBatch {
+    fn default() -> Self {
+        Self { frame: 0, timestamp_ns: 0, len: 0, overflow: 0, items: [TrackMsg::default(); MAX_TRACKS] }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batch_counts_overflow() {
+        let mut b = DetectionBatch::default();
+        b.clear(7, 1);
+        for i in 0..MAX_DETECTIONS + 3 {
+            b.push(DetectionMsg::new(BBox::new(i as f64, 0.0, 1.0, 1.0), 0.5, Some(RoadUserClass::Car)));
+        }
+        assert_eq!(b.as_slice().len(), MAX_DETECTIONS);
+        assert_eq!(b.overflow, 3);
+        assert_eq!(b.as_slice()[5].bbox().x, 5.0);
+        assert_eq!(b.as_slice()[0].class(), Some(RoadUserClass::Car));
+    }
+}
