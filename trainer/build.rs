@@ -4,10 +4,12 @@
 fn main() {
     println!("cargo:rerun-if-env-changed=LIBTORCH");
     match std::env::var("LIBTORCH") {
-        Ok(dir) if std::path::Path::new(&dir).join("lib").is_dir() => {
+        Ok(dir) if std::path::Path::new(&dir).join("lib/libtorch_cpu.so").is_file() => {
+            // Re-run (and fail with the message below) if the library disappears later.
+            println!("cargo:rerun-if-changed={dir}/lib/libtorch_cpu.so");
             println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}/lib");
         }
-        Ok(dir) => panic!("libtorch not found at {dir}: run scripts/setup"),
+        Ok(dir) => panic!("libtorch not found at {dir} (no lib/libtorch_cpu.so): run scripts/setup"),
         Err(_) => panic!("LIBTORCH is not set: run scripts/setup (it installs libtorch into .deps/ and .cargo/config.toml points at it)"),
     }
 }

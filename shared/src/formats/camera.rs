@@ -266,8 +266,10 @@ fn check_non_negative(source: &Path, key: &str, value: f64) -> Result<f64> {
 fn check_rotation(source: &Path, r: &Matrix3<f64>) -> Result<()> {
     let err = (r.transpose() * r - Matrix3::identity()).abs().max();
     let det = r.determinant();
-    if !(err <= ORTHONORMAL_TOLERANCE) || !(det > 0.0) {
-        let why = if err <= ORTHONORMAL_TOLERANCE { " (a reflection)" } else { "" };
+    let orthonormal = err <= ORTHONORMAL_TOLERANCE; // false for NaN as well
+    let proper = det > 0.0;
+    if !orthonormal || !proper {
+        let why = if orthonormal { " (a reflection)" } else { "" };
         return Err(FormatError::key(
             source,
             "pose.rotation",
@@ -532,7 +534,7 @@ mod tests {
     fn awkward_strings_round_trip() {
         let mut c = example();
         if let Some(r) = c.report.as_mut() {
-            r.note = Some("line 1\nline \"2\"\t\\ \u{1}\u{7f} ''' \"\"\" é".into());
+            r.note = Some("line 1\nline \"2\"\t\\ \u{0}\u{1}\u{7f}\r\r\n ''' \"\"\" é \u{2028}".into());
             r.landmarks[0].name = "a]\n[b = \"c\"".into();
         }
         let text = format_camera(&c).unwrap();

@@ -354,11 +354,10 @@ fn toml_error(text: &str, source: &Path, e: &toml::de::Error) -> FormatError {
     };
     let named = named_field(&message, "unknown field ")
         .or_else(|| named_field(&message, "missing field "))
-        .or_else(|| named_field(&message, "duplicate field "))
-        .or_else(|| named_field(&message, "unknown variant "));
+        .or_else(|| named_field(&message, "duplicate field "));
     if let Some(name) = named {
         let already = matches!(segs.last(), Some(Seg::Key(k)) if *k == name);
-        if !already && !message.starts_with("unknown variant") {
+        if !already {
             segs.push(Seg::Key(name));
         }
     }

@@ -79,7 +79,9 @@ impl SatelliteFrame {
         if !(m.is_finite() && m > 0.0) {
             return Err(FormatError::key(source, "metres_per_pixel", format!("must be finite and > 0, found {m}")));
         }
-        for (name, v) in [("origin_px", self.origin_px.0), ("origin_px", self.origin_px.1), ("rotation_rad", self.rotation_rad)] {
+        for (name, v) in
+            [("origin_px", self.origin_px.0), ("origin_px", self.origin_px.1), ("rotation_rad", self.rotation_rad)]
+        {
             if !v.is_finite() {
                 return Err(FormatError::key(source, name, format!("not finite: {v}")));
             }
@@ -126,18 +128,17 @@ fn parse(text: &str, source: &Path, frame: Option<&SatelliteFrame>) -> Result<Ve
             format!("unexpected column `{extra}` (the header must be `{}`)", columns.join(",")),
         ));
     }
-    let frame = match (satellite, frame) {
-        (false, _) => None,
-        (true, Some(f)) => Some(f),
-        (true, None) => {
-            return Err(FormatError::field(
+    let frame =
+        match (satellite, frame) {
+            (false, _) => None,
+            (true, Some(f)) => Some(f),
+            (true, None) => return Err(FormatError::field(
                 source,
                 header.line,
                 SATELLITE_COLUMNS[3],
                 "satellite pixels (px,py) need a satellite frame (metres per pixel, origin, rotation) to convert them",
-            ))
-        }
-    };
+            )),
+        };
 
     let mut landmarks = Vec::new();
     let mut seen = FirstSeen::new();
@@ -159,7 +160,12 @@ fn parse(text: &str, source: &Path, frame: Option<&SatelliteFrame>) -> Result<Ve
             Some(f) => {
                 let g = f.to_ground(a, b);
                 if !(g.x.is_finite() && g.y.is_finite()) {
-                    return Err(FormatError::field(source, line, columns[3], "map position is not finite after conversion"));
+                    return Err(FormatError::field(
+                        source,
+                        line,
+                        columns[3],
+                        "map position is not finite after conversion",
+                    ));
                 }
                 g
             }
@@ -217,13 +223,17 @@ mod tests {
         assert_eq!(e.location.field.as_deref(), field, "{e}");
     }
 
-    const FRAME: SatelliteFrame = SatelliteFrame { metres_per_pixel: 0.5, origin_px: (100.0, 200.0), rotation_rad: 0.0 };
+    const FRAME: SatelliteFrame =
+        SatelliteFrame { metres_per_pixel: 0.5, origin_px: (100.0, 200.0), rotation_rad: 0.0 };
 
     #[test]
     fn reads_the_metres_form() {
         let l = parse("name,u,v,x,y\n pole A ,10,20,1.5,-2\n\n\"kerb, north\",30,40,3,4\nc,1,2,3,4\n").unwrap();
         assert_eq!(l.len(), 3); // fewer than four is fine here
-        assert_eq!(l[0], Landmark { name: "pole A".into(), image: ImagePoint::new(10.0, 20.0), ground: GroundPoint::new(1.5, -2.0) });
+        assert_eq!(
+            l[0],
+            Landmark { name: "pole A".into(), image: ImagePoint::new(10.0, 20.0), ground: GroundPoint::new(1.5, -2.0) }
+        );
         assert_eq!(l[1].name, "kerb, north");
         assert_eq!(parse(&format_landmarks(&l)).unwrap(), l);
     }
@@ -235,7 +245,7 @@ mod tests {
         assert_eq!(l[0].ground, GroundPoint::new(0.0, 0.0));
         assert_eq!(l[1].ground, GroundPoint::new(5.0, 0.0)); // +px → +x
         assert_eq!(l[2].ground, GroundPoint::new(0.0, 5.0)); // −py (up the image) → +y
-        // rotated a quarter turn: map x points up the image, map y to the left
+                                                             // rotated a quarter turn: map x points up the image, map y to the left
         let turned = SatelliteFrame { rotation_rad: FRAC_PI_2, ..FRAME };
         let up = turned.to_ground(100.0, 190.0);
         assert!((up.x - 5.0).abs() < 1e-12 && up.y.abs() < 1e-12, "{up:?}");
@@ -279,7 +289,8 @@ mod tests {
 
     #[test]
     fn bad_numbers_name_the_field() {
-        for (row, field) in [("b,x,2,3,4", "u"), ("b,1,NaN,3,4", "v"), ("b,1,2,inf,4", "x"), ("b,1,2,3,-inf", "y"), ("b,1,2,3,", "y")]
+        for (row, field) in
+            [("b,x,2,3,4", "u"), ("b,1,NaN,3,4", "v"), ("b,1,2,inf,4", "x"), ("b,1,2,3,-inf", "y"), ("b,1,2,3,", "y")]
         {
             assert_at(&err(&format!("name,u,v,x,y\na,1,2,3,4\n{row}\n")), Some(3), Some(field));
         }
@@ -309,7 +320,11 @@ mod tests {
     fn write_and_read_a_file() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("lm.csv");
-        let l = vec![Landmark { name: "a\"b".into(), image: ImagePoint::new(1.0, 2.0), ground: GroundPoint::new(3.0, 4.0) }];
+        let l = vec![Landmark {
+            name: "a\"b".into(),
+            image: ImagePoint::new(1.0, 2.0),
+            ground: GroundPoint::new(3.0, 4.0),
+        }];
         write_landmarks(&path, &l).unwrap();
         assert_eq!(read_landmarks(&path).unwrap(), l);
         let dup = vec![l[0].clone(), l[0].clone()];

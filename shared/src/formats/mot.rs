@@ -134,7 +134,12 @@ fn parse_line(source: &Path, line: usize, content: &str, kind: MotKind) -> Resul
 
     let frame = parse_u32(source, line, COLUMNS[0], frame)?;
     if frame < 1 {
-        return Err(FormatError::field(source, line, COLUMNS[0], "frame must be ≥ 1 (MOTChallenge frames are 1-based)"));
+        return Err(FormatError::field(
+            source,
+            line,
+            COLUMNS[0],
+            "frame must be ≥ 1 (MOTChallenge frames are 1-based)",
+        ));
     }
     let id = parse_int(source, line, COLUMNS[1], id)?;
     let min_id = match kind {
@@ -186,8 +191,8 @@ pub fn format_mot(rows: &[MotRow]) -> String {
 #[cfg(test)]
 mod tests {
     use super::super::trajectory::test_support::{finite, mutated, positive};
-    use crate::testdata::require;
     use super::*;
+    use crate::testdata::require;
     use proptest::prelude::*;
 
     fn parse(text: &str, kind: MotKind) -> Result<Vec<MotRow>> {
@@ -214,7 +219,10 @@ mod tests {
         let text = "# a comment\n\n1,1,10,20,30,40,0.9\n 2.000 , 3 , 1.5 ,2,3,4,1,2\r\n3,4,1,2,3,4,1,2,3\n4,5,1,2,3,4,1,2,3,4\n";
         let rows = parse(text, MotKind::Tracks).unwrap();
         assert_eq!(rows.len(), 4);
-        assert_eq!(rows[0], MotRow { frame: 1, id: 1, bbox: BBox::new(10.0, 20.0, 30.0, 40.0), score: 0.9, extra: [-1.0; 3] });
+        assert_eq!(
+            rows[0],
+            MotRow { frame: 1, id: 1, bbox: BBox::new(10.0, 20.0, 30.0, 40.0), score: 0.9, extra: [-1.0; 3] }
+        );
         assert_eq!((rows[1].frame, rows[1].id, rows[1].bbox.x, rows[1].extra), (2, 3, 1.5, [2.0, -1.0, -1.0]));
         assert_eq!(rows[2].extra, [2.0, 3.0, -1.0]);
         assert_eq!(rows[3].extra, [2.0, 3.0, 4.0]);
@@ -302,7 +310,14 @@ mod tests {
         assert_eq!(MotRow { extra: [2.5, 0.0, 0.0], ..row }.class(), None);
         assert_eq!(MotRow { extra: [1e300, 0.0, 0.0], ..row }.class(), None);
 
-        let t = Track { id: 9, frame: 3, class: Some(RoadUserClass::Pedestrian), bbox: d.bbox, ground: None, velocity: None };
+        let t = Track {
+            id: 9,
+            frame: 3,
+            class: Some(RoadUserClass::Pedestrian),
+            bbox: d.bbox,
+            ground: None,
+            velocity: None,
+        };
         let row = MotRow::from_track(&t);
         assert_eq!((row.frame, row.id, row.score, row.class()), (3, 9, 1.0, Some(RoadUserClass::Pedestrian)));
         let text = format_mot(&[row]);
@@ -340,13 +355,16 @@ mod tests {
         assert!(n > 10_000);
         let pets = read_mot(&data.join("PETS09-S2L1/gt/gt.txt"), MotKind::Tracks).unwrap();
         assert_eq!(pets.len(), 4650);
-        assert_eq!(pets[0], MotRow {
-            frame: 1,
-            id: 9,
-            bbox: BBox::new(499.0, 158.0, 31.03, 75.17),
-            score: 1.0,
-            extra: [-4.1554, -7.3591, 0.0]
-        });
+        assert_eq!(
+            pets[0],
+            MotRow {
+                frame: 1,
+                id: 9,
+                bbox: BBox::new(499.0, 158.0, 31.03, 75.17),
+                score: 1.0,
+                extra: [-4.1554, -7.3591, 0.0]
+            }
+        );
         assert_eq!(parse(&format_mot(&pets), MotKind::Tracks).unwrap(), pets);
 
         let Some(tud) = require("data/motmetrics-tud", test) else { return };
@@ -359,9 +377,8 @@ mod tests {
     // ---- property tests ----
 
     fn row(frame: u32, id: i64) -> impl Strategy<Value = MotRow> {
-        (finite(), finite(), positive(), positive(), finite(), [finite(), finite(), finite()]).prop_map(
-            move |(x, y, w, h, score, extra)| MotRow { frame, id, bbox: BBox::new(x, y, w, h), score, extra },
-        )
+        (finite(), finite(), positive(), positive(), finite(), [finite(), finite(), finite()])
+            .prop_map(move |(x, y, w, h, score, extra)| MotRow { frame, id, bbox: BBox::new(x, y, w, h), score, extra })
     }
 
     /// Rows with unique (id, frame) keys, ids ≥ 0.

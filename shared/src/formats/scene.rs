@@ -24,9 +24,9 @@
 use crate::error::{FormatError, Location, Result};
 use crate::formats::config::{line_at, read_text, strip_bom, write_text_atomic, MEMORY};
 use crate::GroundPoint;
-use serde::Serialize;
 use serde_json::{Map, Value};
 use std::collections::HashMap;
+use std::fmt::Write as _;
 use std::path::Path;
 
 /// The `properties.kind` values a scene feature may have.
@@ -237,7 +237,7 @@ fn check_ring(ring: &[GroundPoint], at: &str) -> std::result::Result<(), (String
     if !area.is_finite() {
         return Err((at.to_string(), "ring area overflows (coordinates too large for metres)".into()));
     }
-    if !(area.abs() > 0.0) {
+    if area == 0.0 {
         return Err((at.to_string(), "ring has zero area (its corners are collinear)".into()));
     }
     Ok(())
@@ -713,103 +713,103 @@ pub fn read_scene(path: &Path) -> Result<Scene> {
 // ---------------------------------------------------------------------------------------------
 // Writing
 
-#[derive(Serialize)]
-struct OutCollection<'a> {
-    #[serde(rename = "type")]
-    kind: &'static str,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    name: Option<&'a str>,
-    features: Vec<OutFeature<'a>>,
+/// A JSON string literal.
+fn json_str(s: &str) -> String {
+    serde_json::to_string(s).unwrap_or_else(|_| "\"\"".into())
 }
 
-#[derive(Serialize)]
-struct OutFeature<'a> {
-    #[serde(rename = "type")]
-    kind: &'static str,
-    properties: OutProperties<'a>,
-    geometry: OutGeometry,
+/// A JSON number (the writer validates first, so it is finite; shortest round-trip digits).
+fn json_num(v: f64) -> String {
+    serde_json::to_string(&v).unwrap_or_else(|_| "null".into())
 }
 
-#[derive(Serialize)]
-struct OutProperties<'a> {
-    kind: &'static str,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    id: Option<u32>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    name: Option<&'a str>,
-}
-
-#[derive(Serialize)]
-struct OutGeometry {
-    #[serde(rename = "type")]
-    kind: &'static str,
-    coordinates: OutCoordinates,
-}
-
-#[derive(Serialize)]
-#[serde(untagged)]
-enum OutCoordinates {
-    Line(Vec<[f64; 2]>),
-    Polygon(Vec<Vec<[f64; 2]>>),
-}
-
-fn out_ring(ring: &[GroundPoint]) -> Vec<[f64; 2]> {
-    let mut out: Vec<[f64; 2]> = ring.iter().map(|p| [p.x, p.y]).collect();
-    if let (Some(first), Some(last)) = (ring.first(), ring.last()) {
-        if first != last {
-            out.push([first.x, first.y]);
+/// Positions one per line at `indent`, closing the ring when `close` and it is not closed.
+fn write_positions(out: &mut String, points: &[GroundPoint], close: bool, indent: &str) {
+    let mut all: Vec<GroundPoint> = points.to_vec();
+    if close {
+        if let (Some(&first), Some(last)) = (points.first(), points.last()) {
+            if first != *last {
+                all.push(first);
+            }
         }
     }
-    out
-}
-
-fn out_polygon(p: &Polygon) -> OutGeometry {
-    let rings = std::iter::once(&p.exterior).chain(&p.holes).map(|r| out_ring(r)).collect();
-    OutGeometry { kind: "Polygon", coordinates: OutCoordinates::Polygon(rings) }
-}
-
-fn area_feature(kind: &'static str, p: &Polygon) -> OutFeature<'static> {
-    OutFeature { kind: "Feature", properties: OutProperties { kind, id: None, name: None }, geometry: out_polygon(p) }
-}
-
-fn render(scene: &Scene) -> Result<String> {
-    let mut features = Vec::new();
-    features.extend(scene.road.iter().map(|p| area_feature("road", p)));
-    features.extend(scene.crosswalks.iter().map(|p| area_feature("crosswalk", p)));
-    features.extend(scene.obstacles.iter().map(|p| area_feature("obstacle", p)));
-    for e in &scene.exits {
-        let geometry = match &e.geometry {
-            ExitGeometry::Line(l) => OutGeometry {
-                kind: "LineString",
-                coordinates: OutCoordinates::Line(l.iter().map(|p| [p.x, p.y]).collect()),
-            },
-            ExitGeometry::Area(p) => out_polygon(p),
-        };
-        features.push(OutFeature {
-            kind: "Feature",
-            properties: OutProperties { kind: "exit", id: Some(e.id), name: e.name.as_deref() },
-            geometry,
-        });
+    out.push_str("[\n");
+    for (k, p) in all.iter().enumerate() {
+        let sep = if k + 1 < all.len() { "," } else { "" };
+        let _ = writeln!(out, "{indent}  [{}, {}]{sep}", json_num(p.x), json_num(p.y));
     }
-    let fc = OutCollection { kind: "FeatureCollection", name: scene.name.as_deref(), features };
-    let mut text = serde_json::to_string_pretty(&fc)
-        .map_err(|e| FormatError::file(Path::new(MEMORY), format!("cannot write GeoJSON: {e}")))?;
-    text.push('\n');
-    Ok(text)
+    out.push_str(indent);
+    out.push(']');
+}
+
+fn write_polygon(out: &mut String, p: &Polygon, indent: &str) {
+    out.push_str("[\n");
+    let inner = format!("{indent}  ");
+    let rings: Vec<&Vec<GroundPoint>> = std::iter::once(&p.exterior).chain(&p.holes).collect();
+    for (r, ring) in rings.iter().enumerate() {
+        out.push_str(&inner);
+        write_positions(out, ring, true, &inner);
+        out.push_str(if r + 1 < rings.len() { ",\n" } else { "\n" });
+    }
+    out.push_str(indent);
+    out.push(']');
+}
+
+/// One feature, without a trailing comma or newline.
+fn write_feature(out: &mut String, props: &str, geometry: &str, coordinates: &dyn Fn(&mut String, &str)) {
+    let _ = write!(
+        out,
+        "    {{\n      \"type\": \"Feature\",\n      \"properties\": {props},\n      \"geometry\": {{\n        \"type\": \"{geometry}\",\n        \"coordinates\": "
+    );
+    coordinates(out, "        ");
+    out.push_str("\n      }\n    }");
+}
+
+fn render(scene: &Scene) -> String {
+    let mut out = String::from("{\n  \"type\": \"FeatureCollection\",\n");
+    if let Some(name) = &scene.name {
+        let _ = writeln!(out, "  \"name\": {},", json_str(name));
+    }
+    out.push_str("  \"features\": [");
+    let mut first = true;
+    let mut sep = |out: &mut String| {
+        out.push_str(if first { "\n" } else { ",\n" });
+        first = false;
+    };
+    let groups = [("road", &scene.road), ("crosswalk", &scene.crosswalks), ("obstacle", &scene.obstacles)];
+    for (kind, polys) in groups {
+        for p in polys {
+            sep(&mut out);
+            write_feature(&mut out, &format!("{{ \"kind\": \"{kind}\" }}"), "Polygon", &|o, i| write_polygon(o, p, i));
+        }
+    }
+    for e in &scene.exits {
+        sep(&mut out);
+        let mut props = format!("{{ \"kind\": \"exit\", \"id\": {}", e.id);
+        if let Some(name) = &e.name {
+            let _ = write!(props, ", \"name\": {}", json_str(name));
+        }
+        props.push_str(" }");
+        match &e.geometry {
+            ExitGeometry::Line(l) => write_feature(&mut out, &props, "LineString", &|o, i| write_positions(o, l, false, i)),
+            ExitGeometry::Area(p) => write_feature(&mut out, &props, "Polygon", &|o, i| write_polygon(o, p, i)),
+        }
+    }
+    out.push_str(if first { "]\n}\n" } else { "\n  ]\n}\n" });
+    out
 }
 
 /// Validate and render a scene as pretty-printed GeoJSON with closed rings (errors are reported
 /// against [`MEMORY`](crate::formats::config::MEMORY)).
 pub fn format_scene(scene: &Scene) -> Result<String> {
     scene.validate(Path::new(MEMORY))?;
-    render(scene)
+    Ok(render(scene))
 }
 
 /// Validate and write a scene file (through a temporary file renamed into place).
 pub fn write_scene(path: &Path, scene: &Scene) -> Result<()> {
     scene.validate(path)?;
-    let text = render(scene).map_err(|e| FormatError { location: Location { file: path.to_path_buf(), ..e.location }, ..e })?;
-    write_text_atomic(path, &text)
+    write_text_atomic(path, &render(scene))
 }
 
 #[cfg(test)]
@@ -825,7 +825,7 @@ mod tests {
         vec![GroundPoint::new(x, y), GroundPoint::new(x + s, y), GroundPoint::new(x + s, y + s), GroundPoint::new(x, y + s)]
     }
 
-    fn example() -> Scene {
+    pub(super) fn example() -> Scene {
         Scene {
             name: Some("test crossing".into()),
             road: vec![
@@ -1172,3 +1172,5 @@ mod tests {
         }
     }
 }
+#[test]
+fn zz_print() { let mut s = tests::example(); s.road.truncate(1); print!("{}", format_scene(&s).unwrap()); }

@@ -41,14 +41,16 @@ pub struct TrajectoryTable {
 pub struct TrajectoryRow {
     /// The standard columns.
     pub point: TrajectoryPoint,
-    /// The values of [`TrajectoryTable::extra_columns`], one per extra column, as written.
+    /// The values of [`TrajectoryTable::extra_columns`], one per extra column, as written
+    /// (trimmed of surrounding whitespace).
     pub extra: Vec<String>,
 }
 
 impl TrajectoryTable {
     /// A table of the standard columns only, one row per point.
     pub fn from_points(points: Vec<TrajectoryPoint>) -> Self {
-        Self { extra_columns: Vec::new(), rows: points.into_iter().map(|point| TrajectoryRow { point, extra: Vec::new() }).collect() }
+        let rows = points.into_iter().map(|point| TrajectoryRow { point, extra: Vec::new() }).collect();
+        Self { extra_columns: Vec::new(), rows }
     }
 
     /// The points of the rows, in file order.
@@ -107,7 +109,10 @@ pub fn format_trajectories(table: &TrajectoryTable) -> String {
     push_csv_record(&mut out, header);
     for row in &table.rows {
         let p = &row.point;
-        push_display(&mut out, format_args!("{},{},{},{}", p.track_id, p.frame_id, p.timestamp_ms, p.agent_type.name()));
+        push_display(
+            &mut out,
+            format_args!("{},{},{},{}", p.track_id, p.frame_id, p.timestamp_ms, p.agent_type.name()),
+        );
         for v in [p.x, p.y, p.vx, p.vy, p.psi_rad, p.length, p.width] {
             push_display(&mut out, format_args!(",{v}"));
         }
@@ -125,12 +130,16 @@ fn parse_row(source: &Path, line: usize, record: &csv::StringRecord) -> Result<T
     let field = |i: usize| record.get(i).unwrap_or_default();
     let finite = |i: usize| parse_finite(source, line, COLUMNS[i], field(i));
     let size = |i: usize| parse_size(source, line, COLUMNS[i], field(i), true);
-    let agent_type = RoadUserClass::from_str(field(3))
-        .map_err(|e| FormatError::field(source, line, COLUMNS[3], e.to_string()))?;
+    // Checked in column order, so the first bad field is the one reported.
+    let track_id = parse_u32(source, line, COLUMNS[0], field(0))?;
+    let frame_id = parse_u32(source, line, COLUMNS[1], field(1))?;
+    let timestamp_ms = parse_int(source, line, COLUMNS[2], field(2))?;
+    let agent_type =
+        RoadUserClass::from_str(field(3)).map_err(|e| FormatError::field(source, line, COLUMNS[3], e.to_string()))?;
     let point = TrajectoryPoint {
-        track_id: parse_u32(source, line, COLUMNS[0], field(0))?,
-        frame_id: parse_u32(source, line, COLUMNS[1], field(1))?,
-        timestamp_ms: parse_int(source, line, COLUMNS[2], field(2))?,
+        track_id,
+        frame_id,
+        timestamp_ms,
         agent_type,
         x: finite(4)?,
         y: finite(5)?,
@@ -446,6 +455,15 @@ mod tests {
     }
 
     #[test]
+    fn from_points_writes_a_plain_file() {
+        let p = parse(&with_rows(&[ROW])).unwrap().rows[0].point;
+        let t = TrajectoryTable::from_points(vec![p, TrajectoryPoint { frame_id: 2, ..p }]);
+        assert!(t.extra_columns.is_empty() && t.rows.iter().all(|r| r.extra.is_empty()));
+        assert_eq!(format_trajectories(&t), with_rows(&[ROW, "1,2,100,car,1,2.5,10,0,0,4,1.8"]));
+        assert_eq!(t.points().copied().collect::<Vec<_>>(), [p, TrajectoryPoint { frame_id: 2, ..p }]);
+    }
+
+    #[test]
     fn keeps_extra_columns() {
         let text = format!("{HEADER},lane,note\n{ROW},3,\"a, b\"\n");
         let t = parse(&text).unwrap();
@@ -565,7 +583,8 @@ mod tests {
 
     #[test]
     fn reads_the_interaction_fixture() {
-        let Some(path) = require("data/interaction-format/vehicle_tracks_000.csv", "reads_the_interaction_fixture") else {
+        let Some(path) = require("data/interaction-format/vehicle_tracks_000.csv", "reads_the_interaction_fixture")
+        else {
             return;
         };
         let t = read_trajectories(&path).unwrap();
@@ -623,7 +642,10 @@ mod tests {
             let n = names.len();
             let rows: Vec<_> = keys
                 .into_iter()
-                .map(|k| (point(k), prop::collection::vec(cell(), n)).prop_map(|(point, extra)| TrajectoryRow { point, extra }))
+                .map(|k| {
+                    (point(k), prop::collection::vec(cell(), n))
+                        .prop_map(|(point, extra)| TrajectoryRow { point, extra })
+                })
                 .collect();
             (Just(names), rows).prop_map(|(extra_columns, rows)| TrajectoryTable { extra_columns, rows })
         })
