@@ -8,14 +8,26 @@ use nalgebra::{DMatrix, DVector};
 /// Why a convex programme did not give an answer.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum QpError {
+    /// The matrices and vectors do not fit together.
     #[error("dimensions do not agree: {0}")]
     Dimensions(String),
+    /// A NaN or infinity where a finite number is needed.
     #[error("non-finite value in {0}")]
     NonFinite(&'static str),
+    /// A variable whose lower bound is above its upper bound.
     #[error("lower bound above upper bound for variable {index} ({lo} > {hi})")]
-    EmptyBox { index: usize, lo: f64, hi: f64 },
+    EmptyBox {
+        /// The variable.
+        index: usize,
+        /// Its lower bound.
+        lo: f64,
+        /// Its upper bound.
+        hi: f64,
+    },
+    /// Clarabel refused the problem.
     #[error("clarabel could not set up the problem: {0}")]
     Setup(String),
+    /// Clarabel ran but did not solve it (infeasible, iteration limit).
     #[error("clarabel stopped with status {0}")]
     NotSolved(String),
 }
@@ -30,15 +42,32 @@ pub fn bounded_least_squares(
     lo: &DVector<f64>,
     hi: &DVector<f64>,
 ) -> Result<DVector<f64>, QpError> {
+    let none = DMatrix::<f64>::zeros(0, a.ncols());
+    constrained_least_squares(a, b, lo, hi, &none, &DVector::zeros(0))
+}
+
+/// Solves `min ‖A x − b‖²` subject to `lo ≤ x ≤ hi` and the linear inequalities `G x ≤ h`
+/// (one row each), by clarabel.
+pub fn constrained_least_squares(
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    lo: &DVector<f64>,
+    hi: &DVector<f64>,
+    g_rows: &DMatrix<f64>,
+    h_rows: &DVector<f64>,
+) -> Result<DVector<f64>, QpError> {
     let n = a.ncols();
-    if a.nrows() != b.len() || lo.len() != n || hi.len() != n {
+    if a.nrows() != b.len() || lo.len() != n || hi.len() != n || g_rows.ncols() != n || g_rows.nrows() != h_rows.len() {
         return Err(QpError::Dimensions(format!(
-            "A is {}x{}, b has {}, bounds have {} and {}",
+            "A is {}x{}, b has {}, bounds have {} and {}, G is {}x{}, h has {}",
             a.nrows(),
             n,
             b.len(),
             lo.len(),
-            hi.len()
+            hi.len(),
+            g_rows.nrows(),
+            g_rows.ncols(),
+            h_rows.len()
         )));
     }
     if a.iter().any(|v| !v.is_finite()) {
@@ -50,6 +79,9 @@ pub fn bounded_least_squares(
     if lo.iter().chain(hi.iter()).any(|v| v.is_nan()) {
         return Err(QpError::NonFinite("bounds"));
     }
+    if g_rows.iter().chain(h_rows.iter()).any(|v| !v.is_finite()) {
+        return Err(QpError::NonFinite("G or h"));
+    }
     for i in 0..n {
         if lo[i] > hi[i] {
             return Err(QpError::EmptyBox { index: i, lo: lo[i], hi: hi[i] });
@@ -60,7 +92,8 @@ pub fn bounded_least_squares(
     let q: Vec<f64> = (-(a.transpose() * b) * 2.0).iter().copied().collect();
     let p = upper_triangle_csc(&ata);
 
-    // Bounds as rows of G x + s = h, s ≥ 0:  x_i ≤ hi_i  and  −x_i ≤ −lo_i (finite sides only).
+    // Bounds as rows of G x + s = h, s ≥ 0:  x_i ≤ hi_i  and  −x_i ≤ −lo_i (finite sides only),
+    // then the general rows.
     let mut rows: Vec<(usize, f64, f64)> = Vec::new(); // (variable, sign, rhs)
     for i in 0..n {
         if hi[i].is_finite() {
@@ -70,14 +103,19 @@ pub fn bounded_least_squares(
             rows.push((i, -1.0, -lo[i]));
         }
     }
-    let mut g = DMatrix::<f64>::zeros(rows.len(), n);
-    let mut h = Vec::with_capacity(rows.len());
+    let m = rows.len() + g_rows.nrows();
+    let mut g = DMatrix::<f64>::zeros(m, n);
+    let mut h = Vec::with_capacity(m);
     for (r, &(i, sign, rhs)) in rows.iter().enumerate() {
         g[(r, i)] = sign;
         h.push(rhs);
     }
+    for r in 0..g_rows.nrows() {
+        g.row_mut(rows.len() + r).copy_from(&g_rows.row(r));
+        h.push(h_rows[r]);
+    }
     let g = dense_csc(&g);
-    let cones = if rows.is_empty() { vec![] } else { vec![NonnegativeConeT(rows.len())] };
+    let cones = if m == 0 { vec![] } else { vec![NonnegativeConeT(m)] };
 
     let settings = DefaultSettings::<f64> { verbose: false, ..DefaultSettings::default() };
     let mut solver = DefaultSolver::new(&p, &q, &g, &h, &cones, settings).map_err(|e| QpError::Setup(format!("{e:?}")))?;
@@ -163,5 +201,21 @@ mod tests {
         let hi2 = DVector::from_vec(vec![1.0, -1.0]);
         assert!(matches!(bounded_least_squares(&a, &b, &lo, &hi2), Err(QpError::EmptyBox { index: 1, .. })));
         assert!(matches!(bounded_least_squares(&a, &DVector::zeros(3), &lo, &hi), Err(QpError::Dimensions(_))));
+    }
+
+    #[test]
+    fn general_inequality_is_respected() {
+        // min (x−2)² + (y−2)² subject to x + y ≤ 1: the projection onto the half-plane, (½, ½).
+        let a = DMatrix::identity(2, 2);
+        let b = DVector::from_vec(vec![2.0, 2.0]);
+        let open = DVector::from_element(2, f64::INFINITY);
+        let g = DMatrix::from_row_slice(1, 2, &[1.0, 1.0]);
+        let x = constrained_least_squares(&a, &b, &(-&open), &open, &g, &DVector::from_vec(vec![1.0])).unwrap();
+        assert!((x[0] - 0.5).abs() < 1e-6 && (x[1] - 0.5).abs() < 1e-6, "{x}");
+        let bad = DMatrix::from_row_slice(1, 2, &[f64::NAN, 1.0]);
+        assert!(matches!(
+            constrained_least_squares(&a, &b, &(-&open), &open, &bad, &DVector::from_vec(vec![1.0])),
+            Err(QpError::NonFinite(_))
+        ));
     }
 }

@@ -9,29 +9,19 @@ use opencv::core::{self, Mat, Scalar, Size};
 use opencv::prelude::*;
 use opencv::videoio;
 use vibe_shared::onnx::{Dim, ElemType, GraphBuilder, Model};
+pub use vibe_shared::doctor::Check;
 use vibe_shared::{BBox, RoadUserClass};
 
 use crate::pipeline::messages::{DetectionBatch, DetectionMsg};
 use crate::runtime;
 
-/// One line of the report.
-#[derive(Debug, Clone)]
-pub struct Check {
-    pub name: &'static str,
-    pub ok: bool,
-    pub detail: String,
-}
-
 /// Runs every check; never panics, each failure becomes a failed line.
 pub fn run_checks() -> Vec<Check> {
-    vec![check("onnxruntime", onnx_runtime), check("opencv", opencv_video), check("iceoryx2", iceoryx2_round_trip)]
-}
-
-fn check(name: &'static str, f: fn() -> Result<String>) -> Check {
-    match f() {
-        Ok(detail) => Check { name, ok: true, detail },
-        Err(e) => Check { name, ok: false, detail: format!("{e:#}") },
-    }
+    vec![
+        Check::run("onnxruntime", || Ok(onnx_runtime()?)),
+        Check::run("opencv", || Ok(opencv_video()?)),
+        Check::run("iceoryx2", || Ok(iceoryx2_round_trip()?)),
+    ]
 }
 
 /// The model the check runs: `y = relu(W x + b)`, W 3×4, b 3, written by vibe's ONNX writer.

@@ -5,7 +5,9 @@
 //!   with one clear line when it is missing.
 //! - [`pipeline`]: the iceoryx2 message layouts that join the stages.
 //! - [`doctor`]: a self-check of the native stack on this host.
+//! - [`track`]: the ViBe tracker and its SORT and IOU-tracker baselines.
 
 pub mod doctor;
 pub mod pipeline;
 pub mod runtime;
+pub mod track;

@@ -1,8 +1,14 @@
 //! `vibe-edge`: the roadside binary's command line. Thin: every command calls the library.
 
+use std::io::IsTerminal;
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Instant;
 
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
+use vibe_edge::track::run::{detections_by_frame, track_image_space, RunOptions, TrackerKind};
+use vibe_edge::track::ViBeConfig;
+use vibe_shared::formats::mot::{read_mot, write_mot, MotKind, MotRow};
 
 /// vibe edge: runs on the camera host. Reads frames, detects road users with an ONNX model,
 /// tracks them on the ground plane and writes trajectory files safely to disk.
@@ -23,6 +29,45 @@ enum Command {
     ///
     /// Prints one line per check; exits with status 1 if any check fails.
     Doctor,
+    /// Track a MOTChallenge detection file (no video needed) and write the confirmed tracks as
+    /// MOTChallenge text (`frame,id,x,y,w,h,1,class,-1,-1`).
+    ///
+    /// Detections are `frame,-1,x,y,w,h,score[,class,...]`, frames 1-based; column 8 is read as
+    /// vibe's class code (files without one, such as MOT15's, are tracked as one class). A
+    /// malformed line is reported with the file, the line and the field.
+    Track(TrackArgs),
+}
+
+/// Arguments of `vibe-edge track`.
+#[derive(clap::Args, Debug)]
+struct TrackArgs {
+    /// MOTChallenge detection file to track.
+    #[arg(long, value_name = "det.txt")]
+    detections: PathBuf,
+    /// Where to write the tracks (MOTChallenge text).
+    #[arg(long, value_name = "tracks.txt")]
+    out: PathBuf,
+    /// Which tracker: the ViBe tracker, or one of the baselines.
+    #[arg(long, value_enum, default_value_t = TrackerArg::Vibe)]
+    tracker: TrackerArg,
+    /// Offline post-processing: fill each track's gaps of up to N missing frames by linear
+    /// interpolation (0: off).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    interpolate: u32,
+    /// Strictly online output: leave out a track's rows from before its confirmation.
+    #[arg(long)]
+    online: bool,
+}
+
+/// The trackers `vibe-edge track` offers.
+#[derive(ValueEnum, Clone, Copy, Debug)]
+enum TrackerArg {
+    /// The ViBe tracker: Kalman filter, appearance / IOU / nearest-neighbour stages.
+    Vibe,
+    /// SORT (max_age 1, min_hits 3, IoU 0.3).
+    Sort,
+    /// The IOU tracker of Bochinski et al. (sigma_l 0, sigma_h 0.5, sigma_iou 0.5, t_min 2).
+    Iou,
 }
 
 fn main() -> ExitCode {
@@ -40,5 +85,54 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         }
+        Command::Track(args) => match track(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
     }
+}
+
+/// `vibe-edge track`: read, track (with a progress line on a terminal), write, summarise.
+fn track(args: &TrackArgs) -> Result<(), vibe_shared::FormatError> {
+    let started = Instant::now();
+    let rows = read_mot(&args.detections, MotKind::Detections)?;
+    let detections = detections_by_frame(&rows);
+    let kind = match args.tracker {
+        TrackerArg::Vibe => TrackerKind::ViBe,
+        TrackerArg::Sort => TrackerKind::Sort,
+        TrackerArg::Iou => TrackerKind::Iou,
+    };
+    let options = RunOptions { kind, vibe: ViBeConfig { backfill: !args.online, ..ViBeConfig::default() }, interpolate: args.interpolate };
+    let terminal = std::io::stderr().is_terminal();
+    let tracks = track_image_space(&detections, &options, |frame, last| {
+        if terminal && (frame % 50 == 0 || frame == last) {
+            eprint!("\rtracking: frame {frame}/{last}");
+        }
+    });
+    if terminal {
+        eprintln!();
+    }
+    let out: Vec<MotRow> = tracks.iter().map(MotRow::from_track).collect();
+    if out.is_empty() {
+        return Err(vibe_shared::FormatError::file(&args.out, "no confirmed track to write (nothing written)"));
+    }
+    write_mot(&args.out, &out)?;
+    let frames = detections.last().map_or(0, |d| d.frame);
+    let ids = {
+        let mut ids: Vec<u32> = tracks.iter().map(|t| t.id).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        ids.len()
+    };
+    eprintln!(
+        "tracked {frames} frames, {} detections: {ids} tracks, {} rows written to {} ({:.0} ms)",
+        detections.len(),
+        out.len(),
+        args.out.display(),
+        started.elapsed().as_secs_f64() * 1e3
+    );
+    Ok(())
 }

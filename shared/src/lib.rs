@@ -5,14 +5,18 @@
 //! - [`types`]: detections, tracks and trajectory points.
 //! - [`formats`]: readers, writers and validation for MOTChallenge text, trajectory CSV
 //!   (INTERACTION columns), landmarks CSV, camera TOML, scene GeoJSON and TOML configuration.
+//! - [`metrics`]: multi-object tracking metrics (CLEAR-MOT, IDF1, HOTA) as py-motmetrics and
+//!   TrackEval compute them.
 //! - [`onnx`]: a small writer of ONNX models (the trainer exports policies with it).
 //!
 //! Nothing here knows of ort, opencv, tch or iceoryx2.
 
 pub mod class;
+pub mod doctor;
 pub mod error;
 pub mod formats;
 pub mod geom;
+pub mod metrics;
 pub mod onnx;
 pub mod testdata;
 pub mod types;

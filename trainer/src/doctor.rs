@@ -7,25 +7,11 @@ use anyhow::{ensure, Result};
 use nalgebra::{DMatrix, DVector};
 use tch::nn::{self, Module, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
-
-/// One line of the report.
-#[derive(Debug, Clone)]
-pub struct Check {
-    pub name: &'static str,
-    pub ok: bool,
-    pub detail: String,
-}
+pub use vibe_shared::doctor::Check;
 
 /// Runs every check; never panics, each failure becomes a failed line.
 pub fn run_checks() -> Vec<Check> {
-    vec![check("libtorch (tch)", libtorch), check("clarabel", clarabel)]
-}
-
-fn check(name: &'static str, f: fn() -> Result<String>) -> Check {
-    match f() {
-        Ok(detail) => Check { name, ok: true, detail },
-        Err(e) => Check { name, ok: false, detail: format!("{e:#}") },
-    }
+    vec![Check::run("libtorch (tch)", || Ok(libtorch()?)), Check::run("clarabel", || Ok(clarabel()?))]
 }
 
 /// A two-layer network fits a line by Adam on the CPU.

@@ -22,6 +22,61 @@ enum Command {
     ///
     /// Exits with status 1 if any check fails.
     Doctor,
+
+    /// Calibrate a camera from landmarks marked in its image and on a map (or a satellite image):
+    /// writes the camera TOML with the residual report, prints the per-landmark residuals (px and
+    /// m) and the leave-one-out ground error, and optionally draws the map PNG.
+    Calibrate(CalibrateArgs),
+
+    /// Run a benchmark and print its Markdown table.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+/// Arguments of `vibe-train calibrate`.
+#[derive(clap::Args, Debug)]
+struct CalibrateArgs {
+    /// Landmarks CSV: `name,u,v,x,y` (map metres) or `name,u,v,px,py` (satellite pixels, needs
+    /// --satellite-mpp).
+    #[arg(long)]
+    landmarks: std::path::PathBuf,
+    /// Metres per satellite pixel (for the `px,py` form).
+    #[arg(long)]
+    satellite_mpp: Option<f64>,
+    /// Satellite pixel of the map origin, `px,py`.
+    #[arg(long, default_value = "0,0")]
+    satellite_origin: String,
+    /// Angle from the satellite image's +px axis to the map's +x axis, counter-clockwise, degrees.
+    #[arg(long, default_value_t = 0.0)]
+    satellite_rotation_deg: f64,
+    /// Size of the camera's frames, `WxH` (e.g. 1920x1080).
+    #[arg(long)]
+    image_size: String,
+    /// Where to write the camera TOML.
+    #[arg(long)]
+    out: std::path::PathBuf,
+    /// Where to draw the map PNG (landmarks, reprojections, expected ground error heat map).
+    #[arg(long)]
+    report_png: Option<std::path::PathBuf>,
+    /// Seed of the RANSAC sampler.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+#[derive(Subcommand, Debug)]
+enum BenchCommand {
+    /// The calibration benchmark: synthetic cameras with known truth, then PETS09-S2L1.
+    Calib {
+        /// Synthetic scenes per condition.
+        #[arg(long, default_value_t = 20)]
+        scenes: usize,
+        /// Seed of the synthetic scenes.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// PETS09-S2L1 gt.txt (default: the shared data folder's).
+        #[arg(long)]
+        pets_gt: Option<std::path::PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -29,6 +84,53 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Doctor => report(&vibe_trainer::doctor::run_checks()),
+        Command::Calibrate(a) => one_line(calibrate(a)),
+        Command::Bench(BenchCommand::Calib { scenes, seed, pets_gt }) => {
+            one_line(vibe_trainer::calibrate::bench::run(scenes, seed, pets_gt.as_deref()).map(|t| print!("{t}")))
+        }
+    }
+}
+
+fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
+    use anyhow::Context as _;
+    use vibe_trainer::calibrate::{parse_image_size, run, CalibrateRequest};
+    let satellite = match a.satellite_mpp {
+        None => None,
+        Some(mpp) => {
+            let (px, py) = a.satellite_origin.split_once(',').context("--satellite-origin: expected px,py")?;
+            let origin = (px.trim().parse::<f64>().context("--satellite-origin px")?, py.trim().parse::<f64>().context("--satellite-origin py")?);
+            Some(vibe_shared::formats::landmarks::SatelliteFrame {
+                metres_per_pixel: mpp,
+                origin_px: origin,
+                rotation_rad: a.satellite_rotation_deg.to_radians(),
+            })
+        }
+    };
+    let req = CalibrateRequest {
+        landmarks: a.landmarks,
+        satellite,
+        image: parse_image_size(&a.image_size)?,
+        out: a.out,
+        report_png: a.report_png,
+        options: vibe_calib::SolveOptions { seed: a.seed, ..vibe_calib::SolveOptions::default() },
+    };
+    let out = run(&req)?;
+    print!("{}", out.table);
+    println!("wrote {}", req.out.display());
+    if let Some(p) = &req.report_png {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// Prints an error as one line (with its causes) and exits 1.
+fn one_line(r: anyhow::Result<()>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
     }
 }
 

@@ -290,7 +290,7 @@ pub fn read_camera(path: &Path) -> Result<CameraFile> {
 }
 
 /// Validate and render a camera file as commented TOML (errors are reported against
-/// [`MEMORY`](crate::formats::config::MEMORY)).
+/// [`MEMORY`]).
 pub fn format_camera(camera: &CameraFile) -> Result<String> {
     camera.validate(Path::new(MEMORY))?;
     Ok(render(camera))

@@ -18,8 +18,13 @@
 //! Members that GeoJSON tools add (`crs`, `bbox`, feature `id`, other properties) are ignored.
 //! A scene must have at least one road polygon, and exit ids must be unique.
 //!
+//! The writer pretty-prints one position per line (small diffs when a corner moves) and writes
+//! each coordinate with the shortest digits that identify it. Reading them back is exact for
+//! short decimals; for full 17-digit values serde_json's default (fast) float parser can be off
+//! in the last bit unless its `float_roundtrip` feature is enabled.
+//!
 //! Errors name the file, the line and the JSON path of the offending value, e.g.
-//! `scene.geojson:14: field `features[3].properties.kind`: unknown kind "lane"`.
+//! ``scene.geojson:14: field `features[3].properties.kind`: unknown kind "lane"``.
 
 use crate::error::{FormatError, Location, Result};
 use crate::formats::config::{line_at, read_text, strip_bom, write_text_atomic, MEMORY};
@@ -800,7 +805,7 @@ fn render(scene: &Scene) -> String {
 }
 
 /// Validate and render a scene as pretty-printed GeoJSON with closed rings (errors are reported
-/// against [`MEMORY`](crate::formats::config::MEMORY)).
+/// against [`MEMORY`]).
 pub fn format_scene(scene: &Scene) -> Result<String> {
     scene.validate(Path::new(MEMORY))?;
     Ok(render(scene))
@@ -825,7 +830,7 @@ mod tests {
         vec![GroundPoint::new(x, y), GroundPoint::new(x + s, y), GroundPoint::new(x + s, y + s), GroundPoint::new(x, y + s)]
     }
 
-    pub(super) fn example() -> Scene {
+    fn example() -> Scene {
         Scene {
             name: Some("test crossing".into()),
             road: vec![
@@ -1137,7 +1142,7 @@ mod tests {
             // closing position, which is the documented normalisation)
             let snap = |r: &mut Vec<GroundPoint>| {
                 for q in r.iter_mut() { q.x = (q.x * 4.0).round() / 4.0; q.y = (q.y * 4.0).round() / 4.0; }
-                if r.len() > 3 && r.first() == r.last() { r.pop(); }
+                while r.len() > 3 && r.first() == r.last() { r.pop(); }
             };
             let mut s = s;
             for poly in s.road.iter_mut().chain(&mut s.crosswalks).chain(&mut s.obstacles) {
@@ -1172,5 +1177,3 @@ mod tests {
         }
     }
 }
-#[test]
-fn zz_print() { let mut s = tests::example(); s.road.truncate(1); print!("{}", format_scene(&s).unwrap()); }

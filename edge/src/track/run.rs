@@ -1,0 +1,176 @@
+//! Running a tracker over a whole detection file, and offline interpolation across gaps.
+
+use super::{FrameTracker, ImageSpace, IouConfig, IouTracker, SortConfig, SortTracker, ViBeConfig, ViBeTracker};
+use vibe_shared::formats::mot::MotRow;
+use vibe_shared::{BBox, Detection, Track};
+
+/// Which tracker to run over a file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TrackerKind {
+    /// The ViBe tracker (image space).
+    #[default]
+    ViBe,
+    /// The SORT baseline.
+    Sort,
+    /// The IOU-tracker baseline.
+    Iou,
+}
+
+/// How to run a tracker over a file.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RunOptions {
+    /// Which tracker.
+    pub kind: TrackerKind,
+    /// The ViBe tracker's configuration (the baselines use their own defaults).
+    pub vibe: ViBeConfig,
+    /// Offline: fill gaps of up to this many missing frames by interpolation (0: off).
+    pub interpolate: u32,
+}
+
+/// Track `detections` (ordered by frame) in image space with the tracker `options` name,
+/// calling `progress(frame, last)` after each frame; rows ordered by frame then id.
+pub fn track_image_space(detections: &[Detection], options: &RunOptions, progress: impl FnMut(u32, u32)) -> Vec<Track> {
+    let mut rows = match options.kind {
+        TrackerKind::ViBe => run_sequence(&mut ViBeTracker::new(options.vibe, ImageSpace), detections, progress),
+        TrackerKind::Sort => run_sequence(&mut SortTracker::new(SortConfig::default()), detections, progress),
+        TrackerKind::Iou => run_sequence(&mut IouTracker::new(IouConfig::default()), detections, progress),
+    };
+    interpolate(&mut rows, options.interpolate);
+    rows
+}
+
+/// The detections of MOTChallenge rows, ordered by frame (stable: a frame keeps its file order).
+pub fn detections_by_frame(rows: &[MotRow]) -> Vec<Detection> {
+    let mut dets: Vec<Detection> = rows.iter().map(MotRow::to_detection).collect();
+    dets.sort_by_key(|d| d.frame);
+    dets
+}
+
+/// Feed `detections` (ordered by frame, as [`detections_by_frame`] gives them) through
+/// `tracker`, every frame from 1 to the last, calling `progress(frame, last)` after each.
+/// Returns every reported row, ordered by frame then id.
+pub fn run_sequence(
+    tracker: &mut impl FrameTracker,
+    detections: &[Detection],
+    mut progress: impl FnMut(u32, u32),
+) -> Vec<Track> {
+    let last = detections.iter().map(|d| d.frame).max().unwrap_or(0);
+    let mut out = Vec::with_capacity(detections.len());
+    let mut start = 0;
+    for frame in 1..=last {
+        // frame 0 does not exist (MOTChallenge frames are 1-based): such rows are skipped
+        start += detections[start..].iter().take_while(|d| d.frame < frame).count();
+        let len = detections[start..].iter().take_while(|d| d.frame == frame).count();
+        out.extend_from_slice(tracker.update(frame, &detections[start..start + len]));
+        start += len;
+        progress(frame, last);
+    }
+    sort_rows(&mut out);
+    out
+}
+
+/// Fill each track's gaps of at most `max_gap` missing frames with boxes interpolated linearly
+/// between the rows on either side (offline post-processing). Rows come back ordered by frame
+/// then id.
+pub fn interpolate(rows: &mut Vec<Track>, max_gap: u32) {
+    if max_gap == 0 {
+        return;
+    }
+    rows.sort_by_key(|t| (t.id, t.frame));
+    let mut filled = Vec::new();
+    for pair in rows.windows(2) {
+        let (a, b) = (&pair[0], &pair[1]);
+        let gap = b.frame.saturating_sub(a.frame);
+        if a.id != b.id || gap < 2 || gap - 1 > max_gap {
+            continue;
+        }
+        for frame in a.frame + 1..b.frame {
+            let s = f64::from(frame - a.frame) / f64::from(gap);
+            let lerp = |x: f64, y: f64| x + s * (y - x);
+            let bbox = BBox::new(lerp(a.bbox.x, b.bbox.x), lerp(a.bbox.y, b.bbox.y), lerp(a.bbox.w, b.bbox.w), lerp(a.bbox.h, b.bbox.h));
+            let ground = a.ground.zip(b.ground).map(|(p, q)| vibe_shared::GroundPoint::new(lerp(p.x, q.x), lerp(p.y, q.y)));
+            filled.push(Track { frame, bbox, ground, velocity: a.velocity.and(b.velocity), ..*a });
+        }
+    }
+    rows.extend(filled);
+    sort_rows(rows);
+}
+
+/// A deterministic synthetic crowd for tests and benchmarks: `n` objects crossing a 1000 × 500
+/// image at their own speeds (wrapping round, which makes new identities), each missed in about
+/// one frame out of eight. Frame `f` (1-based) is element `f − 1`.
+pub fn synthetic_crowd(frames: u32, n: usize, seed: u64) -> Vec<Vec<Detection>> {
+    let mut state = seed;
+    let mut rand = move || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (state >> 33) as f64 / (1u64 << 31) as f64
+    };
+    let objects: Vec<[f64; 4]> = (0..n).map(|_| [rand() * 1000.0, rand() * 500.0, rand() * 6.0 - 3.0, 30.0 + rand() * 60.0]).collect();
+    (1..=frames)
+        .map(|frame| {
+            let mut dets = Vec::with_capacity(n);
+            for &[x0, y, vx, h] in &objects {
+                let (seen, score) = (rand() > 0.125, 0.5 + 0.5 * rand());
+                if seen {
+                    let x = (x0 + vx * f64::from(frame)).rem_euclid(1000.0);
+                    dets.push(Detection { frame, bbox: BBox::new(x, y, 0.4 * h, h), score, class: None, ground: None });
+                }
+            }
+            dets
+        })
+        .collect()
+}
+
+/// Detections (ordered by frame) split into one vector per frame, frames 1 to the last.
+pub fn split_by_frame(detections: &[Detection]) -> Vec<Vec<Detection>> {
+    let last = detections.iter().map(|d| d.frame).max().unwrap_or(0);
+    let mut frames = vec![Vec::new(); last as usize];
+    for d in detections {
+        if let Some(f) = (d.frame as usize).checked_sub(1).and_then(|i| frames.get_mut(i)) {
+            f.push(*d);
+        }
+    }
+    frames
+}
+
+/// Order rows by frame, then id.
+fn sort_rows(rows: &mut [Track]) {
+    rows.sort_by_key(|t| (t.frame, t.id));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(id: u32, frame: u32, x: f64) -> Track {
+        Track { id, frame, class: None, bbox: BBox::new(x, 0.0, 10.0, 20.0), ground: None, velocity: None }
+    }
+
+    #[test]
+    fn interpolates_short_gaps_only() {
+        let mut rows = vec![row(1, 1, 0.0), row(1, 4, 30.0), row(1, 10, 0.0), row(2, 2, 5.0)];
+        interpolate(&mut rows, 2);
+        let got: Vec<_> = rows.iter().map(|t| (t.id, t.frame, t.bbox.x)).collect();
+        assert_eq!(got, [(1, 1, 0.0), (1, 2, 10.0), (2, 2, 5.0), (1, 3, 20.0), (1, 4, 30.0), (1, 10, 0.0)]);
+    }
+
+    #[test]
+    fn runs_every_frame_even_empty_ones() {
+        struct Count(Vec<(u32, usize)>);
+        impl FrameTracker for Count {
+            fn update(&mut self, frame: u32, d: &[Detection]) -> &[Track] {
+                self.0.push((frame, d.len()));
+                &[]
+            }
+        }
+        let det = |frame| Detection { frame, bbox: BBox::new(0.0, 0.0, 1.0, 1.0), score: 1.0, class: None, ground: None };
+        let mut c = Count(Vec::new());
+        let mut calls = 0;
+        run_sequence(&mut c, &[det(1), det(1), det(3)], |_, last| {
+            calls += 1;
+            assert_eq!(last, 3);
+        });
+        assert_eq!(c.0, [(1, 2), (2, 0), (3, 1)]);
+        assert_eq!(calls, 3);
+    }
+}

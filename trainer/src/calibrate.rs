@@ -1,0 +1,200 @@
+//! `vibe-train calibrate`: solve a camera from a landmarks file, write the camera TOML with its
+//! residual report, print the per-landmark table and the leave-one-out ground error, and draw the
+//! map-frame PNG (landmarks, where their image points land, expected ground error heat map).
+
+use anyhow::{bail, Context, Result};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use vibe_calib::{leave_one_out, solve, Calibration, SolveOptions};
+use vibe_shared::formats::camera::{write_camera, ImageSize};
+use vibe_shared::formats::landmarks::{read_landmarks, read_landmarks_satellite, Landmark, SatelliteFrame};
+use vibe_shared::GroundPoint;
+
+pub mod bench;
+pub mod map;
+
+/// What `vibe-train calibrate` was asked to do.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrateRequest {
+    /// The landmarks CSV (`name,u,v,x,y`, or `name,u,v,px,py` with a satellite frame).
+    pub landmarks: PathBuf,
+    /// The satellite frame, for the `px,py` form.
+    pub satellite: Option<SatelliteFrame>,
+    /// Size of the camera's frames.
+    pub image: ImageSize,
+    /// Where to write the camera TOML.
+    pub out: PathBuf,
+    /// Where to draw the map PNG, if anywhere.
+    pub report_png: Option<PathBuf>,
+    /// The solve's settings (seed included).
+    pub options: SolveOptions,
+}
+
+/// What the command produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrateOutcome {
+    /// The solve.
+    pub calibration: Calibration,
+    /// Leave-one-out ground error per inlier landmark, metres.
+    pub leave_one_out: Vec<(String, Option<f64>)>,
+    /// The table printed to the user.
+    pub table: String,
+}
+
+/// Parses `WxH` (e.g. `1920x1080`).
+pub fn parse_image_size(s: &str) -> Result<ImageSize> {
+    let (w, h) = s.split_once(['x', 'X']).with_context(|| format!("image size {s:?}: expected WxH, e.g. 1920x1080"))?;
+    let width: u32 = w.trim().parse().with_context(|| format!("image size {s:?}: bad width"))?;
+    let height: u32 = h.trim().parse().with_context(|| format!("image size {s:?}: bad height"))?;
+    if width == 0 || height == 0 {
+        bail!("image size {s:?}: width and height must be > 0");
+    }
+    Ok(ImageSize { width, height })
+}
+
+/// Reads the landmarks of a request (either form).
+pub fn load_landmarks(path: &Path, satellite: Option<&SatelliteFrame>) -> Result<Vec<Landmark>> {
+    Ok(match satellite {
+        Some(f) => read_landmarks_satellite(path, f)?,
+        None => read_landmarks(path)?,
+    })
+}
+
+/// Runs the command: solve, write, draw; returns the outcome (the caller prints the table).
+pub fn run(req: &CalibrateRequest) -> Result<CalibrateOutcome> {
+    let lms = load_landmarks(&req.landmarks, req.satellite.as_ref())?;
+    let cal = solve(&lms, req.image, &req.options).with_context(|| format!("calibrating from {}", req.landmarks.display()))?;
+    let loo = leave_one_out(&lms, &cal, &req.options);
+    let mut file = cal.camera.to_file();
+    let mut report = cal.report();
+    let loo_rms = rms(loo.iter().filter_map(|(_, e)| *e));
+    if let Some(note) = report.note.as_mut() {
+        let _ = write!(note, "; leave-one-out ground RMS {loo_rms:.3} m");
+    }
+    file.report = Some(report);
+    write_camera(&req.out, &file)?;
+    if let Some(png) = &req.report_png {
+        map::draw(png, &lms, &cal).with_context(|| format!("drawing {}", png.display()))?;
+    }
+    let table = table(&lms, &cal, &loo);
+    Ok(CalibrateOutcome { calibration: cal, leave_one_out: loo, table })
+}
+
+fn rms(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), e| (s + e * e, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        (s / n as f64).sqrt()
+    }
+}
+
+/// The per-landmark residual table (pixels and metres, leave-one-out metres, inlier or not).
+pub fn table(lms: &[Landmark], cal: &Calibration, loo: &[(String, Option<f64>)]) -> String {
+    let mut s = String::new();
+    let width = lms.iter().map(|l| l.name.chars().count()).max().unwrap_or(4).max(8);
+    let _ = writeln!(s, "{:<width$}  {:>9}  {:>9}  {:>11}  kept", "landmark", "resid px", "resid m", "leave-1 m");
+    let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+    for r in &cal.residuals {
+        let l1 = loo.iter().find(|(n, _)| n == &r.name).and_then(|(_, e)| *e);
+        let _ = writeln!(
+            s,
+            "{:<width$}  {:>9.2}  {:>9}  {:>11}  {}",
+            r.name,
+            r.px,
+            fmt(r.m),
+            fmt(l1),
+            if r.inlier { "yes" } else { "REJECTED" }
+        );
+    }
+    let c = &cal.camera;
+    let centre = c.centre();
+    let _ = writeln!(
+        s,
+        "inlier RMS {:.2} px, {:.3} m; leave-one-out ground RMS {:.3} m over {} landmarks",
+        cal.rms_px,
+        cal.rms_ground_m,
+        rms(loo.iter().filter_map(|(_, e)| *e)),
+        loo.len()
+    );
+    let rejected = cal.rejected();
+    if !rejected.is_empty() {
+        let _ = writeln!(s, "rejected as wrong: {}", rejected.join(", "));
+    }
+    let _ = writeln!(
+        s,
+        "camera at ({:.2}, {:.2}, {:.2}) m; fx {:.1} fy {:.1} cx {:.1} cy {:.1}; k1 {:.4} k2 {:.4} p1 {:.5} p2 {:.5} k3 {:.4}",
+        centre.x,
+        centre.y,
+        centre.z,
+        c.intrinsics.fx,
+        c.intrinsics.fy,
+        c.intrinsics.cx,
+        c.intrinsics.cy,
+        c.distortion.k1,
+        c.distortion.k2,
+        c.distortion.p1,
+        c.distortion.p2,
+        c.distortion.k3
+    );
+    let _ = writeln!(s, "method: {}", cal.note);
+    s
+}
+
+/// The ground point where a landmark's image point lands under the solved camera.
+pub fn landed(cal: &Calibration, l: &Landmark) -> Option<GroundPoint> {
+    cal.camera.pixel_to_ground(l.image, 0.0).ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vibe_calib::synthetic::{scene, SceneSpec};
+    use vibe_shared::formats::camera::read_camera;
+    use vibe_shared::formats::landmarks::write_landmarks;
+
+    #[test]
+    fn image_size_parses() {
+        assert_eq!(parse_image_size("1920x1080").unwrap(), ImageSize { width: 1920, height: 1080 });
+        assert!(parse_image_size("1920").is_err());
+        assert!(parse_image_size("0x10").is_err());
+        assert!(parse_image_size("ax10").is_err());
+    }
+
+    #[test]
+    fn calibrates_writes_and_draws() {
+        let s = scene(&SceneSpec {
+            height_m: 9.0,
+            tilt_deg: 30.0,
+            focal_px: 1100.0,
+            k1: -0.2,
+            image: ImageSize { width: 1280, height: 720 },
+            landmarks: 14,
+            noise_px: 1.0,
+            wrong_fraction: 0.15,
+            seed: 9,
+        });
+        let dir = tempfile::tempdir().unwrap();
+        let lm = dir.path().join("l.csv");
+        write_landmarks(&lm, &s.landmarks).unwrap();
+        let req = CalibrateRequest {
+            landmarks: lm,
+            satellite: None,
+            image: s.truth.image,
+            out: dir.path().join("camera.toml"),
+            report_png: Some(dir.path().join("map.png")),
+            options: SolveOptions::default(),
+        };
+        let out = run(&req).unwrap();
+        let cam = read_camera(&req.out).unwrap();
+        let rep = cam.report.unwrap();
+        assert_eq!(rep.landmarks.len(), 14);
+        let rejected: Vec<_> = rep.landmarks.iter().filter(|l| !l.inlier).map(|l| l.name.clone()).collect();
+        assert_eq!(rejected, s.wrong);
+        assert!(out.table.contains("REJECTED"));
+        assert!(std::fs::metadata(dir.path().join("map.png")).unwrap().len() > 1000);
+        // a bad file is an error naming it, not a panic
+        let bad = CalibrateRequest { landmarks: dir.path().join("missing.csv"), ..req };
+        assert!(run(&bad).is_err());
+    }
+}
