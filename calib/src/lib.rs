@@ -9,6 +9,8 @@
 //! - [`qp`]: least squares under bounds and linear inequalities through `clarabel`.
 //! - [`rng`]: the seeded generator every random choice uses.
 
+#![warn(missing_docs)]
+
 pub mod bench;
 pub mod camera;
 pub mod homography;

@@ -955,6 +955,34 @@ mod tests {
     }
 
     #[test]
+    fn landmark_behind_the_camera_is_named() {
+        let s = scene(&spec(8));
+        let mut l = s.landmarks.clone();
+        // 10 m behind the camera's foot, opposite its viewing direction.
+        let c = s.truth.centre();
+        let back = s.truth.rotation.inverse() * Vector3::new(0.0, 0.0, 1.0);
+        let b = Vector2::new(back.x, back.y).normalize() * -10.0;
+        l[4].ground = GroundPoint::new(c.x + b.x, c.y + b.y);
+        assert_eq!(solve(&l, s.truth.image, &SolveOptions::default()), Err(SolveError::BehindCamera { name: "L05".into() }));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        /// Arbitrary landmarks never panic the solve: an answer or an error.
+        #[test]
+        fn arbitrary_landmarks_never_panic(
+            pts in proptest::collection::vec((-1e4f64..1e4, -1e4f64..1e4, -1e3f64..1e3, -1e3f64..1e3), 0..9),
+        ) {
+            let l: Vec<Landmark> = pts
+                .iter()
+                .enumerate()
+                .map(|(i, &(u, v, x, y))| Landmark { name: format!("P{i}"), image: ImagePoint::new(u, v), ground: GroundPoint::new(x, y) })
+                .collect();
+            let _ = solve(&l, ImageSize { width: 1280, height: 720 }, &SolveOptions::default());
+        }
+    }
+
+    #[test]
     fn mirrored_map_is_an_error() {
         let s = scene(&spec(6));
         let l: Vec<Landmark> = s.landmarks.iter().map(|l| Landmark { ground: GroundPoint::new(l.ground.x, -l.ground.y), ..l.clone() }).collect();

@@ -10,7 +10,9 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use vibe_edge::track::run::{detections_by_frame, split_by_frame, synthetic_crowd};
-use vibe_edge::track::{FrameTracker, ImageSpace, IouConfig, IouTracker, SortConfig, SortTracker, ViBeConfig, ViBeTracker};
+use vibe_edge::track::{
+    FrameTracker, ImageSpace, IouConfig, IouTracker, SortConfig, SortTracker, ViBeConfig, ViBeTracker,
+};
 use vibe_shared::formats::mot::{read_mot, MotKind};
 use vibe_shared::testdata::shared_dir;
 use vibe_shared::Detection;
@@ -24,7 +26,12 @@ fn bench_frames(c: &mut Criterion, group: &str, name: &str, frames: &[Vec<Detect
     let mut g = c.benchmark_group(group);
     g.throughput(Throughput::Elements(frames.len() as u64));
     g.bench_function(format!("vibe/{name}"), |b| {
-        b.iter(|| track(&mut ViBeTracker::new(ViBeConfig { capacity, ..ViBeConfig::default() }, ImageSpace), black_box(frames)))
+        b.iter(|| {
+            track(
+                &mut ViBeTracker::new(ViBeConfig { capacity, ..ViBeConfig::default() }, ImageSpace),
+                black_box(frames),
+            )
+        })
     });
     g.bench_function(format!("sort/{name}"), |b| {
         b.iter(|| track(&mut SortTracker::new(SortConfig { capacity, ..SortConfig::default() }), black_box(frames)))

@@ -6,8 +6,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{Parser, Subcommand, ValueEnum};
-use vibe_edge::track::run::{detections_by_frame, track_image_space, RunOptions, TrackerKind};
+use vibe_edge::track::run::{camera_ground, detections_by_frame, track_detections, track_image_space, RunOptions, TrackerKind};
 use vibe_edge::track::ViBeConfig;
+use vibe_shared::formats::camera::read_camera;
 use vibe_shared::formats::mot::{read_mot, write_mot, MotKind, MotRow};
 
 /// vibe edge: runs on the camera host. Reads frames, detects road users with an ONNX model,
@@ -47,6 +48,10 @@ struct TrackArgs {
     /// Where to write the tracks (MOTChallenge text).
     #[arg(long, value_name = "tracks.txt")]
     out: PathBuf,
+    /// Track on the ground plane in metres through this camera file (vibe's camera TOML);
+    /// without it the ViBe tracker works in image space. Baselines track in image space only.
+    #[arg(long, value_name = "cam.toml")]
+    camera: Option<PathBuf>,
     /// Which tracker: the ViBe tracker, or one of the baselines.
     #[arg(long, value_enum, default_value_t = TrackerArg::Vibe)]
     tracker: TrackerArg,
@@ -107,11 +112,21 @@ fn track(args: &TrackArgs) -> Result<(), vibe_shared::FormatError> {
     };
     let options = RunOptions { kind, vibe: ViBeConfig { backfill: !args.online, ..ViBeConfig::default() }, interpolate: args.interpolate };
     let terminal = std::io::stderr().is_terminal();
-    let tracks = track_image_space(&detections, &options, |frame, last| {
+    let progress = |frame: u32, last: u32| {
         if terminal && (frame % 50 == 0 || frame == last) {
             eprint!("\rtracking: frame {frame}/{last}");
         }
-    });
+    };
+    let tracks = match &args.camera {
+        Some(path) => {
+            let camera = vibe_calib::Camera::from_file(&read_camera(path)?);
+            if kind != TrackerKind::ViBe {
+                return Err(vibe_shared::FormatError::file(path, "--camera works with --tracker vibe only (the baselines track in image space)"));
+            }
+            track_detections(&detections, &options, camera_ground(&camera), progress)
+        }
+        None => track_image_space(&detections, &options, progress),
+    };
     if terminal {
         eprintln!();
     }

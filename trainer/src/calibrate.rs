@@ -193,6 +193,17 @@ mod tests {
         assert_eq!(rejected, s.wrong);
         assert!(out.table.contains("REJECTED"));
         assert!(std::fs::metadata(dir.path().join("map.png")).unwrap().len() > 1000);
+        // the satellite form: pixels of a 0.05 m/px image (y down), converted on load
+        let sat = dir.path().join("sat.csv");
+        let mut text = String::from("name,u,v,px,py\n");
+        for l in &s.landmarks {
+            text.push_str(&format!("{},{},{},{},{}\n", l.name, l.image.u, l.image.v, l.ground.x / 0.05, -l.ground.y / 0.05));
+        }
+        std::fs::write(&sat, text).unwrap();
+        let frame = SatelliteFrame { metres_per_pixel: 0.05, origin_px: (0.0, 0.0), rotation_rad: 0.0 };
+        let sreq = CalibrateRequest { landmarks: sat, satellite: Some(frame), report_png: None, ..req.clone() };
+        let sout = run(&sreq).unwrap();
+        assert!((sout.calibration.rms_px - out.calibration.rms_px).abs() < 1e-6);
         // a bad file is an error naming it, not a panic
         let bad = CalibrateRequest { landmarks: dir.path().join("missing.csv"), ..req };
         assert!(run(&bad).is_err());

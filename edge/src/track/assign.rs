@@ -60,59 +60,85 @@ impl CostMatrix {
 
 /// Work space for the Hungarian algorithm and for greedy matching; holds the pairs of the last
 /// solve.
+///
+/// The Hungarian solve first splits the matrix into the connected components of its allowed
+/// pairs (union–find) and solves each alone: the optimum is the same (components share no
+/// allowed pair), and a frame of many well-separated objects costs O(n) instead of O(n³).
 #[derive(Debug, Clone, Default)]
 pub struct Assigner {
+    work: Work,
+    parent: Vec<usize>,
+    component: Vec<usize>,
+    offsets: Vec<usize>,
+    members: Vec<usize>,
+    row_taken: Vec<bool>,
+    col_taken: Vec<bool>,
+    candidates: Vec<(f64, usize, usize)>,
+    pairs: Vec<(usize, usize)>,
+}
+
+/// The shortest-augmenting-path solver's buffers.
+#[derive(Debug, Clone, Default)]
+struct Work {
     u: Vec<f64>,
     v: Vec<f64>,
     minv: Vec<f64>,
     p: Vec<usize>,
     way: Vec<usize>,
     used: Vec<bool>,
-    row_taken: Vec<bool>,
-    candidates: Vec<(f64, usize, usize)>,
-    pairs: Vec<(usize, usize)>,
 }
 
 impl Assigner {
     /// Work space for matrices up to `n × n` (larger ones grow it once).
     pub fn with_capacity(n: usize) -> Self {
         let k = n + 1;
-        Self {
+        let work = Work {
             u: Vec::with_capacity(k),
             v: Vec::with_capacity(k),
             minv: Vec::with_capacity(k),
             p: Vec::with_capacity(k),
             way: Vec::with_capacity(k),
             used: Vec::with_capacity(k),
-            row_taken: Vec::with_capacity(k),
+        };
+        Self {
+            work,
+            parent: Vec::with_capacity(2 * n),
+            component: Vec::with_capacity(2 * n),
+            offsets: Vec::with_capacity(2 * n + 1),
+            members: Vec::with_capacity(2 * n),
+            row_taken: Vec::with_capacity(n),
+            col_taken: Vec::with_capacity(n),
             candidates: Vec::with_capacity(n * n),
             pairs: Vec::with_capacity(n),
         }
     }
 
-    /// The minimum-cost assignment of `cost`, as (row, col) pairs sorted by row, leaving out
-    /// pairs whose cost is [`FORBIDDEN`] (or `max_cost` and above).
+    /// The minimum-cost assignment of `cost` — the most allowed pairs, and among those the
+    /// cheapest — as (row, col) pairs sorted by row, leaving out pairs whose cost is
+    /// [`FORBIDDEN`] (or `max_cost` and above).
     pub fn hungarian(&mut self, cost: &CostMatrix, max_cost: f64) -> &[(usize, usize)] {
         self.pairs.clear();
         let (rows, cols) = (cost.rows(), cost.cols());
         if rows == 0 || cols == 0 {
             return &self.pairs;
         }
-        if rows <= cols {
-            self.solve(rows, cols, |i, j| cost.get(i, j));
-            for j in 1..=cols {
-                if self.p[j] != 0 {
-                    self.pairs.push((self.p[j] - 1, j - 1));
-                }
-            }
-        } else {
-            self.solve(cols, rows, |i, j| cost.get(j, i));
-            for j in 1..=rows {
-                if self.p[j] != 0 {
-                    self.pairs.push((j - 1, self.p[j] - 1));
-                }
+        self.components(cost);
+        // members: rows as 0..rows, columns as rows..rows + cols, grouped by component
+        let (mut rs, mut cs) = (0usize, 0usize);
+        for k in 0..self.offsets.len().saturating_sub(1) {
+            let group = &self.members[self.offsets[k]..self.offsets[k + 1]];
+            // rows come first in each group (members were added rows first)
+            let split = group.partition_point(|&m| m < rows);
+            let (group_rows, group_cols) = group.split_at(split);
+            rs += group_rows.len();
+            cs += group_cols.len();
+            match (group_rows, group_cols) {
+                ([], _) | (_, []) => {}
+                ([r], [c]) => self.pairs.push((*r, c - rows)),
+                _ => solve_component(&mut self.work, cost, group_rows, group_cols, rows, &mut self.pairs),
             }
         }
+        debug_assert_eq!((rs, cs), (rows, cols));
         let limit = max_cost.min(FORBIDDEN);
         self.pairs.retain(|&(r, c)| cost.get(r, c) < limit);
         self.pairs.sort_unstable();
@@ -136,11 +162,11 @@ impl Assigner {
         // total order on (cost, row, col): ties go to the lower row, then the lower column
         self.candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         reset(&mut self.row_taken, cost.rows(), false);
-        reset(&mut self.used, cost.cols(), false);
+        reset(&mut self.col_taken, cost.cols(), false);
         for &(_, r, c) in &self.candidates {
-            if !self.row_taken[r] && !self.used[c] {
+            if !self.row_taken[r] && !self.col_taken[c] {
                 self.row_taken[r] = true;
-                self.used[c] = true;
+                self.col_taken[c] = true;
                 self.pairs.push((r, c));
             }
         }
@@ -148,6 +174,92 @@ impl Assigner {
         &self.pairs
     }
 
+    /// Group rows and columns into the connected components of the allowed pairs: fills
+    /// `members` (rows before columns within a group, each ascending) and `offsets`.
+    fn components(&mut self, cost: &CostMatrix) {
+        let (rows, cols) = (cost.rows(), cost.cols());
+        let n = rows + cols;
+        self.parent.clear();
+        self.parent.extend(0..n);
+        for r in 0..rows {
+            for c in 0..cols {
+                if cost.get(r, c) < FORBIDDEN {
+                    let (a, b) = (find(&mut self.parent, r), find(&mut self.parent, rows + c));
+                    if a != b {
+                        self.parent[a.max(b)] = a.min(b);
+                    }
+                }
+            }
+        }
+        // compact component numbers in order of their smallest member, then a counting sort
+        reset(&mut self.component, n, usize::MAX);
+        reset(&mut self.offsets, 1, 0);
+        let mut count = 0;
+        for x in 0..n {
+            let root = find(&mut self.parent, x);
+            if self.component[root] == usize::MAX {
+                self.component[root] = count;
+                count += 1;
+                self.offsets.push(0);
+            }
+            let k = self.component[root];
+            self.component[x] = k;
+            self.offsets[k + 1] += 1;
+        }
+        for k in 0..count {
+            self.offsets[k + 1] += self.offsets[k];
+        }
+        reset(&mut self.members, n, 0);
+        // reuse `parent` as the fill cursor of each component
+        self.parent.clear();
+        self.parent.extend_from_slice(&self.offsets[..count]);
+        for x in 0..n {
+            let k = self.component[x];
+            self.members[self.parent[k]] = x;
+            self.parent[k] += 1;
+        }
+    }
+}
+
+/// The root of `x`, halving the path on the way.
+fn find(parent: &mut [usize], mut x: usize) -> usize {
+    while parent[x] != x {
+        parent[x] = parent[parent[x]];
+        x = parent[x];
+    }
+    x
+}
+
+/// Solve one component: `group_rows` are row indices, `group_cols` column indices offset by
+/// `rows`; pushes the pairs (as matrix indices).
+fn solve_component(
+    work: &mut Work,
+    cost: &CostMatrix,
+    group_rows: &[usize],
+    group_cols: &[usize],
+    rows: usize,
+    pairs: &mut Vec<(usize, usize)>,
+) {
+    let (n, m) = (group_rows.len(), group_cols.len());
+    let at = |i: usize, j: usize| cost.get(group_rows[i], group_cols[j] - rows);
+    if n <= m {
+        work.solve(n, m, at);
+        for j in 1..=m {
+            if work.p[j] != 0 {
+                pairs.push((group_rows[work.p[j] - 1], group_cols[j - 1] - rows));
+            }
+        }
+    } else {
+        work.solve(m, n, |i, j| at(j, i));
+        for j in 1..=n {
+            if work.p[j] != 0 {
+                pairs.push((group_rows[j - 1], group_cols[work.p[j] - 1] - rows));
+            }
+        }
+    }
+}
+
+impl Work {
     /// Shortest augmenting paths for an `n × m` problem with n ≤ m and finite costs `a(i, j)`
     /// (0-based); leaves in `p[j]` (1-based column j) the 1-based row assigned to it, 0 if none.
     fn solve(&mut self, n: usize, m: usize, a: impl Fn(usize, usize) -> f64) {
@@ -247,7 +359,8 @@ mod tests {
             let (oracle, transposed) = if rows <= cols {
                 (Matrix::from_vec(rows, cols, values.clone()).unwrap(), false)
             } else {
-                let t: Vec<i64> = (0..cols).flat_map(|c| (0..rows).map(move |r| (r, c))).map(|(r, c)| values[r * cols + c]).collect();
+                let t: Vec<i64> =
+                    (0..cols).flat_map(|c| (0..rows).map(move |r| (r, c))).map(|(r, c)| values[r * cols + c]).collect();
                 (Matrix::from_vec(cols, rows, t).unwrap(), true)
             };
             let (best, _) = kuhn_munkres_min(&oracle);
@@ -259,6 +372,42 @@ mod tests {
             cs.sort_unstable();
             cs.dedup();
             assert_eq!((rs.len(), cs.len()), (ours.len(), ours.len()));
+        }
+    }
+
+    /// Gated (sparse) matrices split into components: same optimum as the whole matrix with the
+    /// forbidden pairs at a large cost, which is what `kuhn_munkres` solves.
+    #[test]
+    fn sparse_matrices_agree_with_pathfinding_kuhn_munkres() {
+        let mut rng = Lcg(11);
+        let mut solver = Assigner::with_capacity(4);
+        let mut cost = CostMatrix::default();
+        const BIG: i64 = 1_000_000;
+        for _ in 0..500 {
+            let rows = 1 + (rng.next() % 12) as usize;
+            let cols = 1 + (rng.next() % 12) as usize;
+            let values: Vec<i64> =
+                (0..rows * cols).map(|_| if rng.next() % 4 == 0 { (rng.next() % 1000) as i64 } else { BIG }).collect();
+            cost.fill(rows, cols, |r, c| match values[r * cols + c] {
+                BIG => f64::INFINITY,
+                v => v as f64,
+            });
+            let ours = solver.hungarian(&cost, f64::INFINITY).to_vec();
+            let (n, m, t): (usize, usize, Vec<i64>) = if rows <= cols {
+                (rows, cols, values.clone())
+            } else {
+                (
+                    cols,
+                    rows,
+                    (0..cols).flat_map(|c| (0..rows).map(move |r| (r, c))).map(|(r, c)| values[r * cols + c]).collect(),
+                )
+            };
+            let (_, assignment) = kuhn_munkres_min(&Matrix::from_vec(n, m, t.clone()).unwrap());
+            let oracle: Vec<i64> =
+                assignment.iter().enumerate().map(|(i, &j)| t[i * m + j]).filter(|&v| v < BIG).collect();
+            let ours_total: f64 = total(&cost, &ours);
+            assert_eq!(ours.len(), oracle.len(), "{rows}x{cols}: number of allowed pairs");
+            assert_eq!(ours_total, oracle.iter().sum::<i64>() as f64, "{rows}x{cols}");
         }
     }
 

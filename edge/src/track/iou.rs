@@ -91,7 +91,7 @@ impl FrameTracker for IouTracker {
                     taken[i] = true;
                     let d = &detections[i];
                     t.last = d.bbox;
-                    t.length += 1;
+                    t.length = t.length.saturating_add(1);
                     t.max_score = t.max_score.max(d.score);
                     report(t, frame, c, t_min, out);
                     true
@@ -110,7 +110,7 @@ impl FrameTracker for IouTracker {
                     reported: false,
                     history: History::new(),
                 };
-                self.next_id += 1;
+                self.next_id = self.next_id.wrapping_add(1).max(1);
                 report(&mut t, frame, c, t_min, &mut self.out);
                 self.active.push(t);
             }

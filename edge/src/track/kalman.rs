@@ -21,7 +21,11 @@ pub struct AxisNoise {
 impl AxisNoise {
     /// Noise from standard deviations (position, velocity, measurement), scaled by `unit`.
     pub fn from_std(position: f64, velocity: f64, measurement: f64, unit: f64) -> Self {
-        Self { position: (position * unit).powi(2), velocity: (velocity * unit).powi(2), measurement: (measurement * unit).powi(2) }
+        Self {
+            position: (position * unit).powi(2),
+            velocity: (velocity * unit).powi(2),
+            measurement: (measurement * unit).powi(2),
+        }
     }
 }
 

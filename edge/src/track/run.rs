@@ -1,8 +1,12 @@
 //! Running a tracker over a whole detection file, and offline interpolation across gaps.
 
-use super::{FrameTracker, ImageSpace, IouConfig, IouTracker, SortConfig, SortTracker, ViBeConfig, ViBeTracker};
+use super::vibe::GroundPlane;
+use super::{
+    FrameTracker, ImageSpace, IouConfig, IouTracker, Projector, SortConfig, SortTracker, ViBeConfig, ViBeTracker,
+};
+use vibe_calib::{BoxAnchor, Camera};
 use vibe_shared::formats::mot::MotRow;
-use vibe_shared::{BBox, Detection, Track};
+use vibe_shared::{BBox, Detection, GroundPoint, RoadUserClass, Track};
 
 /// Which tracker to run over a file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -30,13 +34,35 @@ pub struct RunOptions {
 /// Track `detections` (ordered by frame) in image space with the tracker `options` name,
 /// calling `progress(frame, last)` after each frame; rows ordered by frame then id.
 pub fn track_image_space(detections: &[Detection], options: &RunOptions, progress: impl FnMut(u32, u32)) -> Vec<Track> {
+    track_detections(detections, options, ImageSpace, progress)
+}
+
+/// As [`track_image_space`], with the ViBe tracker in the space of `projector` (the ground
+/// plane through a camera, say); the baselines always track in image space.
+pub fn track_detections<P: Projector>(
+    detections: &[Detection],
+    options: &RunOptions,
+    projector: P,
+    progress: impl FnMut(u32, u32),
+) -> Vec<Track> {
     let mut rows = match options.kind {
-        TrackerKind::ViBe => run_sequence(&mut ViBeTracker::new(options.vibe, ImageSpace), detections, progress),
+        TrackerKind::ViBe => run_sequence(&mut ViBeTracker::new(options.vibe, projector), detections, progress),
         TrackerKind::Sort => run_sequence(&mut SortTracker::new(SortConfig::default()), detections, progress),
         TrackerKind::Iou => run_sequence(&mut IouTracker::new(IouConfig::default()), detections, progress),
     };
     interpolate(&mut rows, options.interpolate);
     rows
+}
+
+/// The ground plane seen by `camera`: a box's ground point is the middle of its bottom edge on
+/// the ground (vibe's default anchor), for the detection's class (a pedestrian when unknown).
+pub fn camera_ground(camera: &Camera) -> impl Projector + '_ {
+    GroundPlane {
+        to_ground: move |b: &BBox, class: Option<RoadUserClass>| {
+            camera.box_to_ground(b, class.unwrap_or(RoadUserClass::Pedestrian), BoxAnchor::BottomCentre).ok()
+        },
+        to_image: move |g: GroundPoint| camera.project_ground(g, 0.0).ok(),
+    }
 }
 
 /// The detections of MOTChallenge rows, ordered by frame (stable: a frame keeps its file order).
@@ -87,8 +113,13 @@ pub fn interpolate(rows: &mut Vec<Track>, max_gap: u32) {
         for frame in a.frame + 1..b.frame {
             let s = f64::from(frame - a.frame) / f64::from(gap);
             let lerp = |x: f64, y: f64| x + s * (y - x);
-            let bbox = BBox::new(lerp(a.bbox.x, b.bbox.x), lerp(a.bbox.y, b.bbox.y), lerp(a.bbox.w, b.bbox.w), lerp(a.bbox.h, b.bbox.h));
-            let ground = a.ground.zip(b.ground).map(|(p, q)| vibe_shared::GroundPoint::new(lerp(p.x, q.x), lerp(p.y, q.y)));
+            let bbox = BBox::new(
+                lerp(a.bbox.x, b.bbox.x),
+                lerp(a.bbox.y, b.bbox.y),
+                lerp(a.bbox.w, b.bbox.w),
+                lerp(a.bbox.h, b.bbox.h),
+            );
+            let ground = a.ground.zip(b.ground).map(|(p, q)| GroundPoint::new(lerp(p.x, q.x), lerp(p.y, q.y)));
             filled.push(Track { frame, bbox, ground, velocity: a.velocity.and(b.velocity), ..*a });
         }
     }
@@ -105,7 +136,8 @@ pub fn synthetic_crowd(frames: u32, n: usize, seed: u64) -> Vec<Vec<Detection>> 
         state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (state >> 33) as f64 / (1u64 << 31) as f64
     };
-    let objects: Vec<[f64; 4]> = (0..n).map(|_| [rand() * 1000.0, rand() * 500.0, rand() * 6.0 - 3.0, 30.0 + rand() * 60.0]).collect();
+    let objects: Vec<[f64; 4]> =
+        (0..n).map(|_| [rand() * 1000.0, rand() * 500.0, rand() * 6.0 - 3.0, 30.0 + rand() * 60.0]).collect();
     (1..=frames)
         .map(|frame| {
             let mut dets = Vec::with_capacity(n);
@@ -163,7 +195,8 @@ mod tests {
                 &[]
             }
         }
-        let det = |frame| Detection { frame, bbox: BBox::new(0.0, 0.0, 1.0, 1.0), score: 1.0, class: None, ground: None };
+        let det =
+            |frame| Detection { frame, bbox: BBox::new(0.0, 0.0, 1.0, 1.0), score: 1.0, class: None, ground: None };
         let mut c = Count(Vec::new());
         let mut calls = 0;
         run_sequence(&mut c, &[det(1), det(1), det(3)], |_, last| {

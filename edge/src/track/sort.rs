@@ -85,7 +85,7 @@ impl SortTracker {
 
 impl FrameTracker for SortTracker {
     fn update(&mut self, frame: u32, detections: &[Detection]) -> &[Track] {
-        self.frame_count += 1;
+        self.frame_count = self.frame_count.saturating_add(1);
         self.out.clear();
         // predict; drop tracks whose state no longer is a box (sort.py drops NaN predictions)
         self.tracks.retain_mut(|t| {
@@ -97,7 +97,7 @@ impl FrameTracker for SortTracker {
             if t.time_since_update > 0 {
                 t.hit_streak = 0;
             }
-            t.time_since_update += 1;
+            t.time_since_update = t.time_since_update.saturating_add(1);
             match from_centre_area_aspect(t.kf.position()) {
                 Some(b) => {
                     t.predicted = b;
@@ -158,7 +158,7 @@ impl FrameTracker for SortTracker {
                     time_since_update: 0,
                     hit_streak: 0,
                 });
-                self.next_id += 1;
+                self.next_id = self.next_id.wrapping_add(1).max(1);
             }
         }
         let (min_hits, frame_count) = (self.config.min_hits, self.frame_count);
@@ -178,7 +178,7 @@ impl FrameTracker for SortTracker {
 /// A matched track: the filter takes the box and the counters move (`KalmanBoxTracker.update`).
 fn update_track(t: &mut SortTrack, bbox: &BBox) {
     t.time_since_update = 0;
-    t.hit_streak += 1;
+    t.hit_streak = t.hit_streak.saturating_add(1);
     t.kf.update(to_centre_area_aspect(bbox), &NOISE);
 }
 

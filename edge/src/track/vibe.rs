@@ -6,8 +6,8 @@
 //! 1. appearance (only when the detections carry features): the minimum cosine distance between
 //!    the detection's feature and the track's stored ones, gated by a radius around the
 //!    prediction and by a cosine threshold; Hungarian;
-//! 2. IOU against each track's last matched box — moved to the Kalman prediction in image space —
-//!    for the tracks matched in the previous frame (gated by appearance when there are
+//! 2. IOU against each track's last matched box, moved to where the Kalman prediction is seen in
+//!    the image, for the tracks matched in the previous frame (gated by appearance when there are
 //!    features); Hungarian;
 //! 3. nearest neighbour, confirmed tracks only, by Mahalanobis distance to the prediction, gated
 //!    at the 95% χ² quantile.
@@ -25,7 +25,7 @@ use super::assign::{Assigner, CostMatrix};
 use super::boxes::centred_at;
 use super::kalman::{AxisNoise, ConstantVelocity};
 use super::{remember, FrameTracker, History};
-use vibe_shared::{BBox, Detection, GroundPoint, RoadUserClass, Track};
+use vibe_shared::{BBox, Detection, GroundPoint, ImagePoint, RoadUserClass, Track};
 
 /// Every threshold of the ViBe tracker, with its default and where the default comes from.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -105,6 +105,9 @@ pub trait Projector {
     /// The detection's position and scale, or `None` when it has none in this space (a box
     /// that maps nowhere on the ground); such detections are ignored.
     fn locate(&self, detection: &Detection) -> Option<Located>;
+    /// A box of `last`'s size placed where `position` (tracking units) is seen in the image:
+    /// where stage 2 expects the object of a track predicted at `position`.
+    fn place(&self, last: &BBox, position: [f64; 2], class: Option<RoadUserClass>) -> BBox;
     /// Whether positions are ground-plane metres (then reported in [`Track::ground`]).
     fn on_ground(&self) -> bool;
 }
@@ -116,7 +119,12 @@ pub struct ImageSpace;
 impl Projector for ImageSpace {
     fn locate(&self, d: &Detection) -> Option<Located> {
         let c = d.bbox.centre();
-        (d.bbox.h > 0.0 && c.u.is_finite() && c.v.is_finite()).then_some(Located { position: [c.u, c.v], unit: d.bbox.h })
+        (d.bbox.h > 0.0 && c.u.is_finite() && c.v.is_finite())
+            .then_some(Located { position: [c.u, c.v], unit: d.bbox.h })
+    }
+
+    fn place(&self, last: &BBox, [u, v]: [f64; 2], _: Option<RoadUserClass>) -> BBox {
+        centred_at(last, u, v)
     }
 
     fn on_ground(&self) -> bool {
@@ -124,16 +132,34 @@ impl Projector for ImageSpace {
     }
 }
 
-/// The ground plane: a box mapped to metres by `map` (a camera model), scaled by the class's
+/// The ground plane through a camera model: boxes mapped to metres, scaled by the class's
 /// height (a pedestrian's when the class is unknown).
 #[derive(Debug, Clone, Copy)]
-pub struct GroundPlane<F>(pub F);
+pub struct GroundPlane<F, G> {
+    /// A box's ground point (its foot point: the middle of the bottom edge on the ground).
+    pub to_ground: F,
+    /// The pixel where a ground point is seen (the inverse of `to_ground` for the foot point).
+    pub to_image: G,
+}
 
-impl<F: Fn(&BBox, Option<RoadUserClass>) -> Option<GroundPoint>> Projector for GroundPlane<F> {
+impl<F, G> Projector for GroundPlane<F, G>
+where
+    F: Fn(&BBox, Option<RoadUserClass>) -> Option<GroundPoint>,
+    G: Fn(GroundPoint) -> Option<ImagePoint>,
+{
     fn locate(&self, d: &Detection) -> Option<Located> {
-        let g = (self.0)(&d.bbox, d.class)?;
+        let g = (self.to_ground)(&d.bbox, d.class)?;
         let unit = d.class.unwrap_or(RoadUserClass::Pedestrian).height_m();
         (g.x.is_finite() && g.y.is_finite()).then_some(Located { position: [g.x, g.y], unit })
+    }
+
+    fn place(&self, last: &BBox, [x, y]: [f64; 2], _: Option<RoadUserClass>) -> BBox {
+        match (self.to_image)(GroundPoint::new(x, y)) {
+            Some(p) if p.u.is_finite() && p.v.is_finite() => {
+                BBox::new(p.u - 0.5 * last.w, p.v - last.h, last.w, last.h)
+            }
+            _ => *last,
+        }
     }
 
     fn on_ground(&self) -> bool {
@@ -187,6 +213,8 @@ struct ViBeTrack {
     id: u32,
     class: Option<RoadUserClass>,
     phase: Phase,
+    /// Set when the lifecycle deletes the track; removed at the end of the frame.
+    deleted: bool,
     kf: ConstantVelocity<2>,
     /// Object height (tracking units) of the last match: the scale of this track's noise.
     unit: f64,
@@ -213,6 +241,8 @@ pub struct ViBeTracker<P> {
     assigned: Vec<Option<(usize, Stage)>>,
     rows: Vec<usize>,
     cols: Vec<usize>,
+    /// Stage 2: each row's last box, placed at its prediction.
+    expected: Vec<BBox>,
     cost: CostMatrix,
     assigner: Assigner,
     /// `feature_budget × feature_dim` floats per slot, unit length.
@@ -238,6 +268,7 @@ impl<P: Projector> ViBeTracker<P> {
             assigned: Vec::with_capacity(2 * n),
             rows: Vec::with_capacity(2 * n),
             cols: Vec::with_capacity(n),
+            expected: Vec::with_capacity(2 * n),
             cost: CostMatrix::with_capacity(2 * n, n),
             assigner: Assigner::with_capacity(2 * n),
             gallery: vec![0.0; 2 * n * slot_len],
@@ -266,11 +297,6 @@ impl<P: Projector> ViBeTracker<P> {
         self.step(frame, detections, if with_features { features } else { &[] })
     }
 
-    fn noise(&self, unit: f64) -> [AxisNoise; 2] {
-        let c = &self.config;
-        [AxisNoise::from_std(c.std_position, c.std_velocity, c.std_measurement, unit); 2]
-    }
-
     fn step(&mut self, frame: u32, detections: &[Detection], features: &[f32]) -> &[Track] {
         let c = self.config;
         self.out.clear();
@@ -279,8 +305,7 @@ impl<P: Projector> ViBeTracker<P> {
         self.det_free.clear();
         self.det_free.extend(self.located.iter().map(Option::is_some));
         for t in &mut self.tracks {
-            let noise = [AxisNoise::from_std(c.std_position, c.std_velocity, c.std_measurement, t.unit); 2];
-            t.kf.predict(&noise);
+            t.kf.predict(&noise(&c, t.unit));
         }
         self.assigned.clear();
         self.assigned.resize(self.tracks.len(), None);
@@ -318,17 +343,24 @@ impl<P: Projector> ViBeTracker<P> {
         // stage 2: IOU against the last matched box, for the tracks matched in the last frame
         // (DeepSORT's rule: a lost track's box says little), gated by appearance
         self.select(|t| !matches!(t.phase, Phase::Lost(_)));
-        let on_ground = self.projector.on_ground();
+        self.expected.clear();
+        for &i in &self.rows {
+            let t = &self.tracks[i];
+            self.expected.push(self.projector.place(&t.last_box, t.kf.position(), t.class));
+        }
         {
-            let (tracks, dets, rows, cols) = (&self.tracks, detections, &self.rows, &self.cols);
+            let (tracks, dets, rows, cols, expected) =
+                (&self.tracks, detections, &self.rows, &self.cols, &self.expected);
             let (gallery, norms, dim) = (&self.gallery, &self.det_norm, c.feature_dim);
             self.cost.fill(rows.len(), cols.len(), |r, k| {
                 let (t, d) = (&tracks[rows[r]], cols[k]);
-                let iou = reference_box(t, on_ground).iou(&dets[d].bbox);
+                let iou = expected[r].iou(&dets[d].bbox);
                 if t.class != dets[d].class || iou < c.min_iou {
                     return f64::INFINITY;
                 }
-                if with_features && cosine_distance(t, gallery, &c, &features[d * dim..(d + 1) * dim], norms[d]) > c.max_cosine {
+                if with_features
+                    && cosine_distance(t, gallery, &c, &features[d * dim..(d + 1) * dim], norms[d]) > c.max_cosine
+                {
                     return f64::INFINITY;
                 }
                 1.0 - iou
@@ -347,8 +379,7 @@ impl<P: Projector> ViBeTracker<P> {
                 if t.class != dets[d].class {
                     return f64::INFINITY;
                 }
-                let noise = [AxisNoise::from_std(c.std_position, c.std_velocity, c.std_measurement, t.unit); 2];
-                let m = t.kf.mahalanobis_sq(&l.position, &noise);
+                let m = t.kf.mahalanobis_sq(&l.position, &noise(&c, t.unit));
                 if m <= c.nn_gate {
                     m
                 } else {
@@ -368,25 +399,23 @@ impl<P: Projector> ViBeTracker<P> {
                 }
                 None => {
                     let t = &mut self.tracks[i];
-                    if let Some(p) = next_phase(t.phase, Event::Missed, &c) {
-                        t.phase = p;
-                    } else {
-                        t.phase = Phase::Lost(u32::MAX); // marked for deletion below
+                    match next_phase(t.phase, Event::Missed, &c) {
+                        Some(p) => t.phase = p,
+                        None => t.deleted = true,
                     }
                 }
             }
         }
         let free_slots = &mut self.free_slots;
         self.tracks.retain(|t| {
-            let keep = t.phase != Phase::Lost(u32::MAX);
-            if !keep {
+            if t.deleted {
                 free_slots.push(t.slot);
             }
-            keep
+            !t.deleted
         });
-        for d in 0..detections.len() {
+        for (d, det) in detections.iter().enumerate() {
             if self.det_free[d] {
-                self.birth(frame, &detections[d], d, features);
+                self.birth(frame, det, d, features);
             }
         }
         &self.out
@@ -409,10 +438,10 @@ impl<P: Projector> ViBeTracker<P> {
     fn apply_match(&mut self, i: usize, frame: u32, d: &Detection, index: usize, features: &[f32]) {
         let c = self.config;
         let Some(l) = self.located.get(index).copied().flatten() else { return };
-        let noise = self.noise(l.unit);
+        let q = noise(&c, l.unit);
         let t = &mut self.tracks[i];
-        t.kf.update(l.position, &noise);
-        t.streak = if t.last_box.iou(&d.bbox) >= c.min_iou { t.streak + 1 } else { 0 };
+        t.kf.update(l.position, &q);
+        t.streak = if t.last_box.iou(&d.bbox) >= c.min_iou { t.streak.saturating_add(1) } else { 0 };
         t.last_box = d.bbox;
         t.unit = l.unit;
         let was_tentative = t.phase == Phase::Tentative;
@@ -423,7 +452,7 @@ impl<P: Projector> ViBeTracker<P> {
         match (was_tentative, t.phase) {
             (true, Phase::Confirmed) => {
                 t.id = self.next_id;
-                self.next_id += 1;
+                self.next_id = self.next_id.wrapping_add(1).max(1);
                 let id = t.id;
                 if c.backfill {
                     self.out.extend(t.history.iter().map(|r| Track { id, ..*r }));
@@ -468,6 +497,7 @@ impl<P: Projector> ViBeTracker<P> {
             id: 0,
             class: d.class,
             phase: Phase::Tentative,
+            deleted: false,
             kf: ConstantVelocity::new(l.position, [(p * p, v * v); 2]),
             unit: l.unit,
             last_box: d.bbox,
@@ -485,15 +515,9 @@ impl<P: Projector> ViBeTracker<P> {
     }
 }
 
-/// The box stage 2 compares with: the last matched box, moved to the Kalman prediction in image
-/// space (where the filter's position is the box centre); unmoved on the ground plane.
-fn reference_box(t: &ViBeTrack, on_ground: bool) -> BBox {
-    if on_ground {
-        t.last_box
-    } else {
-        let [u, v] = t.kf.position();
-        centred_at(&t.last_box, u, v)
-    }
+/// The Kalman noise of a track whose object is `unit` high (tracking units).
+fn noise(c: &ViBeConfig, unit: f64) -> [AxisNoise; 2] {
+    [AxisNoise::from_std(c.std_position, c.std_velocity, c.std_measurement, unit); 2]
 }
 
 /// Record the pairs of one stage: `pairs` index `rows` (tracks) and `cols` (detections).
@@ -548,5 +572,139 @@ fn store_feature(t: &mut ViBeTrack, gallery: &mut [f32], c: &ViBeConfig, feature
 impl<P: Projector> FrameTracker for ViBeTracker<P> {
     fn update(&mut self, frame: u32, detections: &[Detection]) -> &[Track] {
         self.step(frame, detections, &[])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn det(frame: u32, x: f64, y: f64, class: Option<RoadUserClass>) -> Detection {
+        Detection { frame, bbox: BBox::new(x, y, 40.0, 100.0), score: 0.9, class, ground: None }
+    }
+
+    #[test]
+    fn lifecycle_confirms_after_six_overlaps_backfills_and_deletes_after_max_missed() {
+        let config = ViBeConfig { max_missed: 3, ..ViBeConfig::default() };
+        let mut t = ViBeTracker::new(config, ImageSpace);
+        for f in 1..=6 {
+            assert!(t.update(f, &[det(f, 2.0 * f as f64, 0.0, None)]).is_empty(), "frame {f}: still tentative");
+        }
+        // the 7th frame is the 6th consecutive IOU association: confirmed, with its first six rows
+        let out = t.update(7, &[det(7, 14.0, 0.0, None)]).to_vec();
+        assert_eq!(
+            out.iter().map(|r| (r.id, r.frame)).collect::<Vec<_>>(),
+            (1..=7).map(|f| (1, f)).collect::<Vec<_>>()
+        );
+        for f in 8..=10 {
+            assert!(t.update(f, &[]).is_empty());
+            assert_eq!(t.tracks[0].phase, Phase::Lost(f - 7));
+        }
+        // back after 3 missed frames, where the motion puts it: same id (stage 3)
+        let out = t.update(11, &[det(11, 22.0, 0.0, None)]).to_vec();
+        assert_eq!(out.iter().map(|r| (r.id, r.frame)).collect::<Vec<_>>(), [(1, 11)]);
+        assert_eq!(t.stage_counts()[2], 1);
+        for f in 12..=15 {
+            t.update(f, &[]);
+        }
+        assert!(t.tracks.is_empty(), "deleted after more than max_missed frames");
+    }
+
+    #[test]
+    fn a_tentative_track_dies_on_its_first_miss_and_online_mode_reports_no_history() {
+        let mut t = ViBeTracker::new(ViBeConfig { backfill: false, ..ViBeConfig::default() }, ImageSpace);
+        t.update(1, &[det(1, 0.0, 0.0, None)]);
+        t.update(2, &[]);
+        assert!(t.tracks.is_empty());
+        for f in 3..=8 {
+            t.update(f, &[det(f, 0.0, 0.0, None)]);
+        }
+        let out = t.update(9, &[det(9, 0.0, 0.0, None)]).to_vec();
+        assert_eq!(out.iter().map(|r| r.frame).collect::<Vec<_>>(), [9]);
+    }
+
+    #[test]
+    fn classes_are_tracked_apart() {
+        let mut t = ViBeTracker::new(ViBeConfig::default(), ImageSpace);
+        let (car, person) = (Some(RoadUserClass::Car), Some(RoadUserClass::Pedestrian));
+        for f in 1..=10 {
+            t.update(f, &[det(f, 0.0, 0.0, car)]);
+        }
+        // a pedestrian box exactly where the car was: a new track, the car's is lost
+        for f in 11..=20 {
+            let out = t.update(f, &[det(f, 0.0, 0.0, person)]).to_vec();
+            assert!(out.iter().all(|r| r.class == person && r.id != 1), "frame {f}: {out:?}");
+        }
+    }
+
+    #[test]
+    fn appearance_keeps_identities_through_a_crossing() {
+        // two people cross; boxes coincide in the middle frames, features tell them apart
+        let config = ViBeConfig { feature_dim: 2, ..ViBeConfig::default() };
+        let mut t = ViBeTracker::new(config, ImageSpace);
+        let mut ids = Vec::new();
+        for f in 1..=30u32 {
+            let x = f64::from(f);
+            let dets = [det(f, 100.0 + 5.0 * x, 0.0, None), det(f, 250.0 - 5.0 * x, 0.0, None)];
+            let out = t.update_with_features(f, &dets, &[1.0, 0.0, 0.0, 1.0]).to_vec();
+            for r in out.iter().filter(|r| r.frame == f) {
+                ids.push((r.id, r.bbox.x < 175.0, f));
+            }
+        }
+        // before the crossing (f < 15) track 1 is left; afterwards it is right
+        for &(id, left, f) in &ids {
+            if f < 14 {
+                assert_eq!(left, id == 1, "frame {f}");
+            } else if f > 16 {
+                assert_eq!(left, id == 2, "frame {f}: identities swapped");
+            }
+        }
+        assert!(t.stage_counts()[0] > 0);
+    }
+
+    #[test]
+    fn the_ground_plane_runs_the_same_logic_in_metres() {
+        // a toy camera: 50 pixels per metre, the box's bottom centre is the ground point
+        let ground = GroundPlane {
+            to_ground: |b: &BBox, _: Option<RoadUserClass>| {
+                let p = b.bottom_centre();
+                Some(GroundPoint::new(p.u / 50.0, p.v / 50.0))
+            },
+            to_image: |g: GroundPoint| Some(ImagePoint::new(50.0 * g.x, 50.0 * g.y)),
+        };
+        let mut t = ViBeTracker::new(ViBeConfig { frame_rate: 10.0, ..ViBeConfig::default() }, ground);
+        let mut last = None;
+        for f in 1..=20 {
+            let out = t.update(f, &[det(f, 5.0 * f as f64, 0.0, None)]).to_vec();
+            last = out.last().copied().or(last);
+        }
+        let r = last.unwrap();
+        assert_eq!(r.id, 1);
+        let g = r.ground.unwrap();
+        assert!((g.x - (100.0 + 20.0) / 50.0).abs() < 0.05, "{g:?}");
+        let (vx, vy) = r.velocity.unwrap();
+        assert!((vx - 1.0).abs() < 0.05 && vy.abs() < 0.05, "5 px/frame at 10 Hz = 1 m/s: {vx} {vy}");
+    }
+
+    #[test]
+    fn no_panic_on_odd_input() {
+        let mut t = ViBeTracker::new(ViBeConfig { capacity: 1, feature_dim: 3, ..ViBeConfig::default() }, ImageSpace);
+        let weird = [
+            Detection { frame: 1, bbox: BBox::new(0.0, 0.0, 0.0, 0.0), score: 0.5, class: None, ground: None },
+            Detection {
+                frame: 1,
+                bbox: BBox::new(f64::NAN, 0.0, 1.0, 1.0),
+                score: f64::NAN,
+                class: None,
+                ground: None,
+            },
+            det(1, 0.0, 0.0, None),
+            det(1, 0.0, 0.0, None),
+        ];
+        for f in 1..=40 {
+            t.update(f, &weird);
+            t.update_with_features(f, &weird, &[0.0; 12]);
+            t.update_with_features(f, &weird, &[1.0; 5]);
+        }
     }
 }

@@ -22,7 +22,7 @@ pub fn pets_table(gt: &Path) -> Result<String> {
     let text = std::fs::read_to_string(gt).with_context(|| format!("reading {}", gt.display()))?;
     let boxes = parse_ground_truth(&text).map_err(|e| anyhow::anyhow!("{}: {e}", gt.display()))?;
     let mut s = String::from(
-        "| method | boxes scored | bottom-centre @ 0 m: median m | p95 m | mean m | box centre @ 0.85 m: median m | p95 m | fit RMS px | LOO-chosen refinement |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| method | boxes scored | bottom-centre @ 0 m: median m | p95 m | mean m | box centre @ 0.85 m: median m | p95 m | fit RMS px | refinement used |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for m in methods() {
         match real_footage(&boxes, &PETS_FRAMES, PETS_IMAGE, 12, &m.options) {

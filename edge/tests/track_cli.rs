@@ -1,0 +1,82 @@
+//! `vibe-edge track` as a user meets it: help, a run over a small file, a malformed file.
+
+use std::fmt::Write as _;
+use std::process::Command;
+
+use vibe_shared::formats::mot::{read_mot, MotKind};
+
+fn vibe_edge() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_vibe-edge"))
+}
+
+/// Two people walking apart for 20 frames, as MOTChallenge detections.
+fn two_walkers() -> String {
+    let mut text = String::new();
+    for f in 1..=20 {
+        let x = f64::from(f);
+        writeln!(text, "{f},-1,{},100,40,100,0.9,-1,-1,-1", 100.0 + 3.0 * x).unwrap();
+        writeln!(text, "{f},-1,{},120,40,100,0.8,-1,-1,-1", 400.0 - 3.0 * x).unwrap();
+    }
+    text
+}
+
+#[test]
+fn help_describes_the_command() {
+    let out = vibe_edge().args(["track", "--help"]).output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for word in ["--detections", "--out", "--tracker", "--interpolate", "--online", "sort", "iou"] {
+        assert!(text.contains(word), "{word} missing from:\n{text}");
+    }
+    let top = vibe_edge().arg("--help").output().unwrap();
+    assert!(String::from_utf8_lossy(&top.stdout).contains("track"));
+}
+
+#[test]
+fn tracks_a_file_with_every_tracker() {
+    let dir = tempfile::tempdir().unwrap();
+    let det = dir.path().join("det.txt");
+    std::fs::write(&det, two_walkers()).unwrap();
+    for tracker in ["vibe", "sort", "iou"] {
+        let out_path = dir.path().join(format!("{tracker}.txt"));
+        let out = vibe_edge()
+            .args(["track", "--detections"])
+            .arg(&det)
+            .arg("--out")
+            .arg(&out_path)
+            .args(["--tracker", tracker, "--interpolate", "5"])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{tracker}: {stderr}");
+        assert!(stderr.contains("tracked 20 frames, 40 detections: 2 tracks"), "{tracker}: {stderr}");
+        let rows = read_mot(&out_path, MotKind::Tracks).unwrap();
+        let mut ids: Vec<i64> = rows.iter().map(|r| r.id).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        assert_eq!(ids.len(), 2, "{tracker}");
+        assert_eq!(rows.len(), 40, "{tracker}: every detection reported (backfilled)");
+    }
+}
+
+#[test]
+fn a_malformed_line_names_the_file_and_the_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let det = dir.path().join("det.txt");
+    std::fs::write(&det, "1,-1,10,20,30,40,0.9\n2,-1,10,20,-30,40,0.9\n").unwrap();
+    let out = vibe_edge()
+        .args(["track", "--detections"])
+        .arg(&det)
+        .arg("--out")
+        .arg(dir.path().join("t.txt"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains(&format!("{}:2: field `w`", det.display())), "{stderr}");
+    assert!(!dir.path().join("t.txt").exists());
+    let missing =
+        vibe_edge().args(["track", "--detections", "/nonexistent/det.txt", "--out", "/tmp/x.txt"]).output().unwrap();
+    assert_eq!(missing.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/det.txt"));
+}
