@@ -80,11 +80,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Doctor => {
-            let checks = vibe_edge::doctor::run_checks();
-            for c in &checks {
-                println!("{:<4} {:<12} {}", if c.ok { "ok" } else { "FAIL" }, c.name, c.detail);
-            }
-            if checks.iter().all(|c| c.ok) {
+            if vibe_shared::doctor::print_report(&vibe_edge::doctor::run_checks()) {
                 ExitCode::SUCCESS
             } else {
                 ExitCode::FAILURE

@@ -3,8 +3,9 @@
 //! neighbour for the last one.
 //!
 //! Written here rather than taken from a crate because the per-frame loop must not allocate and
-//! the well-kept crates (`pathfinding::kuhn_munkres`, `lapjv`) allocate their work space on every
-//! call; the tests check this one against `pathfinding::kuhn_munkres` on random matrices.
+//! the well-kept crates (`pathfinding::kuhn_munkres`, `lapjv`, `lsap`) allocate their work space on
+//! every call; the tests check this one against `lsap` (scipy's `linear_sum_assignment`, which the
+//! metrics use) on random dense and gated matrices.
 
 /// The cost given to a pair that a gate forbids. Large but finite, so that the solver's
 /// arithmetic stays exact enough; pairs at or above it are never returned.
@@ -328,7 +329,7 @@ fn reset<T: Copy>(buffer: &mut Vec<T>, len: usize, value: T) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pathfinding::prelude::{kuhn_munkres_min, Matrix};
+    use vibe_shared::metrics::assign::{min_cost, min_cost_partial};
 
     /// A small deterministic generator (tests need no randomness crate).
     struct Lcg(u64);
@@ -343,28 +344,22 @@ mod tests {
         pairs.iter().map(|&(r, c)| cost.get(r, c)).sum()
     }
 
+    /// The oracle is `lsap` (a port of scipy's `linear_sum_assignment`, through
+    /// `vibe_shared::metrics::assign`), the solver the metrics use; ours must reach the same optimum.
     #[test]
-    fn agrees_with_pathfinding_kuhn_munkres() {
+    fn agrees_with_scipy_linear_sum_assignment() {
         let mut rng = Lcg(7);
         let mut solver = Assigner::with_capacity(4);
         let mut cost = CostMatrix::with_capacity(4, 4);
         for _ in 0..500 {
             let rows = 1 + (rng.next() % 9) as usize;
             let cols = 1 + (rng.next() % 9) as usize;
-            let values: Vec<i64> = (0..rows * cols).map(|_| (rng.next() % 1000) as i64).collect();
-            cost.fill(rows, cols, |r, c| values[r * cols + c] as f64);
+            let values: Vec<f64> = (0..rows * cols).map(|_| (rng.next() % 1000) as f64).collect();
+            cost.fill(rows, cols, |r, c| values[r * cols + c]);
             let ours = solver.hungarian(&cost, f64::INFINITY).to_vec();
             assert_eq!(ours.len(), rows.min(cols));
-            // kuhn_munkres wants rows ≤ columns
-            let (oracle, transposed) = if rows <= cols {
-                (Matrix::from_vec(rows, cols, values.clone()).unwrap(), false)
-            } else {
-                let t: Vec<i64> =
-                    (0..cols).flat_map(|c| (0..rows).map(move |r| (r, c))).map(|(r, c)| values[r * cols + c]).collect();
-                (Matrix::from_vec(cols, rows, t).unwrap(), true)
-            };
-            let (best, _) = kuhn_munkres_min(&oracle);
-            assert_eq!(total(&cost, &ours), best as f64, "{rows}x{cols} transposed={transposed}");
+            let oracle = min_cost(rows, cols, &values).unwrap();
+            assert_eq!(total(&cost, &ours), total(&cost, &oracle), "{rows}x{cols}");
             // a true assignment: no row or column twice
             let mut rs: Vec<_> = ours.iter().map(|p| p.0).collect();
             let mut cs: Vec<_> = ours.iter().map(|p| p.1).collect();
@@ -375,39 +370,23 @@ mod tests {
         }
     }
 
-    /// Gated (sparse) matrices split into components: same optimum as the whole matrix with the
-    /// forbidden pairs at a large cost, which is what `kuhn_munkres` solves.
+    /// Gated (sparse) matrices split into components: the same number of pairs and the same total
+    /// as the whole matrix solved with the forbidden pairs left out (most pairs first, then least cost).
     #[test]
-    fn sparse_matrices_agree_with_pathfinding_kuhn_munkres() {
+    fn sparse_matrices_agree_with_scipy_linear_sum_assignment() {
         let mut rng = Lcg(11);
         let mut solver = Assigner::with_capacity(4);
         let mut cost = CostMatrix::default();
-        const BIG: i64 = 1_000_000;
         for _ in 0..500 {
             let rows = 1 + (rng.next() % 12) as usize;
             let cols = 1 + (rng.next() % 12) as usize;
-            let values: Vec<i64> =
-                (0..rows * cols).map(|_| if rng.next() % 4 == 0 { (rng.next() % 1000) as i64 } else { BIG }).collect();
-            cost.fill(rows, cols, |r, c| match values[r * cols + c] {
-                BIG => f64::INFINITY,
-                v => v as f64,
-            });
+            let values: Vec<Option<f64>> =
+                (0..rows * cols).map(|_| if rng.next() % 4 == 0 { Some((rng.next() % 1000) as f64) } else { None }).collect();
+            cost.fill(rows, cols, |r, c| values[r * cols + c].unwrap_or(f64::INFINITY));
             let ours = solver.hungarian(&cost, f64::INFINITY).to_vec();
-            let (n, m, t): (usize, usize, Vec<i64>) = if rows <= cols {
-                (rows, cols, values.clone())
-            } else {
-                (
-                    cols,
-                    rows,
-                    (0..cols).flat_map(|c| (0..rows).map(move |r| (r, c))).map(|(r, c)| values[r * cols + c]).collect(),
-                )
-            };
-            let (_, assignment) = kuhn_munkres_min(&Matrix::from_vec(n, m, t.clone()).unwrap());
-            let oracle: Vec<i64> =
-                assignment.iter().enumerate().map(|(i, &j)| t[i * m + j]).filter(|&v| v < BIG).collect();
-            let ours_total: f64 = total(&cost, &ours);
+            let oracle = min_cost_partial(rows, cols, &values).unwrap();
             assert_eq!(ours.len(), oracle.len(), "{rows}x{cols}: number of allowed pairs");
-            assert_eq!(ours_total, oracle.iter().sum::<i64>() as f64, "{rows}x{cols}");
+            assert_eq!(total(&cost, &ours), total(&cost, &oracle), "{rows}x{cols}");
         }
     }
 

@@ -17,7 +17,7 @@
 //! whose confidence is below `min_conf` (1 for MOT15), and [`IouMatcher::MOTCHALLENGE`]
 //! matches at IoU ≥ 0.5.
 
-mod assign;
+pub mod assign;
 mod clear;
 mod hota;
 mod identity;
