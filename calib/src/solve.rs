@@ -1,8 +1,17 @@
-//! The calibration solve from landmarks: input checks → RANSAC over normalised-DLT homographies
-//! → initial K, R, t → Levenberg–Marquardt (pose, focal, radial distortion) with inliers
-//! re-classified under the full model → a clarabel refinement over all 15 parameters inside
-//! physical bounds (focal, principal point, distortion, a lens that stays monotonic over the
-//! image) and a trust region → the residual report.
+//! The calibration solve from landmarks:
+//!
+//! 1. input checks (count, NaN, duplicates, collinear) — errors name the landmark;
+//! 2. RANSAC over normalised-DLT homographies (seeded) → the best few consensus sets;
+//! 3. from each: initial K, R, t (principal point at the centre, focal from the homography) →
+//!    Levenberg–Marquardt over pose, focal and k1 (k2 from 16 inliers), inliers re-classified
+//!    under that model until the set settles; the start with the lowest MSAC cost wins, and the
+//!    landmarks it leaves out are reported as rejected;
+//! 4. a clarabel refinement: trust-region Gauss–Newton whose every step is a QP inside physical
+//!    bounds (focal, principal point, distortion) with the lens kept monotonic out to the image
+//!    corners (linear inequalities in k1, k2, k3); its parameter set (LM's, all with priors, all
+//!    bounded) is chosen by leave-one-out ground error (BENCHMARKS.md, "Calibration");
+//! 5. the residual report, the parameters' covariance (for the expected-error heat map) and, on
+//!    request, the leave-one-out ground error.
 
 use crate::camera::{Camera, CameraError};
 use crate::homography::{dlt, focal_from_homography, pose_from_homography, transfer};
@@ -472,15 +481,18 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// The consensus set of the best RANSAC homography (indices), by `seed`.
-fn ransac_homography(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) -> Vec<usize> {
+/// Consensus sets of RANSAC homographies tried as starts of the LM stage (the best few distinct).
+pub const RANSAC_STARTS: usize = 5;
+
+/// The consensus sets (indices) of the best few RANSAC homographies, best first, by `seed`.
+fn ransac_homography(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) -> Vec<Vec<usize>> {
     let n = lms.len();
     let ground: Vec<Vector2<f64>> = lms.iter().map(|l| Vector2::new(l.ground.x, l.ground.y)).collect();
     let pixels: Vec<Vector2<f64>> = lms.iter().map(|l| Vector2::new(l.image.u, l.image.v)).collect();
     let diag = (image.width as f64).hypot(image.height as f64);
     let thr = opts.ransac_fraction * diag;
     let mut rng = SplitMix64::new(opts.seed);
-    let mut best: (usize, f64, Vec<usize>) = (0, f64::INFINITY, (0..n).collect());
+    let mut found: Vec<(usize, f64, Vec<usize>)> = Vec::new();
     for _ in 0..opts.ransac_iterations {
         let s = rng.sample(n, 4);
         let g: Vec<_> = s.iter().map(|&i| ground[i]).collect();
@@ -500,33 +512,28 @@ fn ransac_homography(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) ->
                 }
             }
         }
-        if inl.len() > best.0 || (inl.len() == best.0 && sum < best.1) {
-            best = (inl.len(), sum, inl);
+        if inl.len() >= MIN_LANDMARKS && !found.iter().any(|f| f.2 == inl) {
+            found.push((inl.len(), sum, inl));
         }
     }
-    if best.0 < MIN_LANDMARKS {
-        (0..n).collect()
-    } else {
-        best.2
+    found.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.total_cmp(&b.1)));
+    let mut sets: Vec<Vec<usize>> = found.into_iter().take(RANSAC_STARTS).map(|f| f.2).collect();
+    if sets.is_empty() {
+        sets.push((0..n).collect());
     }
+    sets
 }
 
-/// Solves a camera of `image` size from landmarks.
-pub fn solve(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) -> Result<Calibration, SolveError> {
-    check_landmarks(lms)?;
+/// From a consensus set: the first camera, then LM with the inliers re-classified under the
+/// model until the set settles. Returns absolute params and the inliers.
+fn robust_fit(lms: &[Landmark], image: ImageSize, start: Vec<usize>, opts: &SolveOptions) -> Option<(DVector<f64>, Vec<usize>)> {
     let n = lms.len();
-    let all: Vec<usize> = (0..n).collect();
-    let no_solution = || SolveError::NoSolution("the homography gives no camera in front of the landmarks".into());
-
-    // 1. Consensus and the first camera.
-    let mut inliers = if opts.robust && n > MIN_LANDMARKS { ransac_homography(lms, image, opts) } else { all.clone() };
-    let mut p = initial_camera(lms, &inliers, image).ok_or_else(no_solution)?;
-
-    // 2. LM with inliers re-classified under the model until the set settles.
+    let mut inliers = start;
+    let mut p = initial_camera(lms, &inliers, image)?;
     let mut last: Vec<usize> = Vec::new();
     for _round in 0..6 {
         let free = lm_free(opts.model, inliers.len(), opts.k2_from);
-        p = fit(lms, &inliers, image, &p, &free).ok_or_else(no_solution)?;
+        p = fit(lms, &inliers, image, &p, &free)?;
         if !opts.robust || inliers == last {
             break;
         }
@@ -541,14 +548,40 @@ pub fn solve(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) -> Result<
         }
         inliers = next;
     }
+    Some((p, inliers))
+}
+
+/// Solves a camera of `image` size from landmarks.
+pub fn solve(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) -> Result<Calibration, SolveError> {
+    check_landmarks(lms)?;
+    let n = lms.len();
+    let all: Vec<usize> = (0..n).collect();
+    let no_solution = || SolveError::NoSolution("the homography gives no camera in front of the landmarks".into());
+
+    // 1–2. Consensus sets, each the start of the LM stage; keep the one with the lowest MSAC
+    // cost over all landmarks (squared error capped at (3 × inlier_px)²), which neither rewards
+    // a loose fit that swallows wrong landmarks nor a tight one that drops true ones.
+    let starts = if opts.robust && n > MIN_LANDMARKS { ransac_homography(lms, image, opts) } else { vec![all.clone()] };
+    let cap = (3.0 * opts.inlier_px).powi(2);
+    let mut best: Option<(usize, f64, DVector<f64>, Vec<usize>)> = None;
+    for start in starts {
+        let Some((q, inl)) = robust_fit(lms, image, start, opts) else { continue };
+        let cost = errors(lms, image, &q).iter().map(|e| (e * e).min(cap)).sum::<f64>();
+        if best.as_ref().is_none_or(|b| cost < b.1) {
+            best = Some((inl.len(), cost, q, inl));
+        }
+    }
+    let (_, _, mut p, inliers) = best.ok_or_else(no_solution)?;
     if inliers.len() < MIN_LANDMARKS {
         return Err(SolveError::TooFew { needed: MIN_LANDMARKS, got: inliers.len() });
     }
-    let mut free = lm_free(opts.model, inliers.len(), opts.k2_from).to_vec();
+    let free = lm_free(opts.model, inliers.len(), opts.k2_from).to_vec();
 
     // 3. The clarabel refinement.
     let mut note = format!("normalised DLT + LM ({:?})", opts.model);
     let mut used = None;
+    let mut cov_free = free.clone();
+    let mut cov_prior: Vec<(usize, f64)> = Vec::new();
     if opts.refinement == Refinement::Clarabel && opts.model != LensModel::Pinhole {
         let which = match opts.refine_params {
             RefineParams::ByLeaveOneOut => {
@@ -580,8 +613,17 @@ pub fn solve(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) -> Result<
         let rf = refine_free(which, &free);
         match refine(lms, &inliers, image, &p, &rf, &priors(which, image)) {
             Ok(q) => {
+                // The covariance of the refined model: the parameters beyond LM's carry their
+                // prior, or their bounds as a uniform prior (σ = width / √12).
+                let (lo, hi) = bounds(image, &p);
+                let pri = priors(which, image);
+                for i in (0..NPARAM).filter(|&i| rf[i] && !free[i]) {
+                    let from_bounds = (hi[i] - lo[i]) / 12f64.sqrt();
+                    let from_prior = pri.iter().find(|x| x.0 == i).map_or(f64::INFINITY, |x| x.2);
+                    cov_prior.push((i, from_bounds.min(from_prior)));
+                }
+                cov_free = rf.to_vec();
                 p = q;
-                free = rf.to_vec();
                 used = Some(which);
                 note.push_str(&format!(" + clarabel bounded trust-region refinement ({which:?})"));
             }
@@ -591,7 +633,7 @@ pub fn solve(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) -> Result<
     if opts.robust {
         note.push_str(" + RANSAC / re-classification");
     }
-    let mut cal = finish(lms, image, p, inliers, &free, &note)?;
+    let mut cal = finish(lms, image, p, inliers, &cov_free, &cov_prior, &note)?;
     cal.refined_with = used;
     Ok(cal)
 }
@@ -792,6 +834,7 @@ fn finish(
     p_abs: DVector<f64>,
     inliers: Vec<usize>,
     free: &[bool],
+    prior_sigma: &[(usize, f64)],
     note: &str,
 ) -> Result<Calibration, SolveError> {
     let (q, r) = split(&p_abs);
@@ -834,12 +877,18 @@ fn finish(
         let js = j.select_columns(&idxf);
         let dof = (2 * inliers.len()).saturating_sub(idxf.len()).max(1) as f64;
         let sigma2 = (sp / dof).max(0.25);
-        let jtj = js.transpose() * &js;
-        let eps = 1e-12 * jtj.norm();
-        if let Ok(pinv) = jtj.pseudo_inverse(eps) {
+        // Information: JᵀJ / σ² plus 1 / s² of each prior.
+        let mut info = js.transpose() * &js / sigma2;
+        for &(i, sd) in prior_sigma {
+            if let Some(a) = idxf.iter().position(|&q| q == i) {
+                info[(a, a)] += 1.0 / (sd * sd);
+            }
+        }
+        let eps = 1e-12 * info.norm();
+        if let Ok(pinv) = info.pseudo_inverse(eps) {
             for (a, &i) in idxf.iter().enumerate() {
                 for (b, &k) in idxf.iter().enumerate() {
-                    covariance[(i, k)] = sigma2 * pinv[(a, b)];
+                    covariance[(i, k)] = pinv[(a, b)];
                 }
             }
         }
@@ -1003,5 +1052,39 @@ mod tests {
         assert_eq!(loo.len(), 12);
         assert!(loo.iter().all(|(_, e)| e.is_some_and(|e| e < 1.0)), "{loo:?}");
         assert!(cal.expected_ground_error(s.test_points[0].1, 1.0).is_some_and(|e| e > 0.0 && e < 1.0));
+    }
+}
+
+#[cfg(test)]
+mod uncertainty_tests {
+    use super::*;
+    use crate::synthetic::{random_spec, scene};
+
+    /// The heat map's expected ground error (calibration part, pixel σ 0) is the right size: over
+    /// 12 seeded scenes the RMS of the true ground error is within a factor 3 of the RMS
+    /// predicted. Measured: ratio 0.49 pooled, 0.36–1.21 per scene (the map is conservative).
+    #[test]
+    fn expected_ground_error_matches_actual() {
+        let mut rng = crate::rng::SplitMix64::new(99);
+        let (mut actual, mut predicted, mut n) = (0.0, 0.0, 0usize);
+        let mut per_scene = Vec::new();
+        for _ in 0..12 {
+            let s = scene(&random_spec(&mut rng, 12, 1.0, 0.0));
+            let opts = SolveOptions::default();
+            let Ok(cal) = solve(&s.landmarks, s.truth.image, &opts) else { continue };
+            let (mut a1, mut p1) = (0.0, 0.0);
+            for (p, g) in s.test_points.iter().step_by(7) {
+                let (Ok(e), Some(x)) = (cal.camera.pixel_to_ground(*p, 0.0), cal.expected_ground_error(*g, 0.0)) else { continue };
+                actual += e.distance(*g).powi(2);
+                predicted += x * x;
+                a1 += e.distance(*g).powi(2);
+                p1 += x * x;
+                n += 1;
+            }
+            per_scene.push((a1 / p1).sqrt());
+        }
+        let ratio = (actual / predicted).sqrt();
+        eprintln!("actual / predicted ground error RMS over {n} points: {ratio:.3}; per scene {per_scene:.2?}");
+        assert!(n > 500 && (1.0 / 3.0..=3.0).contains(&ratio), "ratio {ratio:.3} over {n} points");
     }
 }

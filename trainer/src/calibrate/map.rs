@@ -135,7 +135,8 @@ pub fn draw(path: &Path, lms: &[Landmark], cal: &Calibration) -> Result<()> {
         let top = 80 + (steps - 1 - k) * 40;
         legend.draw(&Rectangle::new([(20, top), (50, top + 40)], ramp(e, max).filled())).map_err(|e| err(&e))?;
         if text {
-            legend.draw(&Text::new(format!("{e:.2} m"), (56, top + 14), ("sans-serif", 14))).map_err(|e| err(&e))?;
+            let label = if k == steps - 1 { format!("≥ {e:.2} m") } else { format!("{e:.2} m") };
+            legend.draw(&Text::new(label, (56, top + 14), ("sans-serif", 14))).map_err(|e| err(&e))?;
         }
     }
     if text {
