@@ -49,8 +49,10 @@ impl RoadUserClass {
         }
     }
 
-    /// Typical height of the object in metres. A detected box is mapped to the ground assuming its
-    /// centre is at half this height (the paper's class-dependent height above the ground).
+    /// Typical height of the object in metres: the paper's class-dependent height, used when a
+    /// box is mapped to the ground through its centre at half this height
+    /// (`vibe_calib::BoxAnchor::CentreAtHalfHeight`; the default anchor is the box's bottom
+    /// centre on the ground, which measured better on PETS09-S2L1 — see BENCHMARKS.md).
     pub const fn height_m(self) -> f64 {
         match self {
             Self::Car => 1.5,

@@ -28,6 +28,13 @@ enum Command {
     /// m) and the leave-one-out ground error, and optionally draws the map PNG.
     Calibrate(CalibrateArgs),
 
+    /// Score tracks against ground truth: CLEAR-MOT (MOTA, MOTP, FP, FN, ID switches,
+    /// fragmentations, MT/PT/ML), IDF1 / IDP / IDR and HOTA (DetA, AssA), as py-motmetrics and
+    /// TrackEval compute them.
+    ///
+    /// Give several --gt/--tracks pairs for one row per sequence plus an overall row.
+    Score(vibe_trainer::score::ScoreArgs),
+
     /// Run a benchmark and print its Markdown table.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -83,8 +90,15 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt().with_env_filter(tracing_subscriber::EnvFilter::from_default_env()).with_writer(std::io::stderr).init();
     let cli = Cli::parse();
     match cli.command {
-        Command::Doctor => report(&vibe_trainer::doctor::run_checks()),
+        Command::Doctor => {
+            if vibe_shared::doctor::print_report(&vibe_trainer::doctor::run_checks()) {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            }
+        }
         Command::Calibrate(a) => one_line(calibrate(a)),
+        Command::Score(a) => one_line(vibe_trainer::score::run(&a)),
         Command::Bench(BenchCommand::Calib { scenes, seed, pets_gt }) => {
             one_line(vibe_trainer::calibrate::bench::run(scenes, seed, pets_gt.as_deref()).map(|t| print!("{t}")))
         }
@@ -131,16 +145,5 @@ fn one_line(r: anyhow::Result<()>) -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
-    }
-}
-
-fn report(checks: &[vibe_trainer::doctor::Check]) -> ExitCode {
-    for c in checks {
-        println!("{:<4} {:<16} {}", if c.ok { "ok" } else { "FAIL" }, c.name, c.detail);
-    }
-    if checks.iter().all(|c| c.ok) {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
     }
 }
