@@ -7,7 +7,9 @@ fn main() {
     let text = std::fs::read_to_string(&path).unwrap_or_default();
     let boxes = parse_ground_truth(&text).unwrap_or_default();
     let image = ImageSize { width: 768, height: 576 };
-    if let (Some(out), Ok(r)) = (std::env::args().nth(2), real_footage(&boxes, &[1, 200, 400, 600], image, 12, &Default::default())) {
+    if let (Some(out), Ok(r)) =
+        (std::env::args().nth(2), real_footage(&boxes, &[1, 200, 400, 600], image, 12, &Default::default()))
+    {
         let _ = vibe_shared::formats::landmarks::write_landmarks(std::path::Path::new(&out), &r.landmarks);
     }
     for m in vibe_calib::bench::methods() {

@@ -20,12 +20,27 @@ pub struct Method {
 pub fn methods() -> Vec<Method> {
     let d = SolveOptions::default();
     vec![
-        Method { name: "pinhole (homography, no lens)", options: SolveOptions { model: LensModel::Pinhole, refinement: Refinement::None, ..d } },
+        Method {
+            name: "pinhole (homography, no lens)",
+            options: SolveOptions { model: LensModel::Pinhole, refinement: Refinement::None, ..d },
+        },
         Method { name: "LM pose+f+k1", options: SolveOptions { refinement: Refinement::None, ..d } },
-        Method { name: "LM all 15, unconstrained", options: SolveOptions { model: LensModel::Full, refinement: Refinement::None, ..d } },
-        Method { name: "LM + clarabel, same params", options: SolveOptions { refine_params: RefineParams::SameAsLm, ..d } },
-        Method { name: "LM + clarabel, all params bounded", options: SolveOptions { refine_params: RefineParams::AllBounded, ..d } },
-        Method { name: "LM + clarabel, all params, priors", options: SolveOptions { refine_params: RefineParams::AllWithPriors, ..d } },
+        Method {
+            name: "LM all 15, unconstrained",
+            options: SolveOptions { model: LensModel::Full, refinement: Refinement::None, ..d },
+        },
+        Method {
+            name: "LM + clarabel, same params",
+            options: SolveOptions { refine_params: RefineParams::SameAsLm, ..d },
+        },
+        Method {
+            name: "LM + clarabel, all params bounded",
+            options: SolveOptions { refine_params: RefineParams::AllBounded, ..d },
+        },
+        Method {
+            name: "LM + clarabel, all params, priors",
+            options: SolveOptions { refine_params: RefineParams::AllWithPriors, ..d },
+        },
         Method { name: "LM + clarabel, chosen by leave-one-out (default)", options: d },
     ]
 }
@@ -45,7 +60,12 @@ pub struct Condition {
 
 /// The default conditions: the two targets first, then sweeps around them.
 pub fn conditions() -> Vec<Condition> {
-    let c = |landmarks, noise_px, wrong_fraction, strong_lens| Condition { landmarks, noise_px, wrong_fraction, strong_lens };
+    let c = |landmarks, noise_px, wrong_fraction, strong_lens| Condition {
+        landmarks,
+        noise_px,
+        wrong_fraction,
+        strong_lens,
+    };
     vec![
         c(12, 1.0, 0.0, false),
         c(12, 1.0, 0.25, false),
@@ -215,7 +235,12 @@ pub fn parse_ground_truth(text: &str) -> Result<Vec<GroundTruthBox>, String> {
 
 /// Picks `count` boxes of the given frames, fully inside the image, spread over the image by
 /// farthest-point sampling of their bottom centres (starting nearest the image centre).
-pub fn spread_boxes(boxes: &[GroundTruthBox], frames: &[u32], image: vibe_shared::formats::camera::ImageSize, count: usize) -> Vec<usize> {
+pub fn spread_boxes(
+    boxes: &[GroundTruthBox],
+    frames: &[u32],
+    image: vibe_shared::formats::camera::ImageSize,
+    count: usize,
+) -> Vec<usize> {
     let (w, h) = (image.width as f64, image.height as f64);
     let cand: Vec<usize> = (0..boxes.len())
         .filter(|&i| {
@@ -233,14 +258,10 @@ pub fn spread_boxes(boxes: &[GroundTruthBox], frames: &[u32], image: vibe_shared
         chosen.push(first);
     }
     while chosen.len() < count.min(cand.len()) {
-        let next = cand
-            .iter()
-            .copied()
-            .filter(|i| !chosen.contains(i))
-            .max_by(|&a, &b| {
-                let d = |i: usize| chosen.iter().map(|&c| dist(i, c)).fold(f64::INFINITY, f64::min);
-                d(a).total_cmp(&d(b))
-            });
+        let next = cand.iter().copied().filter(|i| !chosen.contains(i)).max_by(|&a, &b| {
+            let d = |i: usize| chosen.iter().map(|&c| dist(i, c)).fold(f64::INFINITY, f64::min);
+            d(a).total_cmp(&d(b))
+        });
         match next {
             Some(n) => chosen.push(n),
             None => break,
@@ -336,12 +357,20 @@ mod tests {
     /// choice: the bottom centre at h = 0 beats the box centre at half the class height.
     #[test]
     fn pets09_real_footage() {
-        let Some(gt) = vibe_shared::testdata::require("data/mot15/train/PETS09-S2L1/gt/gt.txt", "pets09_real_footage") else {
+        let Some(gt) = vibe_shared::testdata::require("data/mot15/train/PETS09-S2L1/gt/gt.txt", "pets09_real_footage")
+        else {
             return;
         };
         let text = std::fs::read_to_string(gt).unwrap();
         let boxes = parse_ground_truth(&text).unwrap();
-        let r = real_footage(&boxes, &[1, 200, 400, 600], ImageSize { width: 768, height: 576 }, 12, &SolveOptions::default()).unwrap();
+        let r = real_footage(
+            &boxes,
+            &[1, 200, 400, 600],
+            ImageSize { width: 768, height: 576 },
+            12,
+            &SolveOptions::default(),
+        )
+        .unwrap();
         assert_eq!(r.landmarks.len(), 12);
         assert!(r.scored > 4000, "{}", r.scored);
         assert!(r.bottom_centre_m.1 <= 0.1, "p95 ground error {:.3} m", r.bottom_centre_m.1);

@@ -151,7 +151,12 @@ impl Camera {
                 // convergence takes the residual to rounding level, well below 1e-9 px).
                 let (mut best, mut best_f) = (x, f.norm());
                 for _ in 0..3 {
-                    let Some(step) = distortion_jacobian(&self.distortion, best).lu().solve(&(distort(&self.distortion, best) - target)) else { break };
+                    let Some(step) = distortion_jacobian(&self.distortion, best)
+                        .lu()
+                        .solve(&(distort(&self.distortion, best) - target))
+                    else {
+                        break;
+                    };
                     let y = best - step;
                     let fy = (distort(&self.distortion, y) - target).norm();
                     if fy.is_nan() || fy >= best_f {
@@ -159,7 +164,11 @@ impl Camera {
                     }
                     (best, best_f) = (y, fy);
                 }
-                return if self.is_invertible_at(best) { Ok(best) } else { Err(CameraError::NoConvergence { u: p.u, v: p.v }) };
+                return if self.is_invertible_at(best) {
+                    Ok(best)
+                } else {
+                    Err(CameraError::NoConvergence { u: p.u, v: p.v })
+                };
             }
             let j = distortion_jacobian(&self.distortion, x);
             let Some(step) = j.lu().solve(&f) else {
@@ -356,7 +365,10 @@ mod tests {
         // above the horizon: the ray never meets the ground in front
         assert!(c.pixel_to_ground(ImagePoint::new(642.0, -2000.0), 0.0).is_err());
         // a plane above the camera is behind it for downward rays
-        assert!(matches!(c.pixel_to_ground(ImagePoint::new(642.0, 358.0), 20.0), Err(CameraError::ParallelToGround { .. })));
+        assert!(matches!(
+            c.pixel_to_ground(ImagePoint::new(642.0, 358.0), 20.0),
+            Err(CameraError::ParallelToGround { .. })
+        ));
         assert!(matches!(c.pixel_to_ground(ImagePoint::new(f64::NAN, 1.0), 0.0), Err(CameraError::NonFinite(_))));
         assert!(matches!(c.project(&Vector3::new(f64::INFINITY, 0.0, 0.0)), Err(CameraError::NonFinite(_))));
         // a horizontal camera: the principal ray is parallel to the ground

@@ -90,7 +90,11 @@ pub fn focal_from_homography(h: &Homography, pp: Vector2<f64>) -> Option<f64> {
 
 /// The pose (R world→camera, t) from a ground→pixel homography and K, with the ground points in
 /// front of the camera (`sample` is one ground point used to pick the sign).
-pub fn pose_from_homography(h: &Homography, k: &Matrix3<f64>, sample: Vector2<f64>) -> Option<(Rotation3<f64>, Vector3<f64>)> {
+pub fn pose_from_homography(
+    h: &Homography,
+    k: &Matrix3<f64>,
+    sample: Vector2<f64>,
+) -> Option<(Rotation3<f64>, Vector3<f64>)> {
     let m = k.try_inverse()? * h;
     let (m1, m2, m3) = (m.column(0).into_owned(), m.column(1).into_owned(), m.column(2).into_owned());
     let norm = 0.5 * (m1.norm() + m2.norm());
@@ -131,9 +135,12 @@ mod tests {
         let r = look_rotation(0.3, 0.6);
         let centre = Vector3::new(1.0, 2.0, 9.0);
         let t = -(r * centre);
-        let h_true = k * Matrix3::from_columns(&[r.matrix().column(0).into_owned(), r.matrix().column(1).into_owned(), t]);
-        let ground: Vec<Vector2<f64>> =
-            [(10.0, 5.0), (20.0, 8.0), (15.0, 15.0), (8.0, 12.0), (25.0, 2.0)].iter().map(|&(x, y)| Vector2::new(x, y)).collect();
+        let h_true =
+            k * Matrix3::from_columns(&[r.matrix().column(0).into_owned(), r.matrix().column(1).into_owned(), t]);
+        let ground: Vec<Vector2<f64>> = [(10.0, 5.0), (20.0, 8.0), (15.0, 15.0), (8.0, 12.0), (25.0, 2.0)]
+            .iter()
+            .map(|&(x, y)| Vector2::new(x, y))
+            .collect();
         let pix: Vec<Vector2<f64>> = ground.iter().map(|g| transfer(&h_true, g).unwrap()).collect();
         let h = dlt(&ground, &pix).unwrap();
         for (g, p) in ground.iter().zip(&pix) {

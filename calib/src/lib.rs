@@ -21,4 +21,6 @@ pub mod solve;
 pub mod synthetic;
 
 pub use camera::{BoxAnchor, Camera, CameraError};
-pub use solve::{RefineParams, leave_one_out, solve, Calibration, LensModel, Refinement, Residual, SolveError, SolveOptions};
+pub use solve::{
+    leave_one_out, solve, Calibration, LensModel, RefineParams, Refinement, Residual, SolveError, SolveOptions,
+};

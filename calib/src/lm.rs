@@ -60,7 +60,13 @@ where
 /// Minimises ½‖f(x)‖² over the parameters marked in `free`, from `x0`. `steps` are the
 /// finite-difference steps (and the scales of the Marquardt damping). Returns `None` when `f` is
 /// undefined at `x0`.
-pub fn minimise<F>(mut f: F, x0: &DVector<f64>, free: &[bool], steps: &DVector<f64>, opts: &LmOptions) -> Option<LmResult>
+pub fn minimise<F>(
+    mut f: F,
+    x0: &DVector<f64>,
+    free: &[bool],
+    steps: &DVector<f64>,
+    opts: &LmOptions,
+) -> Option<LmResult>
 where
     F: FnMut(&DVector<f64>) -> Option<DVector<f64>>,
 {

@@ -118,7 +118,8 @@ pub fn constrained_least_squares(
     let cones = if m == 0 { vec![] } else { vec![NonnegativeConeT(m)] };
 
     let settings = DefaultSettings::<f64> { verbose: false, ..DefaultSettings::default() };
-    let mut solver = DefaultSolver::new(&p, &q, &g, &h, &cones, settings).map_err(|e| QpError::Setup(format!("{e:?}")))?;
+    let mut solver =
+        DefaultSolver::new(&p, &q, &g, &h, &cones, settings).map_err(|e| QpError::Setup(format!("{e:?}")))?;
     solver.solve();
     match solver.solution.status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(DVector::from_vec(solver.solution.x.clone())),

@@ -92,7 +92,9 @@ pub enum SolveError {
         name: String,
     },
     /// The map frame is mirrored relative to the image (the camera would be below the ground).
-    #[error("the solved camera is below the ground (z = {z:.2} m): the map frame looks mirrored (is y pointing down?)")]
+    #[error(
+        "the solved camera is below the ground (z = {z:.2} m): the map frame looks mirrored (is y pointing down?)"
+    )]
     Mirrored {
         /// Height of the solved camera centre.
         z: f64,
@@ -232,7 +234,12 @@ impl Calibration {
             landmarks: self
                 .residuals
                 .iter()
-                .map(|r| LandmarkResidual { name: r.name.clone(), residual_px: r.px, residual_m: r.m, inlier: r.inlier })
+                .map(|r| LandmarkResidual {
+                    name: r.name.clone(),
+                    residual_px: r.px,
+                    residual_m: r.m,
+                    inlier: r.inlier,
+                })
                 .collect(),
         }
     }
@@ -295,7 +302,21 @@ pub fn params_of(c: &Camera) -> DVector<f64> {
     let d = &c.distortion;
     let centre = c.centre();
     DVector::from_vec(vec![
-        0.0, 0.0, 0.0, centre.x, centre.y, centre.z, k.fx, k.fy / k.fx, k.cx, k.cy, d.k1, d.k2, d.p1, d.p2, d.k3,
+        0.0,
+        0.0,
+        0.0,
+        centre.x,
+        centre.y,
+        centre.z,
+        k.fx,
+        k.fy / k.fx,
+        k.cx,
+        k.cy,
+        d.k1,
+        d.k2,
+        d.p1,
+        d.p2,
+        d.k3,
     ])
 }
 
@@ -337,7 +358,11 @@ pub fn check_landmarks(lms: &[Landmark]) -> Result<(), SolveError> {
     for (i, a) in lms.iter().enumerate() {
         for b in &lms[..i] {
             if (a.image.u - b.image.u).hypot(a.image.v - b.image.v) < 1e-6 {
-                return Err(SolveError::Duplicate { name: a.name.clone(), other: b.name.clone(), place: "in the image" });
+                return Err(SolveError::Duplicate {
+                    name: a.name.clone(),
+                    other: b.name.clone(),
+                    place: "in the image",
+                });
             }
             if a.ground.distance(b.ground) < 1e-6 {
                 return Err(SolveError::Duplicate { name: a.name.clone(), other: b.name.clone(), place: "on the map" });
@@ -393,9 +418,16 @@ fn initial_camera(lms: &[Landmark], idx: &[usize], image: ImageSize) -> Option<D
         let k = Matrix3::new(f, 0.0, pp.x, 0.0, f, pp.y, 0.0, 0.0, 1.0);
         let Some((r, t)) = pose_from_homography(&h, &k, ground[0]) else { continue };
         let centre = -(r.inverse() * t);
-        let p0 = DVector::from_vec(vec![0.0, 0.0, 0.0, centre.x, centre.y, centre.z, f, 1.0, pp.x, pp.y, 0.0, 0.0, 0.0, 0.0, 0.0]);
-        let Some(res) = minimise(|p| residuals(&camera_of(p, &r, image), lms, idx), &p0, &free, &diff_steps(&p0), &LmOptions::default())
-        else {
+        let p0 = DVector::from_vec(vec![
+            0.0, 0.0, 0.0, centre.x, centre.y, centre.z, f, 1.0, pp.x, pp.y, 0.0, 0.0, 0.0, 0.0, 0.0,
+        ]);
+        let Some(res) = minimise(
+            |p| residuals(&camera_of(p, &r, image), lms, idx),
+            &p0,
+            &free,
+            &diff_steps(&p0),
+            &LmOptions::default(),
+        ) else {
             continue;
         };
         if best.as_ref().is_none_or(|b| res.cost < b.0) {
@@ -453,7 +485,8 @@ fn lm_free(model: LensModel, n: usize, k2_from: usize) -> [bool; NPARAM] {
 /// LM from absolute params `p` over `free` on landmarks `idx`; returns absolute params.
 fn fit(lms: &[Landmark], idx: &[usize], image: ImageSize, p: &DVector<f64>, free: &[bool]) -> Option<DVector<f64>> {
     let (q, r) = split(p);
-    let res = minimise(|x| residuals(&camera_of(x, &r, image), lms, idx), &q, free, &diff_steps(&q), &LmOptions::default())?;
+    let res =
+        minimise(|x| residuals(&camera_of(x, &r, image), lms, idx), &q, free, &diff_steps(&q), &LmOptions::default())?;
     Some(rebase(&res.x, &r, image))
 }
 
@@ -497,7 +530,8 @@ fn ransac_homography(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) ->
         let s = rng.sample(n, 4);
         let g: Vec<_> = s.iter().map(|&i| ground[i]).collect();
         let q: Vec<_> = s.iter().map(|&i| pixels[i]).collect();
-        if collinear(&g[..3]) || collinear(&g[1..]) || collinear(&[g[0], g[1], g[3]]) || collinear(&[g[0], g[2], g[3]]) {
+        if collinear(&g[..3]) || collinear(&g[1..]) || collinear(&[g[0], g[1], g[3]]) || collinear(&[g[0], g[2], g[3]])
+        {
             continue;
         }
         let Some(h) = dlt(&g, &q) else { continue };
@@ -526,7 +560,12 @@ fn ransac_homography(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) ->
 
 /// From a consensus set: the first camera, then LM with the inliers re-classified under the
 /// model until the set settles. Returns absolute params and the inliers.
-fn robust_fit(lms: &[Landmark], image: ImageSize, start: Vec<usize>, opts: &SolveOptions) -> Option<(DVector<f64>, Vec<usize>)> {
+fn robust_fit(
+    lms: &[Landmark],
+    image: ImageSize,
+    start: Vec<usize>,
+    opts: &SolveOptions,
+) -> Option<(DVector<f64>, Vec<usize>)> {
     let n = lms.len();
     let mut inliers = start;
     let mut p = initial_camera(lms, &inliers, image)?;
@@ -599,7 +638,9 @@ pub fn solve(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) -> Result<
                         break;
                     }
                     let e = loo_errors(lms, &inliers, image, &p, opts, c);
-                    let rms = (e.iter().map(|v| v.unwrap_or(f64::INFINITY).powi(2)).sum::<f64>() / e.len().max(1) as f64).sqrt();
+                    let rms = (e.iter().map(|v| v.unwrap_or(f64::INFINITY).powi(2)).sum::<f64>()
+                        / e.len().max(1) as f64)
+                        .sqrt();
                     tried.push(format!("{c:?} {rms:.3} m"));
                     if rms < best.0 {
                         best = (rms, c);
@@ -640,7 +681,14 @@ pub fn solve(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) -> Result<
 
 /// LM (the model's parameters) then, where asked, the clarabel refinement with `which`, on the
 /// landmarks `idx` from absolute params `start`.
-fn stage(lms: &[Landmark], idx: &[usize], image: ImageSize, start: &DVector<f64>, opts: &SolveOptions, which: Option<RefineParams>) -> Option<DVector<f64>> {
+fn stage(
+    lms: &[Landmark],
+    idx: &[usize],
+    image: ImageSize,
+    start: &DVector<f64>,
+    opts: &SolveOptions,
+    which: Option<RefineParams>,
+) -> Option<DVector<f64>> {
     let free = lm_free(opts.model, idx.len(), opts.k2_from);
     let p = fit(lms, idx, image, start, &free)?;
     match which {
@@ -650,7 +698,14 @@ fn stage(lms: &[Landmark], idx: &[usize], image: ImageSize, start: &DVector<f64>
 }
 
 /// Ground error of each landmark of `idx` when solved without it (`None`: did not reach the ground).
-fn loo_errors(lms: &[Landmark], idx: &[usize], image: ImageSize, start: &DVector<f64>, opts: &SolveOptions, which: RefineParams) -> Vec<Option<f64>> {
+fn loo_errors(
+    lms: &[Landmark],
+    idx: &[usize],
+    image: ImageSize,
+    start: &DVector<f64>,
+    opts: &SolveOptions,
+    which: RefineParams,
+) -> Vec<Option<f64>> {
     idx.iter()
         .map(|&out| {
             let rest: Vec<usize> = idx.iter().copied().filter(|&i| i != out).collect();
@@ -681,7 +736,14 @@ fn priors(which: RefineParams, image: ImageSize) -> Vec<(usize, f64, f64)> {
         return Vec::new();
     }
     let (w, h) = (image.width as f64, image.height as f64);
-    vec![(CX, 0.5 * w - 0.5, 0.03 * w), (CY, 0.5 * h - 0.5, 0.03 * h), (K2, 0.0, 0.05), (K3, 0.0, 0.02), (P1, 0.0, 0.002), (P2, 0.0, 0.002)]
+    vec![
+        (CX, 0.5 * w - 0.5, 0.03 * w),
+        (CY, 0.5 * h - 0.5, 0.03 * h),
+        (K2, 0.0, 0.05),
+        (K3, 0.0, 0.02),
+        (P1, 0.0, 0.002),
+        (P2, 0.0, 0.002),
+    ]
 }
 
 /// Physical bounds on the intrinsics (absolute): focal within a factor 2 of the LM answer,
@@ -722,7 +784,8 @@ fn refine(
     let priors: Vec<(usize, f64, f64)> = priors.iter().copied().filter(|p| free[p.0]).collect();
     let steps = diff_steps(&x);
     let prior_cost = |x: &DVector<f64>| priors.iter().map(|&(i, m, s)| ((x[i] - m) / s).powi(2)).sum::<f64>();
-    let cost = |x: &DVector<f64>| residuals(&camera_of(x, &r, image), lms, idx).map(|v| v.norm_squared() + prior_cost(x));
+    let cost =
+        |x: &DVector<f64>| residuals(&camera_of(x, &r, image), lms, idx).map(|v| v.norm_squared() + prior_cost(x));
     let mut c0 = cost(&x).ok_or(QpError::NonFinite("start"))?;
     // Trust-region radius per parameter (absolute units).
     let mut radius = DVector::from_element(NPARAM, 0.0);
@@ -750,10 +813,17 @@ fn refine(
     }
     let corner_r = {
         let cam = camera_of(&x, &r, image);
-        let corners = [(0.0, 0.0), (image.width as f64, 0.0), (0.0, image.height as f64), (image.width as f64, image.height as f64)];
+        let corners = [
+            (0.0, 0.0),
+            (image.width as f64, 0.0),
+            (0.0, image.height as f64),
+            (image.width as f64, image.height as f64),
+        ];
         corners
             .iter()
-            .map(|&(u, v)| ((u - cam.intrinsics.cx) / cam.intrinsics.fx).hypot((v - cam.intrinsics.cy) / cam.intrinsics.fy))
+            .map(|&(u, v)| {
+                ((u - cam.intrinsics.cx) / cam.intrinsics.fx).hypot((v - cam.intrinsics.cy) / cam.intrinsics.fy)
+            })
             .fold(0.0, f64::max)
             * 1.2
     };
@@ -980,14 +1050,25 @@ mod tests {
         let s = scene(&spec(5));
         let mut l = s.landmarks.clone();
         l[3].ground.x = f64::NAN;
-        assert_eq!(solve(&l, s.truth.image, &SolveOptions::default()), Err(SolveError::NonFinite { name: "L04".into() }));
-        assert!(matches!(solve(&s.landmarks[..3], s.truth.image, &SolveOptions::default()), Err(SolveError::TooFew { got: 3, .. })));
+        assert_eq!(
+            solve(&l, s.truth.image, &SolveOptions::default()),
+            Err(SolveError::NonFinite { name: "L04".into() })
+        );
+        assert!(matches!(
+            solve(&s.landmarks[..3], s.truth.image, &SolveOptions::default()),
+            Err(SolveError::TooFew { got: 3, .. })
+        ));
         let mut l = s.landmarks.clone();
         l[5].image = l[2].image;
-        assert!(matches!(solve(&l, s.truth.image, &SolveOptions::default()), Err(SolveError::Duplicate { ref name, ref other, .. }) if name == "L06" && other == "L03"));
+        assert!(
+            matches!(solve(&l, s.truth.image, &SolveOptions::default()), Err(SolveError::Duplicate { ref name, ref other, .. }) if name == "L06" && other == "L03")
+        );
         let mut l = s.landmarks.clone();
         l[7].ground = l[1].ground;
-        assert!(matches!(solve(&l, s.truth.image, &SolveOptions::default()), Err(SolveError::Duplicate { place: "on the map", .. })));
+        assert!(matches!(
+            solve(&l, s.truth.image, &SolveOptions::default()),
+            Err(SolveError::Duplicate { place: "on the map", .. })
+        ));
         let line: Vec<Landmark> = (0..6)
             .map(|i| Landmark {
                 name: format!("P{i}"),
@@ -995,12 +1076,18 @@ mod tests {
                 ground: GroundPoint::new(i as f64, 2.0 * i as f64),
             })
             .collect();
-        assert!(matches!(solve(&line, s.truth.image, &SolveOptions::default()), Err(SolveError::Collinear { place: "in the image", .. })));
+        assert!(matches!(
+            solve(&line, s.truth.image, &SolveOptions::default()),
+            Err(SolveError::Collinear { place: "in the image", .. })
+        ));
         let mut l = line.clone();
         for (i, x) in l.iter_mut().enumerate() {
             x.image.v += (i * i) as f64 * 13.0;
         }
-        assert!(matches!(solve(&l, s.truth.image, &SolveOptions::default()), Err(SolveError::Collinear { place: "on the map", .. })));
+        assert!(matches!(
+            solve(&l, s.truth.image, &SolveOptions::default()),
+            Err(SolveError::Collinear { place: "on the map", .. })
+        ));
     }
 
     #[test]
@@ -1012,7 +1099,10 @@ mod tests {
         let back = s.truth.rotation.inverse() * Vector3::new(0.0, 0.0, 1.0);
         let b = Vector2::new(back.x, back.y).normalize() * -10.0;
         l[4].ground = GroundPoint::new(c.x + b.x, c.y + b.y);
-        assert_eq!(solve(&l, s.truth.image, &SolveOptions::default()), Err(SolveError::BehindCamera { name: "L05".into() }));
+        assert_eq!(
+            solve(&l, s.truth.image, &SolveOptions::default()),
+            Err(SolveError::BehindCamera { name: "L05".into() })
+        );
     }
 
     proptest::proptest! {
@@ -1034,7 +1124,11 @@ mod tests {
     #[test]
     fn mirrored_map_is_an_error() {
         let s = scene(&spec(6));
-        let l: Vec<Landmark> = s.landmarks.iter().map(|l| Landmark { ground: GroundPoint::new(l.ground.x, -l.ground.y), ..l.clone() }).collect();
+        let l: Vec<Landmark> = s
+            .landmarks
+            .iter()
+            .map(|l| Landmark { ground: GroundPoint::new(l.ground.x, -l.ground.y), ..l.clone() })
+            .collect();
         assert!(matches!(solve(&l, s.truth.image, &SolveOptions::default()), Err(SolveError::Mirrored { .. })));
     }
 
@@ -1074,7 +1168,9 @@ mod uncertainty_tests {
             let Ok(cal) = solve(&s.landmarks, s.truth.image, &opts) else { continue };
             let (mut a1, mut p1) = (0.0, 0.0);
             for (p, g) in s.test_points.iter().step_by(7) {
-                let (Ok(e), Some(x)) = (cal.camera.pixel_to_ground(*p, 0.0), cal.expected_ground_error(*g, 0.0)) else { continue };
+                let (Ok(e), Some(x)) = (cal.camera.pixel_to_ground(*p, 0.0), cal.expected_ground_error(*g, 0.0)) else {
+                    continue;
+                };
                 actual += e.distance(*g).powi(2);
                 predicted += x * x;
                 a1 += e.distance(*g).powi(2);

@@ -135,7 +135,11 @@ pub fn scene(spec: &SceneSpec) -> Scene {
 /// A spec drawn from the benchmark's ranges: height 6–15 m, tilt 20–60°, focal 500–1500 px,
 /// k1 0 to −0.4, 1280×720 or 1920×1080.
 pub fn random_spec(rng: &mut SplitMix64, landmarks: usize, noise_px: f64, wrong_fraction: f64) -> SceneSpec {
-    let image = if rng.uniform() < 0.5 { ImageSize { width: 1280, height: 720 } } else { ImageSize { width: 1920, height: 1080 } };
+    let image = if rng.uniform() < 0.5 {
+        ImageSize { width: 1280, height: 720 }
+    } else {
+        ImageSize { width: 1920, height: 1080 }
+    };
     SceneSpec {
         height_m: rng.range(6.0, 15.0),
         tilt_deg: rng.range(20.0, 60.0),

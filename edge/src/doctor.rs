@@ -8,8 +8,8 @@ use iceoryx2::prelude::*;
 use opencv::core::{self, Mat, Scalar, Size};
 use opencv::prelude::*;
 use opencv::videoio;
-use vibe_shared::onnx::{Dim, ElemType, GraphBuilder, Model};
 pub use vibe_shared::doctor::Check;
+use vibe_shared::onnx::{Dim, ElemType, GraphBuilder, Model};
 use vibe_shared::{BBox, RoadUserClass};
 
 use crate::pipeline::messages::{DetectionBatch, DetectionMsg};
@@ -45,8 +45,15 @@ fn onnx_runtime() -> Result<String> {
     let (_, y) = runtime::run_single_f32(&mut session, &[1, 4], &[1.0, 2.0, 3.0, 4.0])?;
     let took = start.elapsed();
     let want = [6.1f32, 4.8, 0.0];
-    ensure!(y.len() == 3 && y.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-5), "reference model gave {y:?}, want {want:?}");
-    Ok(format!("{} ran a writer-made model, output {y:?} as computed by hand ({:.2} ms)", path.display(), took.as_secs_f64() * 1e3))
+    ensure!(
+        y.len() == 3 && y.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-5),
+        "reference model gave {y:?}, want {want:?}"
+    );
+    Ok(format!(
+        "{} ran a writer-made model, output {y:?} as computed by hand ({:.2} ms)",
+        path.display(),
+        took.as_secs_f64() * 1e3
+    ))
 }
 
 fn opencv_video() -> Result<String> {
@@ -99,7 +106,10 @@ fn iceoryx2_round_trip() -> Result<String> {
         let deadline = Instant::now() + Duration::from_secs(1);
         loop {
             if let Some(s) = subscriber.receive()? {
-                ensure!(s.payload().frame == i as u64 && s.payload().as_slice()[0].bbox[0] == i as f32, "message {i} arrived changed");
+                ensure!(
+                    s.payload().frame == i as u64 && s.payload().as_slice()[0].bbox[0] == i as f32,
+                    "message {i} arrived changed"
+                );
                 break;
             }
             ensure!(Instant::now() < deadline, "message {i} did not arrive within 1 s");

@@ -6,7 +6,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{Parser, Subcommand, ValueEnum};
-use vibe_edge::track::run::{camera_ground, detections_by_frame, track_detections, track_image_space, RunOptions, TrackerKind};
+use vibe_edge::track::run::{
+    camera_ground, detections_by_frame, track_detections, track_image_space, RunOptions, TrackerKind,
+};
 use vibe_edge::track::ViBeConfig;
 use vibe_shared::formats::camera::read_camera;
 use vibe_shared::formats::mot::{read_mot, write_mot, MotKind, MotRow};
@@ -76,7 +78,12 @@ enum TrackerArg {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt().with_env_filter(tracing_subscriber::EnvFilter::from_default_env()).with_writer(std::io::stderr).init();
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
+    // iceoryx2 logs through its own logger; keep it to errors unless IOX2_LOG_LEVEL says otherwise.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
     match cli.command {
         Command::Doctor => {
@@ -106,7 +113,11 @@ fn track(args: &TrackArgs) -> Result<(), vibe_shared::FormatError> {
         TrackerArg::Sort => TrackerKind::Sort,
         TrackerArg::Iou => TrackerKind::Iou,
     };
-    let options = RunOptions { kind, vibe: ViBeConfig { backfill: !args.online, ..ViBeConfig::default() }, interpolate: args.interpolate };
+    let options = RunOptions {
+        kind,
+        vibe: ViBeConfig { backfill: !args.online, ..ViBeConfig::default() },
+        interpolate: args.interpolate,
+    };
     let terminal = std::io::stderr().is_terminal();
     let progress = |frame: u32, last: u32| {
         if terminal && (frame % 50 == 0 || frame == last) {
@@ -117,7 +128,10 @@ fn track(args: &TrackArgs) -> Result<(), vibe_shared::FormatError> {
         Some(path) => {
             let camera = vibe_calib::Camera::from_file(&read_camera(path)?);
             if kind != TrackerKind::ViBe {
-                return Err(vibe_shared::FormatError::file(path, "--camera works with --tracker vibe only (the baselines track in image space)"));
+                return Err(vibe_shared::FormatError::file(
+                    path,
+                    "--camera works with --tracker vibe only (the baselines track in image space)",
+                ));
             }
             track_detections(&detections, &options, camera_ground(&camera), progress)
         }

@@ -101,9 +101,15 @@ pub fn session_from_bytes(model: &[u8], threads: usize) -> anyhow::Result<ort::s
 
 /// Runs a session with one f32 input and returns its first output's shape and values (copied).
 /// For checks and tests; the detector's hot path binds its own reused buffers instead.
-pub fn run_single_f32(session: &mut ort::session::Session, shape: &[usize], data: &[f32]) -> anyhow::Result<(Vec<i64>, Vec<f32>)> {
-    let input = ort::value::TensorRef::from_array_view((shape.to_vec(), data)).map_err(|e| anyhow::anyhow!("input tensor: {e}"))?;
+pub fn run_single_f32(
+    session: &mut ort::session::Session,
+    shape: &[usize],
+    data: &[f32],
+) -> anyhow::Result<(Vec<i64>, Vec<f32>)> {
+    let input = ort::value::TensorRef::from_array_view((shape.to_vec(), data))
+        .map_err(|e| anyhow::anyhow!("input tensor: {e}"))?;
     let outputs = session.run(ort::inputs![input]).map_err(|e| anyhow::anyhow!("ONNX Runtime run: {e}"))?;
-    let (out_shape, values) = outputs[0].try_extract_tensor::<f32>().map_err(|e| anyhow::anyhow!("output tensor: {e}"))?;
+    let (out_shape, values) =
+        outputs[0].try_extract_tensor::<f32>().map_err(|e| anyhow::anyhow!("output tensor: {e}"))?;
     Ok((out_shape.to_vec(), values.to_vec()))
 }

@@ -25,7 +25,8 @@ fn doctor_passes_on_a_set_up_host() {
 
 #[test]
 fn missing_onnx_runtime_is_one_line_that_says_what_to_run() {
-    let out = vibe_edge().arg("doctor").env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so.1.31.1").output().unwrap();
+    let out =
+        vibe_edge().arg("doctor").env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so.1.31.1").output().unwrap();
     assert_eq!(out.status.code(), Some(1));
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().find(|l| l.contains("onnxruntime")).expect("an onnxruntime line");

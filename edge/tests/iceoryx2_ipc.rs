@@ -16,13 +16,20 @@ const BATCHES: u64 = 8;
 /// The value the publisher writes at detection `i` of batch `frame`, so the reader can check it.
 fn expected(frame: u64, i: usize) -> DetectionMsg {
     let class = RoadUserClass::ALL[i % RoadUserClass::ALL.len()];
-    let mut det = DetectionMsg::new(BBox::new(frame as f64 * 10.0 + i as f64, i as f64 * 0.5, 3.0 + i as f64, 7.0), 0.25 + i as f32 / 1024.0, Some(class));
+    let mut det = DetectionMsg::new(
+        BBox::new(frame as f64 * 10.0 + i as f64, i as f64 * 0.5, 3.0 + i as f64, 7.0),
+        0.25 + i as f32 / 1024.0,
+        Some(class),
+    );
     det.ground = [frame as f32 * 0.5, -(i as f32)];
     det.embedding = i as u32;
     det
 }
 
-fn open_service(node: &Node<ipc::Service>, name: &str) -> iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, DetectionBatch, ()> {
+fn open_service(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, DetectionBatch, ()> {
     node.service_builder(&name.try_into().expect("valid service name"))
         .publish_subscribe::<DetectionBatch>()
         .subscriber_max_buffer_size(BATCHES as usize)

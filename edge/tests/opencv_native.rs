@@ -50,7 +50,9 @@ fn video_round_trip_keeps_frames_and_pixels() {
 
 #[test]
 fn real_h264_video_decodes() {
-    let Some(video) = vibe_shared::testdata::require("data/video/traffic_overhead_640x360.mp4", "real_h264_video_decodes") else {
+    let Some(video) =
+        vibe_shared::testdata::require("data/video/traffic_overhead_640x360.mp4", "real_h264_video_decodes")
+    else {
         return;
     };
     let mut cap = videoio::VideoCapture::from_file(video.to_str().unwrap(), videoio::CAP_FFMPEG).unwrap();
@@ -77,11 +79,16 @@ fn find_homography_recovers_a_known_mapping() {
     let h_true = [[1.2, 0.1, 30.0], [-0.05, 0.9, 12.0], [0.0008, 0.0005, 1.0]];
     let apply = |x: f64, y: f64| {
         let w = h_true[2][0] * x + h_true[2][1] * y + h_true[2][2];
-        ((h_true[0][0] * x + h_true[0][1] * y + h_true[0][2]) / w, (h_true[1][0] * x + h_true[1][1] * y + h_true[1][2]) / w)
+        (
+            (h_true[0][0] * x + h_true[0][1] * y + h_true[0][2]) / w,
+            (h_true[1][0] * x + h_true[1][1] * y + h_true[1][2]) / w,
+        )
     };
     let mut src = Vector::<Point2f>::new();
     let mut dst = Vector::<Point2f>::new();
-    for (x, y) in [(0.0, 0.0), (100.0, 0.0), (100.0, 80.0), (0.0, 80.0), (50.0, 40.0), (20.0, 70.0), (80.0, 10.0), (60.0, 60.0)] {
+    for (x, y) in
+        [(0.0, 0.0), (100.0, 0.0), (100.0, 80.0), (0.0, 80.0), (50.0, 40.0), (20.0, 70.0), (80.0, 10.0), (60.0, 60.0)]
+    {
         let (u, v) = apply(x, y);
         src.push(Point2f::new(x as f32, y as f32));
         dst.push(Point2f::new(u as f32, v as f32));

@@ -48,7 +48,7 @@ fn conv_head_model() -> (Model, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
 /// The same network computed by hand: channel mixing per beam, relu, then a dense layer over the
 /// (channel, beam) flattening.
 fn conv_head_by_hand(x: &[f32], wc: &[f32], bc: &[f32], wg: &[f32], bg: &[f32]) -> Vec<f32> {
-    let mut hidden = vec![0f32; 32];
+    let mut hidden = [0f32; 32];
     for o in 0..4 {
         for beam in 0..8 {
             let v = bc[o] + wc[o * 2] * x[beam] + wc[o * 2 + 1] * x[8 + beam];
@@ -76,11 +76,17 @@ fn conv_model_matches_hand_computation() {
 }
 
 fn venv_python() -> Option<PathBuf> {
-    let p = std::env::var_os("VIBE_PYTHON").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.deps/venv/bin/python"));
+    let p = std::env::var_os("VIBE_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.deps/venv/bin/python"));
     if p.is_file() {
         return Some(p);
     }
-    assert!(!vibe_shared::testdata::in_ci(), "the venv python {} is missing under CI; scripts/setup installs it", p.display());
+    assert!(
+        !vibe_shared::testdata::in_ci(),
+        "the venv python {} is missing under CI; scripts/setup installs it",
+        p.display()
+    );
     eprintln!("skipped: python venv not found at {} (run scripts/setup)", p.display());
     None
 }

@@ -11,7 +11,10 @@ pub struct Check {
 
 impl Check {
     /// Runs one check; an error becomes a failed line with its whole context chain.
-    pub fn run(name: &'static str, f: impl FnOnce() -> Result<String, Box<dyn std::error::Error + Send + Sync>>) -> Self {
+    pub fn run(
+        name: &'static str,
+        f: impl FnOnce() -> Result<String, Box<dyn std::error::Error + Send + Sync>>,
+    ) -> Self {
         match f() {
             Ok(detail) => Check { name, ok: true, detail },
             Err(e) => {

@@ -43,7 +43,10 @@ impl FormatError {
 
     /// An error in a named field without a known line (e.g. a derived check on a whole file).
     pub fn key(file: &Path, field: impl Into<String>, message: impl Into<String>) -> Self {
-        Self { location: Location { file: file.to_path_buf(), line: None, field: Some(field.into()) }, message: message.into() }
+        Self {
+            location: Location { file: file.to_path_buf(), line: None, field: Some(field.into()) },
+            message: message.into(),
+        }
     }
 
     /// Reading the file itself failed.
@@ -71,9 +74,7 @@ pub type Result<T> = std::result::Result<T, FormatError>;
 /// Parse one finite `f64` field, with an error that names the field.
 pub fn parse_finite(file: &Path, line: usize, field: &str, text: &str) -> Result<f64> {
     let t = text.trim();
-    let v: f64 = t
-        .parse()
-        .map_err(|_| FormatError::field(file, line, field, format!("not a number: {t:?}")))?;
+    let v: f64 = t.parse().map_err(|_| FormatError::field(file, line, field, format!("not a number: {t:?}")))?;
     if !v.is_finite() {
         return Err(FormatError::field(file, line, field, format!("not finite: {t}")));
     }

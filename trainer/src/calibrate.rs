@@ -63,7 +63,8 @@ pub fn load_landmarks(path: &Path, satellite: Option<&SatelliteFrame>) -> Result
 /// Runs the command: solve, write, draw; returns the outcome (the caller prints the table).
 pub fn run(req: &CalibrateRequest) -> Result<CalibrateOutcome> {
     let lms = load_landmarks(&req.landmarks, req.satellite.as_ref())?;
-    let cal = solve(&lms, req.image, &req.options).with_context(|| format!("calibrating from {}", req.landmarks.display()))?;
+    let cal = solve(&lms, req.image, &req.options)
+        .with_context(|| format!("calibrating from {}", req.landmarks.display()))?;
     let loo = leave_one_out(&lms, &cal, &req.options);
     let mut file = cal.camera.to_file();
     let mut report = cal.report();
@@ -197,7 +198,14 @@ mod tests {
         let sat = dir.path().join("sat.csv");
         let mut text = String::from("name,u,v,px,py\n");
         for l in &s.landmarks {
-            text.push_str(&format!("{},{},{},{},{}\n", l.name, l.image.u, l.image.v, l.ground.x / 0.05, -l.ground.y / 0.05));
+            text.push_str(&format!(
+                "{},{},{},{},{}\n",
+                l.name,
+                l.image.u,
+                l.image.v,
+                l.ground.x / 0.05,
+                -l.ground.y / 0.05
+            ));
         }
         std::fs::write(&sat, text).unwrap();
         let frame = SatelliteFrame { metres_per_pixel: 0.05, origin_px: (0.0, 0.0), rotation_rad: 0.0 };

@@ -20,7 +20,12 @@ fn libtorch() -> Result<String> {
     tch::manual_seed(0);
     let vs = nn::VarStore::new(Device::Cpu);
     let root = vs.root();
-    let model = nn::seq().add(nn::linear(&root / "a", 1, 8, Default::default())).add_fn(|x| x.relu()).add(nn::linear(&root / "b", 8, 1, Default::default()));
+    let model = nn::seq().add(nn::linear(&root / "a", 1, 8, Default::default())).add_fn(|x| x.relu()).add(nn::linear(
+        &root / "b",
+        8,
+        1,
+        Default::default(),
+    ));
     let mut opt = nn::Adam::default().build(&vs, 2e-2)?;
     let x = Tensor::linspace(-1.0, 1.0, 32, (Kind::Float, Device::Cpu)).unsqueeze(1);
     let y = &x * 2.0 + 0.5;
@@ -43,7 +48,8 @@ fn libtorch() -> Result<String> {
 fn clarabel() -> Result<String> {
     let a = DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 2.0, 3.0]));
     let b = DVector::from_vec(vec![5.0, -4.0, 0.3]);
-    let x = vibe_calib::qp::bounded_least_squares(&a, &b, &DVector::from_element(3, -1.0), &DVector::from_element(3, 1.0))?;
+    let x =
+        vibe_calib::qp::bounded_least_squares(&a, &b, &DVector::from_element(3, -1.0), &DVector::from_element(3, 1.0))?;
     let err = (x - DVector::from_vec(vec![1.0, -1.0, 0.1])).amax();
     ensure!(err < 1e-6, "bounded least squares off by {err}");
     Ok(format!("bounded least squares solved, max error {err:.1e}"))

@@ -87,7 +87,10 @@ enum BenchCommand {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt().with_env_filter(tracing_subscriber::EnvFilter::from_default_env()).with_writer(std::io::stderr).init();
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
     let cli = Cli::parse();
     match cli.command {
         Command::Doctor => {
@@ -112,7 +115,10 @@ fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
         None => None,
         Some(mpp) => {
             let (px, py) = a.satellite_origin.split_once(',').context("--satellite-origin: expected px,py")?;
-            let origin = (px.trim().parse::<f64>().context("--satellite-origin px")?, py.trim().parse::<f64>().context("--satellite-origin py")?);
+            let origin = (
+                px.trim().parse::<f64>().context("--satellite-origin px")?,
+                py.trim().parse::<f64>().context("--satellite-origin py")?,
+            );
             Some(vibe_shared::formats::landmarks::SatelliteFrame {
                 metres_per_pixel: mpp,
                 origin_px: origin,

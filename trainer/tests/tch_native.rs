@@ -5,7 +5,12 @@ use tch::nn::{self, Module, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
 fn net(vs: &nn::Path) -> impl Module {
-    nn::seq().add(nn::linear(vs / "l1", 2, 16, Default::default())).add_fn(|x| x.tanh()).add(nn::linear(vs / "l2", 16, 1, Default::default()))
+    nn::seq().add(nn::linear(vs / "l1", 2, 16, Default::default())).add_fn(|x| x.tanh()).add(nn::linear(
+        vs / "l2",
+        16,
+        1,
+        Default::default(),
+    ))
 }
 
 #[test]

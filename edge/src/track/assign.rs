@@ -380,8 +380,9 @@ mod tests {
         for _ in 0..500 {
             let rows = 1 + (rng.next() % 12) as usize;
             let cols = 1 + (rng.next() % 12) as usize;
-            let values: Vec<Option<f64>> =
-                (0..rows * cols).map(|_| if rng.next() % 4 == 0 { Some((rng.next() % 1000) as f64) } else { None }).collect();
+            let values: Vec<Option<f64>> = (0..rows * cols)
+                .map(|_| if rng.next() % 4 == 0 { Some((rng.next() % 1000) as f64) } else { None })
+                .collect();
             cost.fill(rows, cols, |r, c| values[r * cols + c].unwrap_or(f64::INFINITY));
             let ours = solver.hungarian(&cost, f64::INFINITY).to_vec();
             let oracle = min_cost_partial(rows, cols, &values).unwrap();

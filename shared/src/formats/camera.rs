@@ -307,7 +307,11 @@ fn float(v: f64) -> String {
     if v.is_nan() {
         "nan".into()
     } else if v.is_infinite() {
-        if v > 0.0 { "inf".into() } else { "-inf".into() }
+        if v > 0.0 {
+            "inf".into()
+        } else {
+            "-inf".into()
+        }
     } else {
         // Debug prints the shortest representation that parses back to the same value, always
         // with a `.` or an exponent, which is a valid TOML float.
@@ -357,7 +361,12 @@ fn render(c: &CameraFile) -> String {
             let _ = writeln!(s, "note = {}", string(note));
         }
         for l in &r.landmarks {
-            let _ = write!(s, "\n[[report.landmarks]]\nname = {}\nresidual_px = {}\n", string(&l.name), float(l.residual_px));
+            let _ = write!(
+                s,
+                "\n[[report.landmarks]]\nname = {}\nresidual_px = {}\n",
+                string(&l.name),
+                float(l.residual_px)
+            );
             if let Some(v) = l.residual_m {
                 let _ = writeln!(s, "residual_m = {}", float(v));
             }
@@ -547,22 +556,39 @@ mod tests {
 
     fn camera() -> impl Strategy<Value = CameraFile> {
         let image = (1u32..=u32::MAX, 1u32..=u32::MAX).prop_map(|(width, height)| ImageSize { width, height });
-        let intrinsics = (1e-3f64..1e5, 1e-3f64..1e5, finite(), finite()).prop_map(|(fx, fy, cx, cy)| Intrinsics { fx, fy, cx, cy });
-        let distortion =
-            (finite(), finite(), finite(), finite(), finite()).prop_map(|(k1, k2, p1, p2, k3)| Distortion { k1, k2, p1, p2, k3 });
+        let intrinsics =
+            (1e-3f64..1e5, 1e-3f64..1e5, finite(), finite()).prop_map(|(fx, fy, cx, cy)| Intrinsics { fx, fy, cx, cy });
+        let distortion = (finite(), finite(), finite(), finite(), finite())
+            .prop_map(|(k1, k2, p1, p2, k3)| Distortion { k1, k2, p1, p2, k3 });
         let pose = (prop::array::uniform3(-4.0f64..4.0), prop::array::uniform3(-1e3f64..1e3)).prop_map(|(axis, t)| {
             let r = Rotation3::from_scaled_axis(Vector3::new(axis[0], axis[1], axis[2]));
             Pose::from_matrix(r.matrix(), &Vector3::new(t[0], t[1], t[2]))
         });
         let landmark = ("\\PC{1,12}", 0.0f64..100.0, prop::option::of(0.0f64..10.0), any::<bool>()).prop_map(
-            |(name, residual_px, residual_m, inlier)| LandmarkResidual { name: format!("L{name}"), residual_px, residual_m, inlier },
+            |(name, residual_px, residual_m, inlier)| LandmarkResidual {
+                name: format!("L{name}"),
+                residual_px,
+                residual_m,
+                inlier,
+            },
         );
         let report = prop::option::of(
-            (0.0f64..50.0, prop::option::of(0.0f64..5.0), prop::option::of("\\PC{0,30}"), prop::collection::vec(landmark, 0..5))
-                .prop_map(|(rms_px, rms_ground_m, note, landmarks)| CalibrationReport { rms_px, rms_ground_m, note, landmarks }),
+            (
+                0.0f64..50.0,
+                prop::option::of(0.0f64..5.0),
+                prop::option::of("\\PC{0,30}"),
+                prop::collection::vec(landmark, 0..5),
+            )
+                .prop_map(|(rms_px, rms_ground_m, note, landmarks)| CalibrationReport {
+                    rms_px,
+                    rms_ground_m,
+                    note,
+                    landmarks,
+                }),
         );
-        (image, intrinsics, distortion, pose, report)
-            .prop_map(|(image, intrinsics, distortion, pose, report)| CameraFile { image, intrinsics, distortion, pose, report })
+        (image, intrinsics, distortion, pose, report).prop_map(|(image, intrinsics, distortion, pose, report)| {
+            CameraFile { image, intrinsics, distortion, pose, report }
+        })
     }
 
     proptest! {

@@ -82,8 +82,7 @@ pub fn read_toml_validated<T: DeserializeOwned + Validate>(path: &Path) -> Resul
 /// Serialise `value` as pretty TOML (errors, e.g. a non-table top level, are reported against
 /// [`MEMORY`]).
 pub fn format_toml<T: Serialize + ?Sized>(value: &T) -> Result<String> {
-    toml::to_string_pretty(value)
-        .map_err(|e| FormatError::file(Path::new(MEMORY), format!("cannot write TOML: {e}")))
+    toml::to_string_pretty(value).map_err(|e| FormatError::file(Path::new(MEMORY), format!("cannot write TOML: {e}")))
 }
 
 /// Write `value` as pretty TOML to `path` (through a temporary file renamed into place).
@@ -322,7 +321,13 @@ fn path_at_offset(root: &DeTable<'_>, offset: usize) -> Vec<Seg> {
 type Pending<'a, 'i> = Vec<(Vec<Seg>, &'a DeValue<'i>)>;
 
 /// One table of [`path_at_offset`]: record a key or value holding `offset`, queue the values.
-fn visit_table<'a, 'i>(table: &'a DeTable<'i>, path: &[Seg], offset: usize, best: &mut Vec<Seg>, stack: &mut Pending<'a, 'i>) {
+fn visit_table<'a, 'i>(
+    table: &'a DeTable<'i>,
+    path: &[Seg],
+    offset: usize,
+    best: &mut Vec<Seg>,
+    stack: &mut Pending<'a, 'i>,
+) {
     for (k, v) in table.iter() {
         let mut p = path.to_vec();
         p.push(Seg::Key(k.get_ref().to_string()));
@@ -362,10 +367,7 @@ fn toml_error(text: &str, source: &Path, e: &toml::de::Error) -> FormatError {
         }
     }
     let field = if segs.is_empty() { None } else { Some(render_path(&segs)) };
-    FormatError {
-        location: crate::error::Location { file: source.to_path_buf(), line, field },
-        message,
-    }
+    FormatError { location: crate::error::Location { file: source.to_path_buf(), line, field }, message }
 }
 
 #[cfg(test)]
@@ -437,7 +439,8 @@ mod tests {
         assert_eq!(e.location.line, Some(1));
         assert_eq!(e.location.field.as_deref(), Some("colour"));
         // inside an inline table
-        let e = parse_toml::<Config>("name = \"x\"\ntracker = { max_age = 1, gate_m = 1.0, foo = 2 }\n", p()).unwrap_err();
+        let e =
+            parse_toml::<Config>("name = \"x\"\ntracker = { max_age = 1, gate_m = 1.0, foo = 2 }\n", p()).unwrap_err();
         assert_eq!(e.location.line, Some(2));
         assert_eq!(e.location.field.as_deref(), Some("tracker.foo"));
     }

@@ -182,7 +182,10 @@ impl Scene {
         let mut seen = HashMap::new();
         for (i, e) in self.exits.iter().enumerate() {
             if let Some(first) = seen.insert(e.id, i) {
-                return Err(key(format!("exits[{i}].id"), format!("exit id {} is already used by exits[{first}]", e.id)));
+                return Err(key(
+                    format!("exits[{i}].id"),
+                    format!("exit id {} is already used by exits[{first}]", e.id),
+                ));
             }
             let at = format!("exits[{i}].geometry");
             match &e.geometry {
@@ -235,7 +238,10 @@ fn check_ring(ring: &[GroundPoint], at: &str) -> std::result::Result<(), (String
     if corners < 3 {
         return Err((
             at.to_string(),
-            format!("ring has {} positions closed; a ring needs at least 4 (3 corners and the first repeated)", corners + 1),
+            format!(
+                "ring has {} positions closed; a ring needs at least 4 (3 corners and the first repeated)",
+                corners + 1
+            ),
         ));
     }
     let area = ring_area(ring);
@@ -562,10 +568,12 @@ impl Reader<'_> {
             v => return Err(self.err(&tpath, format!("must be a string, got {}", type_name(v)))),
         };
         let cpath = gpath.key("coordinates");
-        let coords = self.member(g, &gpath, "coordinates").map_err(|e| if kind == "GeometryCollection" {
-            self.err(&tpath, "a GeometryCollection is not supported; use MultiPolygon or separate features")
-        } else {
-            e
+        let coords = self.member(g, &gpath, "coordinates").map_err(|e| {
+            if kind == "GeometryCollection" {
+                self.err(&tpath, "a GeometryCollection is not supported; use MultiPolygon or separate features")
+            } else {
+                e
+            }
         })?;
         Ok((kind, coords, cpath))
     }
@@ -591,10 +599,9 @@ impl Reader<'_> {
         let idpath = ppath.key("id");
         let id = match props.get("id") {
             None | Some(Value::Null) => return Err(self.err(&idpath, "an exit needs an integer `id`")),
-            Some(v) => v
-                .as_u64()
-                .and_then(|i| u32::try_from(i).ok())
-                .ok_or_else(|| self.err(&idpath, format!("an exit id must be an integer in 0..=4294967295, got {v}")))?,
+            Some(v) => v.as_u64().and_then(|i| u32::try_from(i).ok()).ok_or_else(|| {
+                self.err(&idpath, format!("an exit id must be an integer in 0..=4294967295, got {v}"))
+            })?,
         };
         let name = self.optional_string(props, &ppath, "name")?;
         let (gtype, coords, cpath) = self.geometry(feature, path)?;
@@ -635,7 +642,9 @@ impl Reader<'_> {
             }
             let ppath = path.key("properties");
             let props = match feature.get("properties") {
-                None | Some(Value::Null) => return Err(self.err(&ppath.key("kind"), "the feature has no `properties.kind`")),
+                None | Some(Value::Null) => {
+                    return Err(self.err(&ppath.key("kind"), "the feature has no `properties.kind`"))
+                }
                 Some(p) => self.object(p, &ppath, "`properties`")?,
             };
             let kpath = ppath.key("kind");
@@ -796,7 +805,9 @@ fn render(scene: &Scene) -> String {
         }
         props.push_str(" }");
         match &e.geometry {
-            ExitGeometry::Line(l) => write_feature(&mut out, &props, "LineString", &|o, i| write_positions(o, l, false, i)),
+            ExitGeometry::Line(l) => {
+                write_feature(&mut out, &props, "LineString", &|o, i| write_positions(o, l, false, i))
+            }
             ExitGeometry::Area(p) => write_feature(&mut out, &props, "Polygon", &|o, i| write_polygon(o, p, i)),
         }
     }
@@ -827,7 +838,12 @@ mod tests {
     }
 
     fn sq(x: f64, y: f64, s: f64) -> Vec<GroundPoint> {
-        vec![GroundPoint::new(x, y), GroundPoint::new(x + s, y), GroundPoint::new(x + s, y + s), GroundPoint::new(x, y + s)]
+        vec![
+            GroundPoint::new(x, y),
+            GroundPoint::new(x + s, y),
+            GroundPoint::new(x + s, y + s),
+            GroundPoint::new(x, y + s),
+        ]
     }
 
     fn example() -> Scene {
@@ -846,7 +862,11 @@ mod tests {
                 },
                 Exit { id: 7, name: None, geometry: ExitGeometry::Area(Polygon::new(sq(30.0, -5.0, 1.0))) },
             ],
-            obstacles: vec![Polygon::new(vec![GroundPoint::new(0.0, 0.0), GroundPoint::new(1.0, 0.0), GroundPoint::new(0.0, 1.0)])],
+            obstacles: vec![Polygon::new(vec![
+                GroundPoint::new(0.0, 0.0),
+                GroundPoint::new(1.0, 0.0),
+                GroundPoint::new(0.0, 1.0),
+            ])],
         }
     }
 
@@ -964,7 +984,12 @@ mod tests {
 
     #[test]
     fn unknown_kind_is_named() {
-        assert_err(&FILE.replace("\"kind\": \"exit\"", "\"kind\": \"lane\""), 10, "features[1].properties.kind", "\"lane\"");
+        assert_err(
+            &FILE.replace("\"kind\": \"exit\"", "\"kind\": \"lane\""),
+            10,
+            "features[1].properties.kind",
+            "\"lane\"",
+        );
         assert_err(&FILE.replace("\"kind\": \"road\", ", ""), 6, "features[0].properties.kind", "missing");
         assert_err(&FILE.replace("\"kind\": \"road\"", "\"kind\": 1"), 6, "features[0].properties.kind", "string");
         assert_err(&FILE.replace("{ \"kind\": \"road\", \"fid\": 1 }", "null"), 6, "features[0].properties.kind", "no");
@@ -984,7 +1009,10 @@ mod tests {
         assert_err(&t, 14, "features[2].geometry.coordinates[0][0][2]", "[x, y]");
         let t = FILE.replace("[[10, 0], [10, 10]]", "[[10, 0]]");
         assert_err(&t, 11, "features[1].geometry.coordinates", "two distinct");
-        let t = FILE.replace("\"coordinates\": [\n        [[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]]\n      ]", "\"coordinates\": []");
+        let t = FILE.replace(
+            "\"coordinates\": [\n        [[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]]\n      ]",
+            "\"coordinates\": []",
+        );
         assert_err(&t, 7, "features[0].geometry.coordinates", "exterior");
     }
 
@@ -994,11 +1022,20 @@ mod tests {
         assert_err(&t, 11, "features[1].geometry.type", "LineString or Polygon");
         let t = FILE.replace("\"type\": \"MultiPolygon\"", "\"type\": \"LineString\"");
         assert_err(&t, 13, "features[2].geometry.type", "Polygon or MultiPolygon");
-        let t = FILE.replace("\"geometry\": { \"type\": \"LineString\", \"coordinates\": [[10, 0], [10, 10]] }", "\"geometry\": null");
+        let t = FILE.replace(
+            "\"geometry\": { \"type\": \"LineString\", \"coordinates\": [[10, 0], [10, 10]] }",
+            "\"geometry\": null",
+        );
         assert_err(&t, 11, "features[1].geometry", "no geometry");
-        let t = FILE.replace("{ \"type\": \"LineString\", \"coordinates\": [[10, 0], [10, 10]] }", "{ \"type\": \"GeometryCollection\", \"geometries\": [] }");
+        let t = FILE.replace(
+            "{ \"type\": \"LineString\", \"coordinates\": [[10, 0], [10, 10]] }",
+            "{ \"type\": \"GeometryCollection\", \"geometries\": [] }",
+        );
         assert_err(&t, 11, "features[1].geometry.type", "GeometryCollection");
-        let t = FILE.replace("{ \"type\": \"Feature\", \"properties\": { \"kind\": \"exit\"", "{ \"type\": \"Thing\", \"properties\": { \"kind\": \"exit\"");
+        let t = FILE.replace(
+            "{ \"type\": \"Feature\", \"properties\": { \"kind\": \"exit\"",
+            "{ \"type\": \"Thing\", \"properties\": { \"kind\": \"exit\"",
+        );
         assert_err(&t, 10, "features[1].type", "Feature");
     }
 
@@ -1054,16 +1091,15 @@ mod tests {
     }
 
     fn ring() -> impl Strategy<Value = Vec<GroundPoint>> {
-        (-1e4f64..1e4, -1e4f64..1e4, 0.1f64..100.0, 3usize..9, 0.0f64..6.3, prop::collection::vec(0.5f64..1.0, 9)).prop_map(
-            |(cx, cy, r, n, phase, scale)| {
+        (-1e4f64..1e4, -1e4f64..1e4, 0.1f64..100.0, 3usize..9, 0.0f64..6.3, prop::collection::vec(0.5f64..1.0, 9))
+            .prop_map(|(cx, cy, r, n, phase, scale)| {
                 (0..n)
                     .map(|k| {
                         let a = phase + std::f64::consts::TAU * k as f64 / n as f64;
                         GroundPoint::new(cx + r * scale[k] * a.cos(), cy + r * scale[k] * a.sin())
                     })
                     .collect()
-            },
-        )
+            })
     }
 
     fn polygon() -> impl Strategy<Value = Polygon> {
@@ -1071,10 +1107,17 @@ mod tests {
     }
 
     fn scene() -> impl Strategy<Value = Scene> {
-        let exit = (prop::option::of("\\PC{0,12}"), prop_oneof![
-            (ring().prop_map(|mut r| { r.truncate(2 + r.len() % 2); r })).prop_map(ExitGeometry::Line),
-            polygon().prop_map(ExitGeometry::Area),
-        ]);
+        let exit = (
+            prop::option::of("\\PC{0,12}"),
+            prop_oneof![
+                (ring().prop_map(|mut r| {
+                    r.truncate(2 + r.len() % 2);
+                    r
+                }))
+                .prop_map(ExitGeometry::Line),
+                polygon().prop_map(ExitGeometry::Area),
+            ],
+        );
         (
             prop::option::of("\\PC{0,16}"),
             prop::collection::vec(polygon(), 1..3),
@@ -1103,7 +1146,9 @@ mod tests {
     }
 
     fn close_poly(a: &Polygon, b: &Polygon) -> bool {
-        close(&a.exterior, &b.exterior) && a.holes.len() == b.holes.len() && a.holes.iter().zip(&b.holes).all(|(x, y)| close(x, y))
+        close(&a.exterior, &b.exterior)
+            && a.holes.len() == b.holes.len()
+            && a.holes.iter().zip(&b.holes).all(|(x, y)| close(x, y))
     }
 
     fn close_polys(a: &[Polygon], b: &[Polygon]) -> bool {

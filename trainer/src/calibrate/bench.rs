@@ -55,7 +55,10 @@ pub fn run(scenes: usize, seed: u64, pets_gt: Option<&Path>) -> Result<String> {
     let mut out = String::new();
     let gt = pets_gt.map(Path::to_path_buf).unwrap_or_else(|| vibe_shared::testdata::shared_dir().join(PETS_GT));
     if gt.exists() {
-        let _ = writeln!(out, "PETS09-S2L1: 12 people's feet (frames {PETS_FRAMES:?}) as landmarks, every other box scored\n");
+        let _ = writeln!(
+            out,
+            "PETS09-S2L1: 12 people's feet (frames {PETS_FRAMES:?}) as landmarks, every other box scored\n"
+        );
         out.push_str(&pets_table(&gt)?);
         out.push('\n');
     } else {

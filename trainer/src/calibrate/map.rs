@@ -85,7 +85,10 @@ pub fn draw(path: &Path, lms: &[Landmark], cal: &Calibration) -> Result<()> {
         for j in 0..n {
             let g = GroundPoint::new(x0 + (i as f64 + 0.5) * d, y0 + (j as f64 + 0.5) * d);
             let visible = cal.camera.project_ground(g, 0.0).ok().filter(|p| {
-                p.u >= 0.0 && p.v >= 0.0 && p.u <= cal.camera.image.width as f64 && p.v <= cal.camera.image.height as f64
+                p.u >= 0.0
+                    && p.v >= 0.0
+                    && p.u <= cal.camera.image.width as f64
+                    && p.v <= cal.camera.image.height as f64
             });
             let e = visible.and_then(|_| cal.expected_ground_error(g, HEAT_PIXEL_SIGMA));
             cells.push((x0 + i as f64 * d, y0 + j as f64 * d, e));
@@ -104,7 +107,13 @@ pub fn draw(path: &Path, lms: &[Landmark], cal: &Calibration) -> Result<()> {
         }))
         .map_err(|e| err(&e))?;
     if text {
-        chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").light_line_style(TRANSPARENT).draw().map_err(|e| err(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("x (m)")
+            .y_desc("y (m)")
+            .light_line_style(TRANSPARENT)
+            .draw()
+            .map_err(|e| err(&e))?;
     }
 
     // Landmarks, and where their image points land (line from map position to landed point).
@@ -112,20 +121,31 @@ pub fn draw(path: &Path, lms: &[Landmark], cal: &Calibration) -> Result<()> {
         let colour = if r.inlier { BLUE } else { RGBColor(255, 140, 0) };
         if let Some(g) = landed(cal, l) {
             chart
-                .draw_series(std::iter::once(PathElement::new(vec![(l.ground.x, l.ground.y), (g.x, g.y)], colour.stroke_width(2))))
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(l.ground.x, l.ground.y), (g.x, g.y)],
+                    colour.stroke_width(2),
+                )))
                 .map_err(|e| err(&e))?;
             chart.draw_series(std::iter::once(Cross::new((g.x, g.y), 5, RED.stroke_width(2)))).map_err(|e| err(&e))?;
         }
-        chart.draw_series(std::iter::once(Circle::new((l.ground.x, l.ground.y), 5, colour.filled()))).map_err(|e| err(&e))?;
+        chart
+            .draw_series(std::iter::once(Circle::new((l.ground.x, l.ground.y), 5, colour.filled())))
+            .map_err(|e| err(&e))?;
         if text {
             chart
-                .draw_series(std::iter::once(Text::new(l.name.clone(), (l.ground.x + 0.01 * span, l.ground.y + 0.01 * span), ("sans-serif", 12))))
+                .draw_series(std::iter::once(Text::new(
+                    l.name.clone(),
+                    (l.ground.x + 0.01 * span, l.ground.y + 0.01 * span),
+                    ("sans-serif", 12),
+                )))
                 .map_err(|e| err(&e))?;
         }
     }
     let foot = cal.camera.centre();
     if foot.x > x0 && foot.x < x1 && foot.y > y0 && foot.y < y1 {
-        chart.draw_series(std::iter::once(TriangleMarker::new((foot.x, foot.y), 8, BLACK.filled()))).map_err(|e| err(&e))?;
+        chart
+            .draw_series(std::iter::once(TriangleMarker::new((foot.x, foot.y), 8, BLACK.filled())))
+            .map_err(|e| err(&e))?;
     }
 
     // Legend: the colour scale.
