@@ -6,8 +6,12 @@
 //! - [`pipeline`]: the iceoryx2 message layouts that join the stages.
 //! - [`doctor`]: a self-check of the native stack on this host.
 //! - [`track`]: the ViBe tracker and its SORT and IOU-tracker baselines.
+//! - [`source`]: frames from a video file with their index and timestamp.
+//! - [`detect`]: the ONNX detector (YOLOX, FastestDet), its decoders and NMS.
 
+pub mod detect;
 pub mod doctor;
 pub mod pipeline;
 pub mod runtime;
+pub mod source;
 pub mod track;

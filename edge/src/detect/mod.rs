@@ -1,0 +1,237 @@
+//! The detector: a COCO detector run through ONNX Runtime, its preprocessing, its output
+//! decoder, class-aware NMS, and the mapping of COCO classes to road-user classes.
+//!
+//! Two model families, chosen by [`ModelKind`]: YOLOX (the default, `yolox_nano.onnx`) and
+//! FastestDet (`fastestdet.onnx`); their exact layouts are in ../shared/models/README.md.
+//! Buffers (resized frame, input tensor, box list) are made once in [`Detector::new`].
+
+pub mod decode;
+pub mod eval;
+pub mod overlay;
+pub mod preprocess;
+pub mod run;
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use opencv::core::Mat;
+
+pub use decode::{Candidate, ScoreThresholds};
+use preprocess::{Fit, InputSpec, Preprocessor};
+
+/// IoU above which NMS drops the weaker of two boxes of one class (the reference setting of
+/// both models' own demos).
+pub const DEFAULT_NMS_IOU: f64 = 0.45;
+/// Intra-op threads of the ONNX Runtime session by default (the edge box has 2 cores).
+pub const DEFAULT_THREADS: usize = 2;
+/// Environment variable naming an extra folder searched for model files.
+pub const MODELS_ENV: &str = "VIBE_MODELS";
+
+/// Which detector family a model file belongs to (its input and output layout).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelKind {
+    /// YOLOX (Megvii): 416×416 letterbox, BGR 0–255, output `[1, 3549, 85]`.
+    Yolox,
+    /// FastestDet: 352×352 stretch, BGR / 255, output `[1, 85, 22, 22]`.
+    FastestDet,
+}
+
+impl ModelKind {
+    /// The file name looked for when no model path is given.
+    pub fn default_file(self) -> &'static str {
+        match self {
+            Self::Yolox => "yolox_nano.onnx",
+            Self::FastestDet => "fastestdet.onnx",
+        }
+    }
+
+    /// The model's input layout.
+    pub fn input_spec(self) -> InputSpec {
+        match self {
+            Self::Yolox => InputSpec { side: 416, fit: Fit::Letterbox { pad: 114.0 }, value_scale: 1.0 },
+            Self::FastestDet => InputSpec { side: 352, fit: Fit::Stretch, value_scale: 1.0 / 255.0 },
+        }
+    }
+
+    /// Short name as used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Yolox => "yolox",
+            Self::FastestDet => "fastestdet",
+        }
+    }
+}
+
+/// Everything that configures a detector.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectorConfig {
+    /// Model family.
+    pub kind: ModelKind,
+    /// Model file; `None` searches [`model_search_dirs`] for [`ModelKind::default_file`].
+    pub model: Option<PathBuf>,
+    /// Minimum score per road-user class (default 0.3 each).
+    pub thresholds: ScoreThresholds,
+    /// NMS IoU threshold (default [`DEFAULT_NMS_IOU`]).
+    pub nms_iou: f64,
+    /// When set, also merge boxes of different vehicle classes (car/bus/truck) overlapping by
+    /// more than this IoU, keeping the higher score ([`decode::merge_vehicle_classes`]);
+    /// default `None`: plain class-aware NMS, the reference setting.
+    pub merge_vehicles_iou: Option<f64>,
+    /// ONNX Runtime intra-op threads (default [`DEFAULT_THREADS`]).
+    pub threads: usize,
+}
+
+impl Default for DetectorConfig {
+    /// YOLOX-nano from the default folders, thresholds 0.3, NMS IoU 0.45, 2 threads.
+    fn default() -> Self {
+        Self {
+            kind: ModelKind::Yolox,
+            model: None,
+            thresholds: ScoreThresholds::default(),
+            nms_iou: DEFAULT_NMS_IOU,
+            merge_vehicles_iou: None,
+            threads: DEFAULT_THREADS,
+        }
+    }
+}
+
+/// Folders searched for a model file, in order: `../shared/models` (from the working
+/// directory), the shared folder of this checkout (`$VIBE_SHARED_DIR/models`), `$VIBE_MODELS`.
+pub fn model_search_dirs() -> Vec<PathBuf> {
+    let mut dirs = vec![PathBuf::from("../shared/models"), vibe_shared::testdata::shared_dir().join("models")];
+    if let Some(d) = std::env::var_os(MODELS_ENV) {
+        dirs.push(PathBuf::from(d));
+    }
+    dirs
+}
+
+/// The model file to load: `explicit` if given (it must exist), else the first default file
+/// found in [`model_search_dirs`]; the error is one line naming where it looked.
+pub fn resolve_model(kind: ModelKind, explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
+    if let Some(p) = explicit {
+        if !p.is_file() {
+            anyhow::bail!("model file {} not found", p.display());
+        }
+        return Ok(p.to_path_buf());
+    }
+    let dirs = model_search_dirs();
+    dirs.iter().map(|d| d.join(kind.default_file())).find(|p| p.is_file()).ok_or_else(|| {
+        let looked: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
+        anyhow::anyhow!(
+            "no {} model given and {} not found in {} (pass --model, or set {MODELS_ENV} to a folder holding it)",
+            kind.name(),
+            kind.default_file(),
+            looked.join(", ")
+        )
+    })
+}
+
+/// Time spent per stage, summed over the frames it was measured on.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimes {
+    /// Resize and tensor fill.
+    pub preprocess: Duration,
+    /// ONNX Runtime `run`.
+    pub inference: Duration,
+    /// Output decoding and NMS.
+    pub postprocess: Duration,
+}
+
+/// A loaded detector with its reusable buffers.
+pub struct Detector {
+    kind: ModelKind,
+    model: PathBuf,
+    config: DetectorConfig,
+    session: ort::session::Session,
+    pre: Preprocessor,
+    boxes: Vec<Candidate>,
+}
+
+impl Detector {
+    /// Loads the model the configuration names and checks its input matches the kind.
+    pub fn new(config: &DetectorConfig) -> anyhow::Result<Self> {
+        let model = resolve_model(config.kind, config.model.as_deref())?;
+        let session = crate::runtime::session_from_file(&model, config.threads.max(1))?;
+        let spec = config.kind.input_spec();
+        let want = [1, 3, spec.side as i64, spec.side as i64];
+        let input_shape = session.inputs().first().and_then(|i| i.dtype().tensor_shape()).map(|s| s.to_vec());
+        let fits = input_shape
+            .as_deref()
+            .is_some_and(|s| s.len() == 4 && s.iter().zip(want).all(|(&got, w)| got == w || got < 0));
+        if !fits || session.outputs().is_empty() {
+            anyhow::bail!(
+                "model {} has input shape {:?}, but a {} model takes {want:?} (wrong --kind or wrong file?)",
+                model.display(),
+                input_shape.unwrap_or_default(),
+                config.kind.name()
+            );
+        }
+        Ok(Self {
+            kind: config.kind,
+            model,
+            config: config.clone(),
+            session,
+            pre: Preprocessor::new(spec),
+            boxes: Vec::with_capacity(256),
+        })
+    }
+
+    /// The model family.
+    pub fn kind(&self) -> ModelKind {
+        self.kind
+    }
+
+    /// The model file that was loaded.
+    pub fn model_path(&self) -> &Path {
+        &self.model
+    }
+
+    /// Detects road users in one BGR frame; boxes are in frame pixels, sorted by score.
+    pub fn detect(&mut self, frame: &Mat) -> anyhow::Result<&[Candidate]> {
+        let mut times = StageTimes::default();
+        self.detect_timed(frame, &mut times)
+    }
+
+    /// [`detect`](Self::detect), adding each stage's time to `times`.
+    pub fn detect_timed(&mut self, frame: &Mat, times: &mut StageTimes) -> anyhow::Result<&[Candidate]> {
+        let t0 = Instant::now();
+        let mapping = self.pre.run(frame)?;
+        let t1 = Instant::now();
+        // A new TensorRef per run: cloning one deadlocks in ort rc.15 (NATIVE_DEPS.md).
+        let input = ort::value::TensorRef::from_array_view((self.pre.shape(), self.pre.tensor()))
+            .map_err(|e| anyhow::anyhow!("input tensor: {e}"))?;
+        let outputs = self
+            .session
+            .run(ort::inputs![input])
+            .map_err(|e| anyhow::anyhow!("ONNX Runtime run on {}: {e}", self.model.display()))?;
+        let t2 = Instant::now();
+        let (shape, values) =
+            outputs[0].try_extract_tensor::<f32>().map_err(|e| anyhow::anyhow!("model output is not f32: {e}"))?;
+        let side = self.pre.spec().side;
+        let th = &self.config.thresholds;
+        match self.kind {
+            ModelKind::Yolox => decode::decode_yolox(values, shape, side, &mapping, th, &mut self.boxes)?,
+            ModelKind::FastestDet => decode::decode_fastestdet(values, shape, side, &mapping, th, &mut self.boxes)?,
+        }
+        decode::nms(&mut self.boxes, self.config.nms_iou);
+        if let Some(iou) = self.config.merge_vehicles_iou {
+            decode::merge_vehicle_classes(&mut self.boxes, iou);
+        }
+        let t3 = Instant::now();
+        times.preprocess += t1 - t0;
+        times.inference += t2 - t1;
+        times.postprocess += t3 - t2;
+        Ok(&self.boxes)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_missing_model_is_one_line_naming_it() {
+        let err = resolve_model(ModelKind::Yolox, Some(Path::new("/nonexistent/m.onnx"))).unwrap_err();
+        assert_eq!(err.to_string(), "model file /nonexistent/m.onnx not found");
+    }
+}
