@@ -9,3 +9,4 @@
 pub mod calibrate;
 pub mod doctor;
 pub mod score;
+pub mod sim;

@@ -38,6 +38,37 @@ enum Command {
     /// Run a benchmark and print its Markdown table.
     #[command(subcommand)]
     Bench(BenchCommand),
+
+    /// Write a built-in scene's files: map, true camera, landmarks and expert traffic.
+    #[command(subcommand)]
+    Scene(SceneCommand),
+}
+
+#[derive(Subcommand, Debug)]
+enum SceneCommand {
+    /// The built-in four-arm roundabout: writes scene.geojson, camera.toml (the true camera),
+    /// landmarks.csv (true positions) and trajectories.csv (rule-based expert traffic at 15 Hz),
+    /// then prints the traffic's speed and time-gap distributions.
+    Builtin {
+        /// Output folder (created if missing).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Minutes of traffic.
+        #[arg(long, default_value_t = 10.0)]
+        minutes: f64,
+        /// Seed of the traffic (arrivals, drivers, exits, pedestrians).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Mean car arrivals per hour on each arm.
+        #[arg(long, default_value_t = 240.0)]
+        cars_per_hour: f64,
+        /// Mean pedestrian arrivals per hour at each crosswalk.
+        #[arg(long, default_value_t = 60.0)]
+        pedestrians_per_hour: f64,
+        /// Where to draw the speed and time-gap histograms (PNG).
+        #[arg(long)]
+        plot: Option<std::path::PathBuf>,
+    },
 }
 
 /// Arguments of `vibe-train calibrate`.
@@ -102,6 +133,15 @@ fn main() -> ExitCode {
         }
         Command::Calibrate(a) => one_line(calibrate(a)),
         Command::Score(a) => one_line(vibe_trainer::score::run(&a)),
+        Command::Scene(SceneCommand::Builtin { out, minutes, seed, cars_per_hour, pedestrians_per_hour, plot }) => {
+            let traffic = vibe_trainer::sim::expert::ExpertConfig {
+                seed,
+                duration_s: minutes * 60.0,
+                cars_per_hour,
+                pedestrians_per_hour,
+            };
+            one_line(scene_builtin(&out, traffic, plot.as_deref()))
+        }
         Command::Bench(BenchCommand::Calib { scenes, seed, pets_gt }) => {
             one_line(vibe_trainer::calibrate::bench::run(scenes, seed, pets_gt.as_deref()).map(|t| print!("{t}")))
         }
@@ -138,6 +178,34 @@ fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
     print!("{}", out.table);
     println!("wrote {}", req.out.display());
     if let Some(p) = &req.report_png {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+fn scene_builtin(
+    out: &std::path::Path,
+    traffic: vibe_trainer::sim::expert::ExpertConfig,
+    plot: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
+    use vibe_trainer::sim::files;
+    let minutes = traffic.duration_s / 60.0;
+    let started = std::time::Instant::now();
+    let w = files::write_builtin(out, traffic)?;
+    for p in &w.paths {
+        println!("wrote {}", p.display());
+    }
+    let tracks: std::collections::BTreeSet<u32> = w.points.iter().map(|p| p.track_id).collect();
+    println!(
+        "{} landmarks; {minutes} min of traffic: {} tracks, {} rows, in {:.2} s",
+        w.landmarks,
+        tracks.len(),
+        w.points.len(),
+        started.elapsed().as_secs_f64()
+    );
+    print!("{}", files::realism_table(&w.points));
+    if let Some(p) = plot {
+        files::realism_png(p, &w.points)?;
         println!("wrote {}", p.display());
     }
     Ok(())
