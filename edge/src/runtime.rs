@@ -55,11 +55,9 @@ pub fn environment() -> Result<&'static Environment, RuntimeError> {
 
 /// The library file the environment was loaded from (loads it if needed).
 pub fn library_path() -> Result<&'static Path, RuntimeError> {
-    environment()?;
-    match ENVIRONMENT.get() {
-        Some(Ok((path, _))) => Ok(path),
-        Some(Err(e)) => Err(e.clone()),
-        None => unreachable!("environment() initialised the cell"),
+    match ENVIRONMENT.get_or_init(load) {
+        Ok((path, _)) => Ok(path),
+        Err(e) => Err(e.clone()),
     }
 }
 
