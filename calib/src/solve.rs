@@ -801,11 +801,16 @@ fn refine(
     }
     radius[P1] = 0.002;
     radius[P2] = 0.002;
+    // The focal bounds are relative to the start: a start that is not a real camera (LM can end
+    // at a negative or non-finite focal on degenerate input) has no physical box to refine in.
+    if !(x[F].is_finite() && x[F] > 0.0) {
+        return Err(QpError::Setup(format!("focal length {} is not positive", x[F])));
+    }
     let (blo, bhi) = bounds(image, &x);
     // Clamp the start into the box (LM may have left it, e.g. a focal from a Full model).
     for i in 0..NPARAM {
         if free[i] {
-            x[i] = x[i].clamp(blo[i], bhi[i]);
+            x[i] = x[i].max(blo[i]).min(bhi[i]);
         }
     }
     if let Some(c) = cost(&x) {
