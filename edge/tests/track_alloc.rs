@@ -2,10 +2,7 @@
 //! every `update` after the first frames of a synthetic crowd (and of PETS09-S2L1 when the
 //! reference data is there). Its own test binary, so no other test shares the allocator.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use vibe_edge::track::run::{detections_by_frame, split_by_frame, synthetic_crowd};
 use vibe_edge::track::{
@@ -15,50 +12,8 @@ use vibe_shared::formats::mot::{read_mot, MotKind};
 use vibe_shared::testdata::require;
 use vibe_shared::Detection;
 
-/// Counts allocations (and reallocations) made on a thread while its `COUNTING` flag is set.
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn note() {
-    if COUNTING.with(Cell::get) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Allocations made by `f` on this thread.
-fn allocations_in(f: impl FnOnce()) -> usize {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
-    f();
-    COUNTING.with(|c| c.set(false));
-    ALLOCATIONS.load(Ordering::Relaxed) - before
-}
+mod common;
+use common::allocations_in;
 
 /// Allocations per tracker over `frames[warm_up..]`, after feeding `frames[..warm_up]`.
 fn after_warm_up(frames: &[Vec<Detection>], warm_up: usize) -> Vec<(&'static str, usize)> {
