@@ -8,10 +8,16 @@
 //! - [`track`]: the ViBe tracker and its SORT and IOU-tracker baselines.
 //! - [`source`]: frames from a video file with their index and timestamp.
 //! - [`detect`]: the ONNX detector (YOLOX, FastestDet), its decoders and NMS.
+//! - [`config`]: the runtime's TOML configuration; [`export`]: the crash-safe exporter;
+//!   [`metrics`]: the Prometheus endpoint; [`supervisor`]: stage processes and restarts.
 
+pub mod config;
 pub mod detect;
 pub mod doctor;
+pub mod export;
+pub mod metrics;
 pub mod pipeline;
 pub mod runtime;
 pub mod source;
+pub mod supervisor;
 pub mod track;

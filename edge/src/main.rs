@@ -47,6 +47,28 @@ enum Command {
     /// from ../shared/models, the checkout's shared folder, or $VIBE_MODELS. A truncated video
     /// stops with an error after its last good frame; the detections before it are written.
     Detect(DetectArgs),
+    /// Make an int8 model from a fp32 detector, calibrated on frames of your own video
+    /// (preprocessed exactly as `detect` does), then check its agreement with the fp32 model on
+    /// other frames (F1 of same-class boxes matched at IoU 0.5) and time both, interleaved.
+    ///
+    /// Runs scripts/python/quantize.py (ONNX Runtime's quantisation tools) with the project
+    /// venv's Python ($VIBE_PYTHON). Exits 1 when the agreement F1 is below --min-f1.
+    Quantize(vibe_edge::detect::cli::QuantizeArgs),
+    /// Compare a candidate model (int8) with its reference (fp32) on frames of a video: F1,
+    /// precision and recall of the candidate's boxes against the reference's (same class,
+    /// IoU ≥ 0.5), and both models' inference times per frame, measured interleaved.
+    Agree(vibe_edge::detect::cli::AgreeArgs),
+    /// Run the edge pipeline from one configuration file: source → detector → tracker →
+    /// exporter joined by iceoryx2 shared memory (frames zero-copy), as threads of this process
+    /// (default) or as supervised stage processes (--processes). Exports crash-safe hourly
+    /// trajectory CSV; serves Prometheus metrics and /healthz on metrics.port (loopback).
+    Run(vibe_edge::supervisor::cli::RunArgs),
+    /// Run one stage of the pipeline as this process (what `run --processes` starts).
+    Stage(vibe_edge::supervisor::cli::StageArgs),
+    /// Print the commented default configuration (--example) or check a file (--check).
+    Config(vibe_edge::supervisor::cli::ConfigArgs),
+    /// Benchmarks of the runtime (`bench ipc`: zero-copy frame hand-off vs a Unix socket).
+    Bench(vibe_edge::supervisor::cli::BenchArgs),
 }
 
 /// Arguments of `vibe-edge detect`.
@@ -85,6 +107,10 @@ struct DetectArgs {
     /// IoU above which NMS drops the weaker box of the same class.
     #[arg(long, value_name = "IOU", default_value_t = vibe_edge::detect::DEFAULT_NMS_IOU)]
     nms_iou: f64,
+    /// Suppress overlapping boxes across classes too (FastestDet's own demo does), instead of
+    /// within each class only.
+    #[arg(long)]
+    nms_agnostic: bool,
     /// Also merge overlapping boxes of different vehicle classes (one vehicle called both car
     /// and truck) above this IoU, keeping the higher score; off by default.
     #[arg(long, value_name = "IOU")]
@@ -198,6 +224,35 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
+        Command::Quantize(args) => match vibe_edge::detect::cli::quantize(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
+        Command::Agree(args) => match vibe_edge::detect::cli::agree(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
+        Command::Run(args) => exit(vibe_edge::supervisor::cli::run(&args)),
+        Command::Stage(args) => exit(vibe_edge::supervisor::cli::stage(&args)),
+        Command::Config(args) => exit(vibe_edge::supervisor::cli::config(&args)),
+        Command::Bench(args) => exit(vibe_edge::supervisor::cli::bench(&args)),
+    }
+}
+
+/// The exit code of a runtime command, with its error as one line.
+fn exit(result: anyhow::Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
     }
 }
 
@@ -262,7 +317,7 @@ fn track(args: &TrackArgs) -> Result<(), vibe_shared::FormatError> {
 
 /// `vibe-edge detect`: open, detect (with a progress line on a terminal), write, summarise.
 fn detect(args: &DetectArgs) -> anyhow::Result<()> {
-    use vibe_edge::detect::{run, Detector, DetectorConfig, ModelKind, ScoreThresholds};
+    use vibe_edge::detect::{run, Detector, DetectorConfig, ModelKind, NmsMode, ScoreThresholds};
     let started = Instant::now();
     if !(0.0..=1.0).contains(&args.score) {
         anyhow::bail!("--score {} must be in [0, 1]", args.score);
@@ -282,8 +337,10 @@ fn detect(args: &DetectArgs) -> anyhow::Result<()> {
         model: args.model.clone(),
         thresholds,
         nms_iou: args.nms_iou,
+        nms_mode: if args.nms_agnostic { NmsMode::Agnostic } else { NmsMode::ClassAware },
         merge_vehicles_iou: args.merge_vehicles,
         threads: args.threads.max(1),
+        ..DetectorConfig::default()
     };
     let spec = vibe_edge::source::SourceSpec::parse(&args.video);
     let mut source = vibe_edge::source::VideoSource::open_spec(&spec)?;

@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 
 use vibe_edge::detect::eval::{MatchCounts, MATCH_IOU};
-use vibe_edge::detect::{run, Detector, DetectorConfig, ModelKind, ScoreThresholds};
+use vibe_edge::detect::{run, Detector, DetectorConfig, ModelKind, NmsMode, ScoreThresholds};
 use vibe_edge::source::VideoSource;
 use vibe_shared::formats::mot::{read_mot, MotKind};
 use vibe_shared::{BBox, RoadUserClass};
@@ -25,7 +25,7 @@ struct PetsCounts {
     ignore: MatchCounts,
 }
 
-fn pets_counts(kind: ModelKind, score: f32, test: &str) -> Option<PetsCounts> {
+fn pets_counts(kind: ModelKind, score: f32, nms_mode: NmsMode, test: &str) -> Option<PetsCounts> {
     let video = vibe_shared::testdata::require("data/video/vtest.avi", test)?;
     let gt_path = vibe_shared::testdata::require("data/mot15/train/PETS09-S2L1/gt/gt.txt", test)?;
     let model = vibe_shared::testdata::require(&format!("models/{}", kind.default_file()), test)?;
@@ -43,6 +43,7 @@ fn pets_counts(kind: ModelKind, score: f32, test: &str) -> Option<PetsCounts> {
         kind,
         model: Some(model),
         thresholds: ScoreThresholds::uniform(score),
+        nms_mode,
         ..DetectorConfig::default()
     };
     let mut detector = Detector::new(&config).unwrap();
@@ -67,7 +68,7 @@ fn pets_counts(kind: ModelKind, score: f32, test: &str) -> Option<PetsCounts> {
     }
     for (name, c) in [("strict", strict), ("ignore", ignore)] {
         eprintln!(
-            "PETS09-S2L1 {} score ≥ {score}, {name}: recall {:.3}, precision {:.3}, F1 {:.3} ({} matched, {} detected, {} gt)",
+            "PETS09-S2L1 {} score ≥ {score}, NMS {nms_mode:?}, {name}: recall {:.3}, precision {:.3}, F1 {:.3} ({} matched, {} detected, {} gt)",
             kind.name(),
             c.recall(),
             c.precision(),
@@ -83,7 +84,7 @@ fn pets_counts(kind: ModelKind, score: f32, test: &str) -> Option<PetsCounts> {
 #[test]
 fn yolox_nano_matches_the_python_reference_on_pets() {
     let Some(PetsCounts { strict, ignore }) =
-        pets_counts(ModelKind::Yolox, 0.3, "yolox_nano_matches_the_python_reference_on_pets")
+        pets_counts(ModelKind::Yolox, 0.3, NmsMode::ClassAware, "yolox_nano_matches_the_python_reference_on_pets")
     else {
         return;
     };
@@ -97,11 +98,22 @@ fn yolox_nano_matches_the_python_reference_on_pets() {
 #[test]
 fn fastestdet_is_near_its_reference_on_pets() {
     // Reference (README): recall 0.79 / precision 0.50 at score 0.5, matching protocol not stated.
-    let Some(PetsCounts { ignore: c, .. }) =
-        pets_counts(ModelKind::FastestDet, 0.5, "fastestdet_is_near_its_reference_on_pets")
-    else {
+    // Measured with pixel-area resampling (FastestDet's own demo): 0.820 / 0.479 (bilinear gave
+    // 0.824 / 0.456). Class-agnostic NMS (also the demo's) changes no person box count by more
+    // than 2, so it does not explain the rest of the gap.
+    let test = "fastestdet_is_near_its_reference_on_pets";
+    let Some(PetsCounts { ignore: c, .. }) = pets_counts(ModelKind::FastestDet, 0.5, NmsMode::ClassAware, test) else {
         return;
     };
-    pets_counts(ModelKind::FastestDet, 0.3, "fastestdet_is_near_its_reference_on_pets");
-    assert!(c.recall() > 0.7 && c.precision() > 0.4, "recall {:.3}, precision {:.3}", c.recall(), c.precision());
+    let Some(PetsCounts { ignore: a, .. }) = pets_counts(ModelKind::FastestDet, 0.5, NmsMode::Agnostic, test) else {
+        return;
+    };
+    pets_counts(ModelKind::FastestDet, 0.3, NmsMode::ClassAware, test);
+    assert!((c.recall() - 0.820).abs() <= 0.01, "recall {:.3}, measured 0.820", c.recall());
+    assert!((c.precision() - 0.479).abs() <= 0.01, "precision {:.3}, measured 0.479", c.precision());
+    assert!(c.recall() > 0.75 && c.precision() > 0.45, "recall {:.3}, precision {:.3}", c.recall(), c.precision());
+    assert!(
+        a.matched.abs_diff(c.matched) <= 2 && a.detected.abs_diff(c.detected) <= 2,
+        "agnostic {a:?} vs aware {c:?}"
+    );
 }

@@ -2,13 +2,25 @@
 """Quantise an fp32 ONNX model to int8 with ONNX Runtime's tools (run with .deps/venv/bin/python).
 
 Calibration data: `--calib-npy FILE` (an array of inputs stacked on axis 0, for the model's first
-input) or `--calib-random N --seed S` (uniform inputs in [lo, hi], for tests). Optionally runs
-the int8 model on one input (`--run-input FILE.json` with {"shape": [...], "values": [...]}) and prints its first output as JSON, so a
-caller can compare ONNX Runtime in Python with ONNX Runtime from Rust.
+input; `vibe-edge quantize` writes it from the user's video with the detector's own
+preprocessing) or `--calib-random N --seed S` (uniform inputs in [lo, hi], for tests).
+
+What to quantise: either a named `--recipe` (`--list-recipes` prints them) or the single options
+(`--mode`, `--per-channel`, `--method`, ...). Recipes can leave parts of a YOLOX graph in fp32:
+`stem` (the Focus slices and the first conv), `head` (the prediction convs, their sigmoids and
+the concats/reshapes/transpose after them: the output tensor mixes box offsets and
+probabilities, which one int8 scale cannot hold), `headfull` (the whole head: also the cls/reg branches and the head stems), `dw` (depthwise
+convs), `dwact` (depthwise convs with their SiLU), `spp` (the SPP block).
+
+Optionally runs the int8 model on one input (`--run-input FILE.json` with {"shape": [...],
+"values": [...]}) and prints its first output as JSON, so a caller can compare ONNX Runtime in
+Python with ONNX Runtime from Rust.
 """
 import argparse
 import json
+import os
 import sys
+import tempfile
 
 import numpy as np
 import onnx
@@ -16,17 +28,70 @@ import onnxruntime as ort
 from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat,
                                       QuantType, quantize_dynamic, quantize_static)
 
+# name -> settings. fmt: qdq | qoperator | dynamic; act: u8 | s8; exclude: parts left in fp32.
+BASE = dict(fmt="qdq", act="u8", act_sym=False, per_channel=True, reduce_range=False,
+            method="minmax", exclude=(), op_types=None, percentile=99.999)
+RECIPES = {
+    # Everything int8 (the "fast" end of the frontier).
+    "qdq-all": dict(),
+    "qoperator-all": dict(fmt="qoperator"),
+    # The output head (and optionally the stem) kept in fp32.
+    "qdq-head-fp32": dict(exclude=("head",)),
+    "qoperator-head-fp32": dict(fmt="qoperator", exclude=("head",)),
+    "qdq-stem-head-fp32": dict(exclude=("stem", "head")),
+    "qoperator-stem-head-fp32": dict(fmt="qoperator", exclude=("stem", "head")),
+    # Calibration method / symmetry / range variations of the head-fp32 recipe.
+    "qdq-head-fp32-percentile": dict(exclude=("head",), method="percentile"),
+    "qdq-head-fp32-entropy": dict(exclude=("head",), method="entropy"),
+    "qdq-head-fp32-s8sym": dict(exclude=("head",), act="s8", act_sym=True),
+    "qdq-head-fp32-reduce": dict(exclude=("head",), reduce_range=True),
+    "qdq-head-fp32-pertensor": dict(exclude=("head",), per_channel=False),
+    "qoperator-head-fp32-percentile": dict(fmt="qoperator", exclude=("head",), method="percentile"),
+    # Only the convolutions int8 (SiLU's Sigmoid/Mul in fp32).
+    "qdq-conv-only-head-fp32": dict(exclude=("head",), op_types=["Conv"]),
+    # The README's faithful recipe: stem, depthwise convs and head in fp32, percentile.
+    "qdq-faithful": dict(exclude=("stem", "dw", "head"), method="percentile"),
+    "qdq-all-percentile": dict(method="percentile"),
+    "qdq-all-p9999": dict(method="percentile", percentile=99.99),
+    "qdq-all-entropy": dict(method="entropy"),
+    "qoperator-all-percentile": dict(fmt="qoperator", method="percentile"),
+    "qdq-stem-fp32-percentile": dict(exclude=("stem",), method="percentile"),
+    "qdq-dw-fp32-percentile": dict(exclude=("dw",), method="percentile"),
+    "qdq-faithful-entropy": dict(exclude=("stem", "dw", "head"), method="entropy"),
+    "qdq-headfull-fp32": dict(exclude=("head", "headfull")),
+    "qdq-headfull-fp32-percentile": dict(exclude=("head", "headfull"), method="percentile"),
+    "qdq-stem-headfull-fp32-percentile": dict(exclude=("stem", "head", "headfull"), method="percentile"),
+    "qdq-stem-head-fp32-percentile": dict(exclude=("stem", "head"), method="percentile"),
+    "qdq-stem-dw-head-fp32": dict(exclude=("stem", "dw", "head")),
+    "qdq-stem-dwact-head-fp32": dict(exclude=("stem", "dwact", "head")),
+    "qdq-stem-dwact-head-fp32-entropy": dict(exclude=("stem", "dwact", "head"), method="entropy"),
+    "qdq-stem-dwact-spp-head-fp32": dict(exclude=("stem", "dwact", "spp", "head")),
+    "qdq-spp-head-fp32": dict(exclude=("spp", "head")),
+    "qdq-stem-spp-head-fp32": dict(exclude=("stem", "spp", "head")),
+    "qdq-first60": dict(exclude=("stem", "from:60")),
+    "qdq-first100": dict(exclude=("stem", "from:100")),
+    "qdq-first160": dict(exclude=("stem", "dwact", "from:160")),
+    # 16-bit activations, int8 weights (A16W8): for accelerators that run it; on a CPU the
+    # 16-bit QDQ pairs run as fp32 operators between (de)quantisations.
+    "qdq-a16w8": dict(act="u16", exclude=("head",)),
+    "dynamic": dict(fmt="dynamic"),
+}
+
 
 class ArrayReader(CalibrationDataReader):
     """Feeds calibration inputs one at a time."""
 
     def __init__(self, name, batches):
         self.name = name
+        self.batches = batches
         self.it = iter(batches)
 
     def get_next(self):
         batch = next(self.it, None)
         return None if batch is None else {self.name: batch}
+
+    def rewind(self):
+        self.it = iter(self.batches)
 
 
 def input_shape(model, index=0):
@@ -35,10 +100,139 @@ def input_shape(model, index=0):
     return inp.name, dims
 
 
+def excluded_nodes(model, parts):
+    """Names of the nodes of `parts` (stem, head, dw) in a YOLOX-style graph."""
+    g = model.graph
+    inits = {i.name: i for i in g.initializer}
+    consumers = {}
+    for n in g.node:
+        for i in n.input:
+            consumers.setdefault(i, []).append(n)
+    names = set()
+    if "head" in parts:
+        # The prediction convs (head.*_preds.*) and everything downstream of them.
+        frontier = [n for n in g.node if n.op_type == "Conv" and any("_preds" in i for i in n.input)]
+        if not frontier:
+            # Without names: the convs whose output reaches the graph output only through
+            # non-conv ops.
+            sys.stderr.write("quantize.py: no head.*_preds conv found; 'head' excludes nothing\n")
+        while frontier:
+            n = frontier.pop()
+            if n.name in names:
+                continue
+            names.add(n.name)
+            for o in n.output:
+                frontier.extend(consumers.get(o, []))
+    if "headfull" in parts:
+        # The whole detection head: the prediction convs and, going back from them, every node
+        # whose outputs feed only nodes already taken (the cls/reg branches and the head stems),
+        # stopping at a Concat (the end of the neck's CSP blocks).
+        producer = {o: n for n in g.node for o in n.output}
+        taken = {n.name for n in g.node if n.op_type == "Conv" and any("_preds" in i for i in n.input)}
+        frontier = [n for n in g.node if n.name in taken]
+        while frontier:
+            n = frontier.pop()
+            for i in n.input:
+                p = producer.get(i)
+                if p is None or p.name in taken or p.op_type == "Concat":
+                    continue
+                if all(c.name in taken for o in p.output for c in consumers.get(o, [])):
+                    taken.add(p.name)
+                    frontier.append(p)
+            # a node may become takeable after a sibling is taken: retry the whole set once more
+            if not frontier:
+                grown = [p for p in g.node if p.name not in taken and p.op_type != "Concat"
+                         and any(c for o in p.output for c in consumers.get(o, []))
+                         and all(c.name in taken for o in p.output for c in consumers.get(o, []))]
+                for p in grown:
+                    taken.add(p.name)
+                frontier.extend(grown)
+        names |= taken
+    if "stem" in parts:
+        # Nodes fed by the graph input, up to and including the first conv and its SiLU.
+        inp = g.input[0].name
+        frontier = list(consumers.get(inp, []))
+        while frontier:
+            n = frontier.pop()
+            if n.name in names:
+                continue
+            names.add(n.name)
+            if n.op_type == "Conv":
+                for o in n.output:
+                    names.update(c.name for c in consumers.get(o, []) if c.op_type in ("Sigmoid", "Mul"))
+                continue
+            for o in n.output:
+                frontier.extend(consumers.get(o, []))
+    for part in parts:
+        if part.startswith("from:"):
+            # Every node from this position of the topological order on (the deep layers, neck and
+            # head); the first ones, at the highest resolutions, stay int8.
+            names.update(n.name for n in g.node[int(part[5:]):])
+    if "spp" in parts:
+        # The SPP block: the conv (and SiLU) feeding the MaxPools, the MaxPools, their Concat and
+        # the conv (and SiLU) after it. Its 1x1 convs sum many channels of wide-range inputs.
+        producer = {o: n for n in g.node for o in n.output}
+
+        def with_silu(conv):
+            out = {conv.name}
+            for o in conv.output:
+                out.update(c.name for c in consumers.get(o, []) if c.op_type in ("Sigmoid", "Mul"))
+            return out
+
+        for mp in [n for n in g.node if n.op_type == "MaxPool"]:
+            names.add(mp.name)
+            mul = producer.get(mp.input[0])
+            if mul is not None and mul.op_type == "Mul":
+                conv = producer.get(mul.input[0])
+                if conv is not None and conv.op_type == "Conv":
+                    names.update(with_silu(conv))
+            for c in consumers.get(mp.output[0], []):
+                if c.op_type == "Concat":
+                    names.add(c.name)
+                    names.update(n for cc in consumers.get(c.output[0], []) if cc.op_type == "Conv"
+                                 for n in with_silu(cc))
+    if "dwact" in parts:
+        # Depthwise convs together with their SiLU (Sigmoid, Mul): their outputs stay fp32.
+        for n in g.node:
+            if n.op_type == "Conv" and next((a.i for a in n.attribute if a.name == "group"), 1) > 1:
+                names.add(n.name)
+                for o in n.output:
+                    names.update(c.name for c in consumers.get(o, []) if c.op_type in ("Sigmoid", "Mul"))
+    if "dw" in parts:
+        for n in g.node:
+            if n.op_type != "Conv":
+                continue
+            group = next((a.i for a in n.attribute if a.name == "group"), 1)
+            if group > 1:
+                names.add(n.name)
+    return sorted(names)
+
+
+def prepare(fp32_path, workdir):
+    """opset ≥ 13 (per-channel QDQ needs it) and ORT's quantisation pre-processing."""
+    model = onnx.load(fp32_path)
+    opset = next((o.version for o in model.opset_import if o.domain in ("", "ai.onnx")), 13)
+    path = fp32_path
+    if opset < 13:
+        model = onnx.version_converter.convert_version(model, 13)
+        path = os.path.join(workdir, "opset13.onnx")
+        onnx.save(model, path)
+    try:
+        from onnxruntime.quantization.shape_inference import quant_pre_process
+        pre = os.path.join(workdir, "pre.onnx")
+        quant_pre_process(path, pre, skip_symbolic_shape=True)
+        path = pre
+    except Exception as e:  # pre-processing is an optimisation; quantise without it
+        sys.stderr.write(f"quantize.py: pre-processing skipped ({e})\n")
+    return path
+
+
 def main():
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("fp32")
-    p.add_argument("int8")
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("fp32", nargs="?")
+    p.add_argument("int8", nargs="?")
+    p.add_argument("--recipe", help="a named recipe (see --list-recipes); overrides the options below")
+    p.add_argument("--list-recipes", action="store_true")
     p.add_argument("--mode", choices=["static-qdq", "static-qoperator", "dynamic"], default="static-qdq")
     p.add_argument("--calib-npy")
     p.add_argument("--calib-random", type=int, default=0)
@@ -50,13 +244,37 @@ def main():
     p.add_argument("--run-input", help="JSON file {shape, values}: run the int8 model on it")
     a = p.parse_args()
 
+    if a.list_recipes:
+        for name, r in RECIPES.items():
+            s = {**BASE, **r}
+            print(f"{name}: {s['fmt']}, activations {s['act']}{' symmetric' if s['act_sym'] else ''}, "
+                  f"{'per-channel' if s['per_channel'] else 'per-tensor'} int8 weights, {s['method']}"
+                  f"{', reduce_range' if s['reduce_range'] else ''}"
+                  f"{', fp32: ' + '+'.join(s['exclude']) if s['exclude'] else ''}"
+                  f"{', ops: ' + '+'.join(s['op_types']) if s['op_types'] else ''}")
+        return
+    if not a.fp32 or not a.int8:
+        p.error("the fp32 and int8 model paths are required")
+    if not os.path.isfile(a.fp32):
+        sys.exit(f"quantize.py: model file {a.fp32} not found")
+    if a.recipe:
+        if a.recipe not in RECIPES:
+            sys.exit(f"quantize.py: unknown recipe {a.recipe!r}; known: {', '.join(RECIPES)}")
+        s = {**BASE, **RECIPES[a.recipe]}
+    else:
+        s = {**BASE, "fmt": {"static-qdq": "qdq", "static-qoperator": "qoperator", "dynamic": "dynamic"}[a.mode],
+             "per_channel": a.per_channel, "method": a.method}
+
     model = onnx.load(a.fp32)
     name, shape = input_shape(model)
-    if a.mode == "dynamic":
-        quantize_dynamic(a.fp32, a.int8, weight_type=QuantType.QInt8, per_channel=a.per_channel)
+    if s["fmt"] == "dynamic":
+        quantize_dynamic(a.fp32, a.int8, weight_type=QuantType.QInt8, per_channel=s["per_channel"])
     else:
         if a.calib_npy:
             data = np.load(a.calib_npy).astype(np.float32)
+            if data.ndim != len(shape) or list(data.shape[1:]) != shape[1:]:
+                sys.exit(f"quantize.py: calibration array {a.calib_npy} has shape {list(data.shape)}, "
+                         f"the model input {name} takes {shape}")
             batches = [data[i:i + 1] for i in range(data.shape[0])]
         elif a.calib_random > 0:
             rng = np.random.default_rng(a.seed)
@@ -64,11 +282,24 @@ def main():
         else:
             sys.exit("quantize.py: static quantisation needs --calib-npy or --calib-random")
         method = {"minmax": CalibrationMethod.MinMax, "entropy": CalibrationMethod.Entropy,
-                  "percentile": CalibrationMethod.Percentile}[a.method]
-        fmt = QuantFormat.QDQ if a.mode == "static-qdq" else QuantFormat.QOperator
-        quantize_static(a.fp32, a.int8, ArrayReader(name, batches), quant_format=fmt,
-                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                        per_channel=a.per_channel, calibrate_method=method)
+                  "percentile": CalibrationMethod.Percentile}[s["method"]]
+        fmt = QuantFormat.QDQ if s["fmt"] == "qdq" else QuantFormat.QOperator
+        with tempfile.TemporaryDirectory() as work:
+            src = prepare(a.fp32, work) if a.recipe else a.fp32
+            exclude = excluded_nodes(onnx.load(src), s["exclude"]) if s["exclude"] else []
+            extra = {"ActivationSymmetric": s["act_sym"], "WeightSymmetric": True}
+            if s["method"] == "percentile":
+                extra["CalibPercentile"] = s["percentile"]
+            kwargs = dict(quant_format=fmt,
+                          activation_type={"s8": QuantType.QInt8, "u8": QuantType.QUInt8, "u16": QuantType.QUInt16}[s["act"]],
+                          weight_type=QuantType.QInt8, per_channel=s["per_channel"],
+                          reduce_range=s["reduce_range"], calibrate_method=method,
+                          nodes_to_exclude=exclude, extra_options=extra)
+            if s["op_types"]:
+                kwargs["op_types_to_quantize"] = s["op_types"]
+            quantize_static(src, a.int8, ArrayReader(name, batches), **kwargs)
+        if a.recipe:
+            print(f"recipe {a.recipe}: {len(batches)} calibration inputs, {len(exclude)} nodes left in fp32")
 
     if a.run_input:
         with open(a.run_input) as f:

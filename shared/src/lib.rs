@@ -11,6 +11,7 @@
 //!
 //! Nothing here knows of ort, opencv, tch or iceoryx2.
 
+pub mod alloc_count;
 pub mod class;
 pub mod doctor;
 pub mod error;

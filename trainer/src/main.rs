@@ -42,10 +42,27 @@ enum Command {
     /// Write a built-in scene's files: map, true camera, landmarks and expert traffic.
     #[command(subcommand)]
     Scene(SceneCommand),
+
+    /// Prepare trajectory CSV (INTERACTION columns, any source) for learning: drop tracks that
+    /// collide, jump or move implausibly for their class (and leave the road, with --scene),
+    /// optionally smooth and resample, split by time into train / validation / test, and report
+    /// what was dropped and why.
+    Prepare(vibe_trainer::prepare::cli::PrepareArgs),
+
+    /// The virtual camera: project ground-truth trajectories through a camera into MOTChallenge
+    /// detections with seeded, realistic faults (box jitter, occlusion by nearer agents, random
+    /// misses, false positives, class confusion), and optionally the image-space ground truth.
+    Vcam(vibe_trainer::sim::vcam::VcamArgs),
+    /// Train a driving policy (BC, GAIL, PS-GAIL or Horizon GAIL) from trajectories in a scene.
+    Train(vibe_trainer::learn::cli::TrainArgs),
 }
 
 #[derive(Subcommand, Debug)]
 enum SceneCommand {
+    /// Import a Lanelet2 map (OSM XML: INTERACTION, inD, rounD) as a scene GeoJSON: road lanelets
+    /// and areas become road, crosswalk lanelets and pedestrian-marking pairs crosswalks, islands
+    /// and keepout areas obstacles, lanelets that leave the map numbered exits.
+    ImportLanelet2(vibe_trainer::prepare::cli::ImportLanelet2Args),
     /// The built-in four-arm roundabout: writes scene.geojson, camera.toml (the true camera),
     /// landmarks.csv (true positions) and trajectories.csv (rule-based expert traffic at 15 Hz),
     /// then prints the traffic's speed and time-gap distributions.
@@ -115,6 +132,25 @@ enum BenchCommand {
         #[arg(long)]
         pets_gt: Option<std::path::PathBuf>,
     },
+    /// Simulator throughput: agent-steps per second with full 64-beam observations, on the
+    /// built-in roundabout's expert traffic (overlaid runs for more agents).
+    Sim {
+        /// Controlled agents per scene, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "10,50")]
+        agents: Vec<usize>,
+        /// Thread counts, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        threads: Vec<usize>,
+        /// Environments in the batch.
+        #[arg(long, default_value_t = 8)]
+        envs: usize,
+        /// Steps per environment.
+        #[arg(long, default_value_t = 300)]
+        steps: usize,
+        /// Seed of the expert traffic.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 fn main() -> ExitCode {
@@ -132,6 +168,12 @@ fn main() -> ExitCode {
             }
         }
         Command::Calibrate(a) => one_line(calibrate(a)),
+        Command::Prepare(a) => one_line(vibe_trainer::prepare::cli::run_prepare(&a)),
+        Command::Vcam(a) => one_line(vibe_trainer::sim::vcam::run_cli(&a)),
+        Command::Train(a) => one_line(vibe_trainer::learn::cli::run_train(&a)),
+        Command::Scene(SceneCommand::ImportLanelet2(a)) => {
+            one_line(vibe_trainer::prepare::cli::run_import_lanelet2(&a))
+        }
         Command::Score(a) => one_line(vibe_trainer::score::run(&a)),
         Command::Scene(SceneCommand::Builtin { out, minutes, seed, cars_per_hour, pedestrians_per_hour, plot }) => {
             let traffic = vibe_trainer::sim::expert::ExpertConfig {
@@ -145,6 +187,10 @@ fn main() -> ExitCode {
         Command::Bench(BenchCommand::Calib { scenes, seed, pets_gt }) => {
             one_line(vibe_trainer::calibrate::bench::run(scenes, seed, pets_gt.as_deref()).map(|t| print!("{t}")))
         }
+        Command::Bench(BenchCommand::Sim { agents, threads, envs, steps, seed }) => one_line(
+            vibe_trainer::sim::bench::run(&agents, &threads, envs, steps, seed)
+                .map(|rows| print!("{}", vibe_trainer::sim::bench::markdown(&rows))),
+        ),
     }
 }
 

@@ -203,6 +203,21 @@ pub fn nms(boxes: &mut Vec<Candidate>, iou: f64) {
     boxes.truncate(kept);
 }
 
+/// Class-agnostic non-maximum suppression in place: a box is dropped when it overlaps any
+/// higher-scoring kept box by IoU > `iou`, whatever the classes. Survivors are sorted by score.
+pub fn nms_agnostic(boxes: &mut Vec<Candidate>, iou: f64) {
+    boxes.sort_unstable_by(|a, b| b.score.total_cmp(&a.score));
+    let mut kept = 0;
+    for i in 0..boxes.len() {
+        let c = boxes[i];
+        if boxes[..kept].iter().all(|k| k.bbox.iou(&c.bbox) <= iou) {
+            boxes[kept] = c;
+            kept += 1;
+        }
+    }
+    boxes.truncate(kept);
+}
+
 /// Cross-class suppression among vehicles, after [`nms`]: a car, bus or truck box is dropped when
 /// a higher-scoring box of another vehicle class overlaps it by IoU > `iou`. COCO detectors
 /// often call one vehicle both "car" and "truck"; class-aware NMS keeps both, a tracker wants one.
@@ -336,6 +351,15 @@ mod tests {
         nms(&mut boxes, 0.45);
         let got: Vec<(f64, f32)> = boxes.iter().map(|b| (b.bbox.x, b.score)).collect();
         assert_eq!(got, vec![(0.0, 0.9), (0.5, 0.7), (7.0, 0.6)]);
+    }
+
+    #[test]
+    fn agnostic_nms_suppresses_across_classes() {
+        use RoadUserClass::*;
+        let mut boxes = vec![cand(1.0, 0.8, Pedestrian), cand(0.0, 0.9, Car), cand(7.0, 0.6, Truck)];
+        nms_agnostic(&mut boxes, 0.45);
+        let got: Vec<(f64, RoadUserClass)> = boxes.iter().map(|b| (b.bbox.x, b.class)).collect();
+        assert_eq!(got, vec![(0.0, Car), (7.0, Truck)]);
     }
 
     #[test]

@@ -5,10 +5,13 @@
 //! FastestDet (`fastestdet.onnx`); their exact layouts are in ../shared/models/README.md.
 //! Buffers (resized frame, input tensor, box list) are made once in [`Detector::new`].
 
+pub mod agree;
+pub mod cli;
 pub mod decode;
 pub mod eval;
 pub mod overlay;
 pub mod preprocess;
+pub mod quantize;
 pub mod run;
 
 use std::path::{Path, PathBuf};
@@ -17,7 +20,7 @@ use std::time::{Duration, Instant};
 use opencv::core::Mat;
 
 pub use decode::{Candidate, ScoreThresholds};
-use preprocess::{Fit, InputSpec, Preprocessor};
+use preprocess::{Fit, InputSpec, Preprocessor, Resample};
 
 /// IoU above which NMS drops the weaker of two boxes of one class (the reference setting of
 /// both models' own demos).
@@ -32,7 +35,7 @@ pub const MODELS_ENV: &str = "VIBE_MODELS";
 pub enum ModelKind {
     /// YOLOX (Megvii): 416×416 letterbox, BGR 0–255, output `[1, 3549, 85]`.
     Yolox,
-    /// FastestDet: 352×352 stretch, BGR / 255, output `[1, 85, 22, 22]`.
+    /// FastestDet: 352×352 stretch (pixel-area resampling), BGR / 255, output `[1, 85, 22, 22]`.
     FastestDet,
 }
 
@@ -48,8 +51,17 @@ impl ModelKind {
     /// The model's input layout.
     pub fn input_spec(self) -> InputSpec {
         match self {
-            Self::Yolox => InputSpec { side: 416, fit: Fit::Letterbox { pad: 114.0 }, value_scale: 1.0 },
-            Self::FastestDet => InputSpec { side: 352, fit: Fit::Stretch, value_scale: 1.0 / 255.0 },
+            Self::Yolox => InputSpec {
+                side: 416,
+                fit: Fit::Letterbox { pad: 114.0 },
+                resample: Resample::Linear,
+                value_scale: 1.0,
+            },
+            // INTER_AREA as in FastestDet's own ONNX Runtime demo: on PETS09-S2L1 at score 0.5 it
+            // gives precision 0.479 where bilinear gave 0.456, at the same recall (BENCHMARKS.md).
+            Self::FastestDet => {
+                InputSpec { side: 352, fit: Fit::Stretch, resample: Resample::Area, value_scale: 1.0 / 255.0 }
+            }
         }
     }
 
@@ -60,6 +72,68 @@ impl ModelKind {
             Self::FastestDet => "fastestdet",
         }
     }
+}
+
+/// How non-maximum suppression groups boxes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum NmsMode {
+    /// Within each road-user class only (the YOLOX reference setting; the default).
+    #[default]
+    ClassAware,
+    /// Across all classes: a box is dropped when any higher-scoring box overlaps it (the setting
+    /// of FastestDet's own demo).
+    Agnostic,
+}
+
+/// ONNX Runtime graph optimisation level (`GraphOptimizationLevel`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OptLevel {
+    /// No graph rewrites.
+    Disable,
+    /// Basic: constant folding, redundant-node removal.
+    Basic,
+    /// Extended: also the fusions of complex nodes (QDQ → QLinear* among them).
+    Extended,
+    /// All: also the layout rewrites (NCHWc); the default.
+    #[default]
+    All,
+}
+
+/// ONNX Runtime session settings beyond the thread count.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct SessionOptions {
+    /// Graph optimisation level (default [`OptLevel::All`]).
+    pub opt_level: OptLevel,
+    /// Extra session configuration entries (`key`, `value`), e.g.
+    /// `("session.qdqisint8allowed", "1")`; passed to ONNX Runtime unchecked.
+    pub config: Vec<(String, String)>,
+}
+
+/// A CPU session on `model` with `threads` intra-op threads and `options`; a missing or
+/// unloadable file is one clear line.
+pub fn session_with(model: &Path, threads: usize, options: &SessionOptions) -> anyhow::Result<ort::session::Session> {
+    use ort::session::builder::GraphOptimizationLevel as G;
+    if options == &SessionOptions::default() {
+        return crate::runtime::session_from_file(model, threads);
+    }
+    if !model.is_file() {
+        anyhow::bail!("model file {} not found", model.display());
+    }
+    let mut builder = crate::runtime::session_builder(threads)?;
+    let level = match options.opt_level {
+        OptLevel::Disable => G::Disable,
+        OptLevel::Basic => G::Level1,
+        OptLevel::Extended => G::Level2,
+        OptLevel::All => G::All,
+    };
+    builder = builder.with_optimization_level(level).map_err(|err| anyhow::anyhow!("ONNX Runtime: {err}"))?;
+    for (k, v) in &options.config {
+        builder =
+            builder.with_config_entry(k, v).map_err(|err| anyhow::anyhow!("ONNX Runtime option {k}={v}: {err}"))?;
+    }
+    builder
+        .commit_from_file(model)
+        .map_err(|err| anyhow::anyhow!("ONNX Runtime could not load model {}: {err}", model.display()))
 }
 
 /// Everything that configures a detector.
@@ -73,12 +147,16 @@ pub struct DetectorConfig {
     pub thresholds: ScoreThresholds,
     /// NMS IoU threshold (default [`DEFAULT_NMS_IOU`]).
     pub nms_iou: f64,
+    /// Class-aware (default) or class-agnostic NMS.
+    pub nms_mode: NmsMode,
     /// When set, also merge boxes of different vehicle classes (car/bus/truck) overlapping by
     /// more than this IoU, keeping the higher score ([`decode::merge_vehicle_classes`]);
     /// default `None`: plain class-aware NMS, the reference setting.
     pub merge_vehicles_iou: Option<f64>,
     /// ONNX Runtime intra-op threads (default [`DEFAULT_THREADS`]).
     pub threads: usize,
+    /// Further ONNX Runtime session settings (default: full graph optimisation, no entries).
+    pub session: SessionOptions,
 }
 
 impl Default for DetectorConfig {
@@ -89,8 +167,10 @@ impl Default for DetectorConfig {
             model: None,
             thresholds: ScoreThresholds::default(),
             nms_iou: DEFAULT_NMS_IOU,
+            nms_mode: NmsMode::ClassAware,
             merge_vehicles_iou: None,
             threads: DEFAULT_THREADS,
+            session: SessionOptions::default(),
         }
     }
 }
@@ -151,7 +231,7 @@ impl Detector {
     /// Loads the model the configuration names and checks its input matches the kind.
     pub fn new(config: &DetectorConfig) -> anyhow::Result<Self> {
         let model = resolve_model(config.kind, config.model.as_deref())?;
-        let session = crate::runtime::session_from_file(&model, config.threads.max(1))?;
+        let session = session_with(&model, config.threads.max(1), &config.session)?;
         let spec = config.kind.input_spec();
         let want = [1, 3, spec.side as i64, spec.side as i64];
         let input_shape = session.inputs().first().and_then(|i| i.dtype().tensor_shape()).map(|s| s.to_vec());
@@ -186,6 +266,11 @@ impl Detector {
         &self.model
     }
 
+    /// The configuration it was made from.
+    pub fn config(&self) -> &DetectorConfig {
+        &self.config
+    }
+
     /// Detects road users in one BGR frame; boxes are in frame pixels, sorted by score.
     pub fn detect(&mut self, frame: &Mat) -> anyhow::Result<&[Candidate]> {
         let mut times = StageTimes::default();
@@ -213,7 +298,10 @@ impl Detector {
             ModelKind::Yolox => decode::decode_yolox(values, shape, side, &mapping, th, &mut self.boxes)?,
             ModelKind::FastestDet => decode::decode_fastestdet(values, shape, side, &mapping, th, &mut self.boxes)?,
         }
-        decode::nms(&mut self.boxes, self.config.nms_iou);
+        match self.config.nms_mode {
+            NmsMode::ClassAware => decode::nms(&mut self.boxes, self.config.nms_iou),
+            NmsMode::Agnostic => decode::nms_agnostic(&mut self.boxes, self.config.nms_iou),
+        }
         if let Some(iou) = self.config.merge_vehicles_iou {
             decode::merge_vehicle_classes(&mut self.boxes, iou);
         }

@@ -18,13 +18,26 @@ pub enum Fit {
     Stretch,
 }
 
-/// A model's input layout: square side, fit, and the factor applied to raw 0–255 BGR values.
+/// How the frame is resampled to the input size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Resample {
+    /// Bilinear (`INTER_LINEAR`; YOLOX's own preprocessing).
+    Linear,
+    /// Pixel-area averaging (`INTER_AREA`; FastestDet's own ONNX Runtime demo): no aliasing when
+    /// shrinking a large frame.
+    Area,
+}
+
+/// A model's input layout: square side, fit, resampling, and the factor applied to raw 0–255
+/// BGR values.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct InputSpec {
     /// Side of the square input in pixels.
     pub side: usize,
     /// How the frame is fitted.
     pub fit: Fit,
+    /// How the frame is resampled.
+    pub resample: Resample,
     /// Multiplier for the raw BGR bytes (1 for YOLOX, 1/255 for FastestDet).
     pub value_scale: f32,
 }
@@ -86,7 +99,11 @@ impl Preprocessor {
             }
             Fit::Stretch => (side, side, side as f64 / w as f64, side as f64 / h as f64),
         };
-        imgproc::resize(frame, &mut self.resized, Size::new(rw as i32, rh as i32), 0.0, 0.0, imgproc::INTER_LINEAR)?;
+        let interpolation = match self.spec.resample {
+            Resample::Linear => imgproc::INTER_LINEAR,
+            Resample::Area => imgproc::INTER_AREA,
+        };
+        imgproc::resize(frame, &mut self.resized, Size::new(rw as i32, rh as i32), 0.0, 0.0, interpolation)?;
         let bytes = self.resized.data_bytes()?;
         if let Fit::Letterbox { pad } = self.spec.fit {
             if rw < side || rh < side {
@@ -119,7 +136,12 @@ mod tests {
     fn letterbox_puts_the_image_top_left_and_pads_the_rest() {
         // 80×40 flat BGR (10, 20, 30) into 16: scale 0.2 → 16×8, rows 8.. padded.
         let frame = Mat::new_rows_cols_with_default(40, 80, CV_8UC3, Scalar::new(10.0, 20.0, 30.0, 0.0)).unwrap();
-        let mut p = Preprocessor::new(InputSpec { side: 16, fit: Fit::Letterbox { pad: 114.0 }, value_scale: 1.0 });
+        let mut p = Preprocessor::new(InputSpec {
+            side: 16,
+            fit: Fit::Letterbox { pad: 114.0 },
+            resample: Resample::Linear,
+            value_scale: 1.0,
+        });
         let m = p.run(&frame).unwrap();
         assert_eq!((m.sx, m.sy), (0.2, 0.2));
         let t = p.tensor();
@@ -132,7 +154,12 @@ mod tests {
     #[test]
     fn stretch_scales_values_and_reuses_the_tensor() {
         let frame = Mat::new_rows_cols_with_default(30, 50, CV_8UC3, Scalar::new(255.0, 0.0, 51.0, 0.0)).unwrap();
-        let mut p = Preprocessor::new(InputSpec { side: 8, fit: Fit::Stretch, value_scale: 1.0 / 255.0 });
+        let mut p = Preprocessor::new(InputSpec {
+            side: 8,
+            fit: Fit::Stretch,
+            resample: Resample::Area,
+            value_scale: 1.0 / 255.0,
+        });
         let before = p.tensor().as_ptr();
         let m = p.run(&frame).unwrap();
         p.run(&frame).unwrap();
@@ -146,7 +173,8 @@ mod tests {
 
     #[test]
     fn a_wrong_frame_is_an_error() {
-        let mut p = Preprocessor::new(InputSpec { side: 8, fit: Fit::Stretch, value_scale: 1.0 });
+        let mut p =
+            Preprocessor::new(InputSpec { side: 8, fit: Fit::Stretch, resample: Resample::Linear, value_scale: 1.0 });
         assert!(p.run(&Mat::default()).is_err());
     }
 }

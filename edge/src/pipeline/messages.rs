@@ -52,24 +52,50 @@ impl DetectionMsg {
     }
 }
 
+/// Batch flag: the stream ended after the previous batch; this batch carries no items.
+pub const FLAG_END: u32 = 1;
+/// Batch / frame flag: the source is live (timestamps are wall-clock time since the Unix epoch;
+/// for a file they are the presentation time from the start of the file).
+pub const FLAG_LIVE: u32 = 2;
+
 /// All detections of one frame.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
 pub struct DetectionBatch {
     /// Frame sequence number from the source (0-based).
     pub frame: u64,
-    /// Capture time, nanoseconds since the Unix epoch.
+    /// Capture time in nanoseconds: since the Unix epoch for a live source, from the start of
+    /// the file for a file ([`FLAG_LIVE`]).
     pub timestamp_ns: u64,
     /// How many entries of `items` are valid.
     pub len: u32,
     /// Detections the detector had to leave out because the batch was full.
     pub overflow: u32,
+    /// [`FLAG_END`], [`FLAG_LIVE`].
+    pub flags: u32,
+    /// Batches this publisher sent before this one (a gap in `seq` is a dropped batch).
+    pub seq: u32,
+    /// Identity of the source stream (a hash of the file, or the start time of a live run).
+    pub stream: u64,
+    /// Wall-clock time (ns since the Unix epoch) at which the source published the frame: the
+    /// start of the end-to-end latency.
+    pub sent_ns: u64,
     pub items: [DetectionMsg; MAX_DETECTIONS],
 }
 
 impl Default for DetectionBatch {
     fn default() -> Self {
-        Self { frame: 0, timestamp_ns: 0, len: 0, overflow: 0, items: [DetectionMsg::default(); MAX_DETECTIONS] }
+        Self {
+            frame: 0,
+            timestamp_ns: 0,
+            len: 0,
+            overflow: 0,
+            flags: 0,
+            seq: 0,
+            stream: 0,
+            sent_ns: 0,
+            items: [DetectionMsg::default(); MAX_DETECTIONS],
+        }
     }
 }
 
@@ -115,6 +141,11 @@ pub struct TrackMsg {
     /// Ground position (m) and velocity (m/s); NaN without a camera.
     pub ground: [f32; 2],
     pub velocity: [f32; 2],
+    /// The frame (0-based source index) this row describes: earlier than the batch's frame for
+    /// the rows a track had before its confirmation.
+    pub frame: u64,
+    /// Capture time of that frame (as [`DetectionBatch::timestamp_ns`]).
+    pub timestamp_ns: u64,
 }
 
 /// All confirmed tracks of one frame.
@@ -125,12 +156,82 @@ pub struct TrackBatch {
     pub timestamp_ns: u64,
     pub len: u32,
     pub overflow: u32,
+    /// As [`DetectionBatch::flags`].
+    pub flags: u32,
+    /// As [`DetectionBatch::seq`], for this publisher.
+    pub seq: u32,
+    /// As [`DetectionBatch::stream`].
+    pub stream: u64,
+    /// As [`DetectionBatch::sent_ns`].
+    pub sent_ns: u64,
     pub items: [TrackMsg; MAX_TRACKS],
 }
 
 impl Default for TrackBatch {
     fn default() -> Self {
-        Self { frame: 0, timestamp_ns: 0, len: 0, overflow: 0, items: [TrackMsg::default(); MAX_TRACKS] }
+        Self {
+            frame: 0,
+            timestamp_ns: 0,
+            len: 0,
+            overflow: 0,
+            flags: 0,
+            seq: 0,
+            stream: 0,
+            sent_ns: 0,
+            items: [TrackMsg::default(); MAX_TRACKS],
+        }
+    }
+}
+
+impl TrackBatch {
+    /// The valid rows.
+    pub fn as_slice(&self) -> &[TrackMsg] {
+        &self.items[..(self.len as usize).min(MAX_TRACKS)]
+    }
+
+    /// Appends a row; returns false (and counts it) when the batch is full.
+    pub fn push(&mut self, row: TrackMsg) -> bool {
+        match self.items.get_mut(self.len as usize) {
+            Some(slot) => {
+                *slot = row;
+                self.len += 1;
+                true
+            }
+            None => {
+                self.overflow += 1;
+                false
+            }
+        }
+    }
+}
+
+/// The user header of a frame sample on the frames service; the payload is the BGR pixel
+/// slice (`height` rows of `width × 3` bytes, no padding).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct FrameHeader {
+    /// 0-based index of the frame in its source.
+    pub frame: u64,
+    /// Capture time in ns (as [`DetectionBatch::timestamp_ns`]).
+    pub timestamp_ns: u64,
+    /// Wall-clock publish time, ns since the Unix epoch.
+    pub sent_ns: u64,
+    /// Identity of the source stream.
+    pub stream: u64,
+    /// Frames the file declares (0: unknown or live).
+    pub declared_frames: u64,
+    pub width: u32,
+    pub height: u32,
+    /// [`FLAG_END`], [`FLAG_LIVE`].
+    pub flags: u32,
+    /// Frames this publisher sent before this one.
+    pub seq: u32,
+}
+
+impl FrameHeader {
+    /// Bytes of pixels the header describes (BGR, 3 bytes a pixel).
+    pub fn pixel_bytes(&self) -> usize {
+        self.width as usize * self.height as usize * 3
     }
 }
 

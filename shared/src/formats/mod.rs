@@ -6,6 +6,7 @@
 pub mod camera;
 pub mod config;
 pub mod landmarks;
+pub mod lanelet2;
 pub mod mot;
 pub mod scene;
 pub mod trajectory;

@@ -25,6 +25,9 @@ pub const RING_RADIUS: f64 = ISLAND_RADIUS + 0.5 * LANE_WIDTH;
 pub const RING_OUTER: f64 = ISLAND_RADIUS + LANE_WIDTH;
 /// Distance from the centre to the end of each arm (where agents enter and leave), metres.
 pub const ARM_LENGTH: f64 = 60.0;
+/// Road beyond the arm ends (where cars appear and leave), metres: the drivable surface does not
+/// stop exactly where agents enter, so a small move backwards at the spawn is not off-road.
+pub const ROAD_RUNOUT: f64 = 10.0;
 /// Distance from the centre to the middle of each arm's crosswalk, metres.
 pub const CROSSWALK_AT: f64 = 20.0;
 /// Width of a crosswalk along the arm, metres.
@@ -89,8 +92,8 @@ pub fn scene() -> Scene {
     let mut exterior = Vec::new();
     for k in 0..ARMS {
         exterior.push(arm_point(k, meet, -half));
-        exterior.push(arm_point(k, ARM_LENGTH, -half));
-        exterior.push(arm_point(k, ARM_LENGTH, half));
+        exterior.push(arm_point(k, ARM_LENGTH + ROAD_RUNOUT, -half));
+        exterior.push(arm_point(k, ARM_LENGTH + ROAD_RUNOUT, half));
         exterior.push(arm_point(k, meet, half));
         let (a0, a1) = (arm_angle(k) + edge_angle, arm_angle(k + 1) - edge_angle);
         let n = 16;

@@ -38,7 +38,9 @@ impl OrientedBox {
     /// Whether the two boxes overlap (touching counts as overlapping when `margin` ≥ 0; a
     /// positive `margin` grows both boxes by that much on every side).
     pub fn overlaps(&self, other: &OrientedBox, margin: f64) -> bool {
-        if self.centre.distance(other.centre) > self.radius() + other.radius() + 2.0 * margin.max(0.0) {
+        let reach = self.radius() + other.radius() + 2.0 * margin.max(0.0);
+        let (dx, dy) = (self.centre.x - other.centre.x, self.centre.y - other.centre.y);
+        if dx * dx + dy * dy > reach * reach {
             return false;
         }
         let (a, b) = (self.corners(), other.corners());

@@ -1,0 +1,459 @@
+//! The edge runtime's one configuration file (`vibe-edge run --config edge.toml`).
+//!
+//! Every field has a default except `source.video`; unknown keys are rejected with the file,
+//! the line and the dotted key (through [`vibe_shared::formats::config`]). Relative paths are
+//! taken from the folder of the configuration file. [`EXAMPLE`] is the commented default that
+//! `vibe-edge config --example` prints; a test keeps it parsing to [`EdgeConfig::default`]
+//! (apart from the video) so that it never goes stale.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use vibe_shared::error::{FormatError, Result};
+use vibe_shared::formats::config::{check_positive, parse_toml_validated, Validate};
+use vibe_shared::RoadUserClass;
+
+use crate::detect::{DetectorConfig, ModelKind, ScoreThresholds};
+
+/// The commented default configuration (`vibe-edge config --example`).
+pub const EXAMPLE: &str = r#"# vibe-edge runtime configuration (vibe-edge run --config edge.toml).
+# Relative paths are read from the folder of this file. Unknown keys are an error.
+
+[source]
+# What to read: a video file, a stream URL (rtsp://, http://, ...; reopened with back-off when it
+# drops) or a V4L2 camera (/dev/videoN). The only key without a default.
+video = "../shared/data/video/vtest.avi"
+# Frame size the pipeline runs at; frames of another size are resized once into shared memory.
+# 0 = the source's own size (probed at start-up).
+width = 0
+height = 0
+# Process at most this many frames per second, chosen by timestamp (surplus frames are skipped
+# evenly and counted); 0 = every frame.
+rate_hz = 0.0
+# Pace a file at its own frame rate, like a camera (`--realtime` sets it too). Off: a file is
+# processed as fast as the stages allow, losslessly (for back-filling recorded video).
+realtime = false
+# Stop after this many frames (0 = the whole source).
+max_frames = 0
+
+[detector]
+# Model family: "yolox" (416x416 letterbox) or "fastestdet" (352x352 stretch).
+kind = "yolox"
+# Model file; "" = the kind's default file from ../shared/models, the checkout's shared folder
+# or $VIBE_MODELS.
+model = ""
+# Minimum score for every class, and per class (car, bus, truck, pedestrian, bicycle).
+score = 0.3
+class_score = {}
+# IoU above which NMS drops the weaker box of one class.
+nms_iou = 0.45
+# ONNX Runtime intra-op threads.
+threads = 2
+
+[tracker]
+# Camera file (vibe's camera TOML) to track on the ground plane in metres; "" = image space
+# (then no trajectory CSV can be written: set export.trajectories = false).
+camera = ""
+# A track is confirmed after more than this many consecutive overlapping matches.
+confirm_after = 5
+# Frames a confirmed track may miss before it is deleted.
+max_missed = 30
+# Report a track's rows from before its confirmation when it is confirmed.
+backfill = true
+
+[export]
+# Output folder (created if missing): hourly trajectory CSV files, the exporter journal.
+dir = "out/edge"
+# Confirmed tracks as trajectory CSV (INTERACTION columns, ground-plane metres). Needs
+# tracker.camera; the default is true, this example has no camera and so sets false.
+trajectories = false
+# Image-space tracks as MOTChallenge text, hourly, beside the CSV files (default false).
+mot = true
+# Rows are acknowledged (durable) at most this long after they arrive: the data files and the
+# journal are fsynced at this interval; 0 = after every batch.
+fsync_interval_ms = 1000
+
+[metrics]
+# Prometheus text endpoint (/metrics) and /healthz on this loopback port; 0 = off. In process
+# mode the supervisor serves /healthz here and stage N (source 1 .. exporter 4) serves its
+# metrics on port + N.
+port = 9464
+
+[pipeline]
+# "threads": all stages as threads of one process; "processes": each stage its own process
+# under a supervisor that restarts a stage that died (`--processes` sets it too).
+mode = "threads"
+# Prefix of the iceoryx2 service names (<prefix>/frames, /detections, /tracks). Two pipelines
+# on one host need different prefixes.
+service_prefix = "vibe"
+# Frames the detector's queue holds. Real time: when it is full the oldest frame is dropped
+# (counted); batch: the source keeps at most this many minus one frames in flight.
+frame_buffer = 4
+# Detection and track batches each downstream queue holds (drop-oldest, counted).
+batch_buffer = 64
+# Batch mode: when the detector makes no progress for this long, the source sends anyway.
+stall_timeout_ms = 5000
+"#;
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EdgeConfig {
+    pub source: SourceConfig,
+    #[serde(default)]
+    pub detector: DetectorSection,
+    #[serde(default)]
+    pub tracker: TrackerSection,
+    #[serde(default)]
+    pub export: ExportSection,
+    #[serde(default)]
+    pub metrics: MetricsSection,
+    #[serde(default)]
+    pub pipeline: PipelineSection,
+}
+
+/// `[source]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceConfig {
+    pub video: String,
+    #[serde(default)]
+    pub width: u32,
+    #[serde(default)]
+    pub height: u32,
+    #[serde(default)]
+    pub rate_hz: f64,
+    #[serde(default)]
+    pub realtime: bool,
+    #[serde(default)]
+    pub max_frames: u64,
+}
+
+/// `[detector]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DetectorSection {
+    pub kind: String,
+    pub model: String,
+    pub score: f32,
+    pub class_score: BTreeMap<String, f32>,
+    pub nms_iou: f64,
+    pub threads: usize,
+}
+
+impl Default for DetectorSection {
+    fn default() -> Self {
+        Self {
+            kind: "yolox".into(),
+            model: String::new(),
+            score: 0.3,
+            class_score: BTreeMap::new(),
+            nms_iou: crate::detect::DEFAULT_NMS_IOU,
+            threads: crate::detect::DEFAULT_THREADS,
+        }
+    }
+}
+
+/// `[tracker]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackerSection {
+    pub camera: String,
+    pub confirm_after: u32,
+    pub max_missed: u32,
+    pub backfill: bool,
+}
+
+impl Default for TrackerSection {
+    fn default() -> Self {
+        Self { camera: String::new(), confirm_after: 5, max_missed: 30, backfill: true }
+    }
+}
+
+/// `[export]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExportSection {
+    pub dir: String,
+    pub trajectories: bool,
+    pub mot: bool,
+    pub fsync_interval_ms: u64,
+}
+
+impl Default for ExportSection {
+    fn default() -> Self {
+        Self { dir: "out/edge".into(), trajectories: true, mot: false, fsync_interval_ms: 1000 }
+    }
+}
+
+/// `[metrics]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MetricsSection {
+    pub port: u16,
+}
+
+impl Default for MetricsSection {
+    fn default() -> Self {
+        Self { port: 9464 }
+    }
+}
+
+/// How the stages run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum StageMode {
+    /// All stages as threads of one process.
+    #[default]
+    Threads,
+    /// Each stage its own process, under a supervisor.
+    Processes,
+}
+
+/// `[pipeline]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PipelineSection {
+    pub mode: StageMode,
+    pub service_prefix: String,
+    pub frame_buffer: usize,
+    pub batch_buffer: usize,
+    pub stall_timeout_ms: u64,
+}
+
+impl Default for PipelineSection {
+    fn default() -> Self {
+        Self {
+            mode: StageMode::Threads,
+            service_prefix: "vibe".into(),
+            frame_buffer: 4,
+            batch_buffer: 64,
+            stall_timeout_ms: 5000,
+        }
+    }
+}
+
+impl Validate for EdgeConfig {
+    fn validate(&self, source: &Path) -> Result<()> {
+        let key = |k: &str, m: String| Err(FormatError::key(source, k, m));
+        if self.source.video.trim().is_empty() {
+            return key("source.video", "must name a file, a stream URL or /dev/videoN".into());
+        }
+        if (self.source.width == 0) != (self.source.height == 0) {
+            return key("source.width", "width and height must both be 0 or both be set".into());
+        }
+        if self.source.width > 16384 || self.source.height > 16384 {
+            return key("source.width", "frame size must be at most 16384x16384".into());
+        }
+        if self.source.rate_hz != 0.0 {
+            check_positive(source, "source.rate_hz", self.source.rate_hz)?;
+        }
+        if parse_kind(&self.detector.kind).is_none() {
+            return key("detector.kind", format!("`{}`: expected \"yolox\" or \"fastestdet\"", self.detector.kind));
+        }
+        if !(0.0..=1.0).contains(&self.detector.score) {
+            return key("detector.score", format!("{} must be in [0, 1]", self.detector.score));
+        }
+        for (name, t) in &self.detector.class_score {
+            let k = format!("detector.class_score.{name}");
+            if name.parse::<RoadUserClass>().is_err() {
+                return key(&k, format!("unknown class `{name}` (car, bus, truck, pedestrian, bicycle)"));
+            }
+            if !(0.0..=1.0).contains(t) {
+                return key(&k, format!("{t} must be in [0, 1]"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.detector.nms_iou) {
+            return key("detector.nms_iou", format!("{} must be in [0, 1]", self.detector.nms_iou));
+        }
+        if self.detector.threads == 0 || self.detector.threads > 64 {
+            return key("detector.threads", "must be from 1 to 64".into());
+        }
+        if self.export.dir.trim().is_empty() {
+            return key("export.dir", "must name a folder".into());
+        }
+        if self.export.trajectories && self.tracker.camera.trim().is_empty() {
+            return key(
+                "export.trajectories",
+                "trajectory CSV is in ground-plane metres and needs tracker.camera (or set export.trajectories = false)"
+                    .into(),
+            );
+        }
+        if !self.export.trajectories && !self.export.mot {
+            return key("export.mot", "nothing to export: set export.trajectories or export.mot".into());
+        }
+        let p = &self.pipeline;
+        let name_ok = !p.service_prefix.is_empty()
+            && p.service_prefix.len() <= 64
+            && p.service_prefix.chars().all(|c| c.is_ascii_alphanumeric() || "/_-.".contains(c));
+        if !name_ok {
+            return key("pipeline.service_prefix", "1 to 64 characters of A-Z a-z 0-9 / _ - .".into());
+        }
+        if !(2..=64).contains(&p.frame_buffer) {
+            return key("pipeline.frame_buffer", "must be from 2 to 64".into());
+        }
+        if !(1..=4096).contains(&p.batch_buffer) {
+            return key("pipeline.batch_buffer", "must be from 1 to 4096".into());
+        }
+        Ok(())
+    }
+}
+
+fn parse_kind(s: &str) -> Option<ModelKind> {
+    match s {
+        "yolox" => Some(ModelKind::Yolox),
+        "fastestdet" => Some(ModelKind::FastestDet),
+        _ => None,
+    }
+}
+
+/// A configuration with the paths resolved against the folder of its file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Loaded {
+    /// The parsed file.
+    pub config: EdgeConfig,
+    /// The file it came from (absolute).
+    pub path: PathBuf,
+    /// The folder relative paths are read from.
+    pub base: PathBuf,
+}
+
+impl Loaded {
+    /// A path from the file, relative to its folder; `None` for "".
+    pub fn resolve(&self, p: &str) -> Option<PathBuf> {
+        let p = p.trim();
+        if p.is_empty() {
+            return None;
+        }
+        let path = Path::new(p);
+        Some(if path.is_absolute() { path.to_path_buf() } else { self.base.join(path) })
+    }
+
+    /// The source: a URL or `/dev/videoN` as written, a file resolved against the folder.
+    pub fn source_spec(&self) -> crate::source::SourceSpec {
+        use crate::source::SourceSpec;
+        match SourceSpec::parse(self.config.source.video.trim()) {
+            SourceSpec::File(_) => SourceSpec::File(self.resolve(&self.config.source.video).unwrap_or_default()),
+            live => live,
+        }
+    }
+
+    /// The export folder.
+    pub fn export_dir(&self) -> PathBuf {
+        self.resolve(&self.config.export.dir).unwrap_or_else(|| self.base.clone())
+    }
+
+    /// The camera file, if one is configured.
+    pub fn camera_path(&self) -> Option<PathBuf> {
+        self.resolve(&self.config.tracker.camera)
+    }
+
+    /// The detector's configuration.
+    pub fn detector(&self) -> DetectorConfig {
+        let d = &self.config.detector;
+        let mut thresholds = ScoreThresholds::uniform(d.score);
+        for (name, &t) in &d.class_score {
+            if let Ok(class) = name.parse::<RoadUserClass>() {
+                thresholds.0[usize::from(class.code())] = t;
+            }
+        }
+        DetectorConfig {
+            kind: parse_kind(&d.kind).unwrap_or(ModelKind::Yolox),
+            model: self.resolve(&d.model),
+            thresholds,
+            nms_iou: d.nms_iou,
+            threads: d.threads.max(1),
+            ..DetectorConfig::default()
+        }
+    }
+
+    /// The iceoryx2 service name of `suffix` (`frames`, `detections`, `tracks`).
+    pub fn service(&self, suffix: &str) -> String {
+        format!("{}/{suffix}", self.config.pipeline.service_prefix.trim_end_matches('/'))
+    }
+}
+
+/// Parses configuration text; `path` names it in errors and gives the folder of relative paths.
+pub fn parse(text: &str, path: &Path) -> Result<Loaded> {
+    let config: EdgeConfig = parse_toml_validated(text, path)?;
+    let abs = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let base = abs.parent().map(Path::to_path_buf).unwrap_or_default();
+    Ok(Loaded { config, path: abs, base })
+}
+
+/// Reads and checks a configuration file.
+pub fn load(path: &Path) -> Result<Loaded> {
+    let text = std::fs::read_to_string(path).map_err(|e| FormatError::io(path, &e))?;
+    parse(&text, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn p() -> &'static Path {
+        Path::new("/etc/vibe/edge.toml")
+    }
+
+    #[test]
+    fn the_example_parses_to_the_defaults() {
+        let mut c = parse(EXAMPLE, p()).expect("example parses").config;
+        assert_eq!(c.source.video, "../shared/data/video/vtest.avi");
+        // The example only differs from the defaults in the keys that have none.
+        c.tracker.camera = String::new();
+        assert_eq!(c.detector, DetectorSection::default());
+        assert_eq!(c.tracker, TrackerSection::default());
+        assert_eq!(c.metrics, MetricsSection::default());
+        assert_eq!(c.pipeline, PipelineSection::default());
+        assert_eq!(c.export, ExportSection { trajectories: false, mot: true, ..ExportSection::default() });
+    }
+
+    #[test]
+    fn the_example_documents_every_key() {
+        // Every key of the example is preceded by a comment line (or is in a commented block).
+        let lines: Vec<&str> = EXAMPLE.lines().collect();
+        for (i, l) in lines.iter().enumerate() {
+            if l.contains(" = ") && !l.starts_with('#') {
+                assert!(i > 0 && lines[..i].iter().rev().take(8).any(|x| x.starts_with('#')), "undocumented: {l}");
+            }
+        }
+    }
+
+    #[test]
+    fn minimal_file_and_relative_paths() {
+        let l = parse("[source]\nvideo = \"v.mp4\"\n[tracker]\ncamera = \"cam.toml\"\n", p()).unwrap();
+        assert_eq!(l.source_spec(), crate::source::SourceSpec::File("/etc/vibe/v.mp4".into()));
+        assert_eq!(l.camera_path(), Some(PathBuf::from("/etc/vibe/cam.toml")));
+        assert_eq!(l.export_dir(), PathBuf::from("/etc/vibe/out/edge"));
+        assert_eq!(l.service("frames"), "vibe/frames");
+        let l = parse("[source]\nvideo = \"rtsp://cam/x\"\n[export]\ntrajectories = false\nmot = true\n", p()).unwrap();
+        assert!(l.source_spec().is_live());
+    }
+
+    #[test]
+    fn unknown_and_bad_keys_name_line_and_key() {
+        let e = parse("[source]\nvideo = \"v\"\nfps = 3\n", p()).unwrap_err();
+        assert_eq!((e.location.line, e.location.field.as_deref()), (Some(3), Some("source.fps")));
+        let e = parse("[source]\nvideo = \"v\"\n[tracker]\ncamera = \"c\"\n[detector]\nkind = \"yolo\"\n", p())
+            .unwrap_err();
+        assert_eq!((e.location.line, e.location.field.as_deref()), (Some(6), Some("detector.kind")));
+        let e = parse("[source]\nvideo = \"v\"\n", p()).unwrap_err();
+        assert_eq!(e.location.field.as_deref(), Some("export.trajectories"));
+        let text = "[source]\nvideo = \"v\"\n[tracker]\ncamera = \"c\"\n[detector]\nclass_score = { lorry = 0.5 }\n";
+        let e = parse(text, p()).unwrap_err();
+        assert_eq!(e.location.field.as_deref(), Some("detector.class_score.lorry"));
+        let e = parse("[source]\nvideo = \"v\"\n[pipeline]\nmode = \"fibers\"\n", p()).unwrap_err();
+        assert_eq!(e.location.field.as_deref(), Some("pipeline.mode"));
+        let e = parse("", p()).unwrap_err();
+        assert_eq!(e.location.field.as_deref(), Some("source"));
+    }
+
+    #[test]
+    fn class_scores_reach_the_detector() {
+        let text = "[source]\nvideo = \"v\"\n[tracker]\ncamera = \"c\"\n[detector]\nscore = 0.4\nclass_score = { car = 0.6 }\n";
+        let d = parse(text, p()).unwrap().detector();
+        assert_eq!(d.thresholds.0[usize::from(RoadUserClass::Car.code())], 0.6);
+        assert_eq!(d.thresholds.0[usize::from(RoadUserClass::Bus.code())], 0.4);
+    }
+}

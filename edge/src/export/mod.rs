@@ -1,0 +1,597 @@
+//! The crash-safe exporter: confirmed tracks → hourly trajectory CSV (INTERACTION columns,
+//! ground-plane metres) and, optionally, hourly MOTChallenge text of the image-space boxes.
+//!
+//! # Durability protocol
+//!
+//! - The rows of the current hour are appended to `<name>.partial` (the CSV header first).
+//! - At most every `fsync_interval` (or after every batch when it is zero) the data files are
+//!   flushed and fsynced, then one **commit record** is appended to `exporter.journal` and
+//!   fsynced. Only then are the rows counted as acknowledged ([`Exporter::acked_rows`]). A
+//!   record holds the data files' committed lengths, the last batch's stream and frame (the
+//!   watermark), and the track-id bookkeeping; it ends with a checksum.
+//! - When a batch of a later hour arrives (or the stream ends), the hour is committed, its
+//!   files fsynced and renamed to their final names, and the folder fsynced; the journal is then
+//!   rewritten (atomically) to its last record so it stays small.
+//! - At start-up [`Exporter::open`] recovers: the last record with a good checksum wins, a torn
+//!   tail of the journal is cut off, the open hour's partial files are truncated to their
+//!   committed lengths (which drops a torn last line and every uncommitted row), and partial
+//!   files no record names are removed. Batches of the same stream up to the watermark are
+//!   skipped, so re-delivered rows are not written twice.
+//!
+//! Track ids: a tracker that starts again (a new process, a new stream) numbers its tracks from
+//! 1 again; the exporter detects the new publisher (or stream) and offsets its ids past every id
+//! written so far, so an id in the output always means one object. The publisher identity is in
+//! the journal, so an exporter that restarts under a tracker that kept running keeps the offset.
+
+use std::fmt::Write as _;
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use vibe_shared::formats::trajectory::COLUMNS;
+use vibe_shared::RoadUserClass;
+
+use crate::pipeline::messages::{TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE};
+
+/// Name of the commit journal in the export folder.
+pub const JOURNAL: &str = "exporter.journal";
+/// Suffix of a file that is still being written.
+pub const PARTIAL: &str = ".partial";
+const HOUR_NS: u64 = 3_600_000_000_000;
+const VERSION: &str = "v1";
+
+/// What the exporter writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ExportOptions {
+    /// Trajectory CSV (rows without a ground point are left out, and counted).
+    pub trajectories: bool,
+    /// MOTChallenge text of the image-space boxes.
+    pub mot: bool,
+    /// Longest time between two commits (zero: commit after every batch).
+    pub fsync_interval: Duration,
+}
+
+/// One durable commit: the journal's record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Commit {
+    /// Hour of the open files (timestamp / 1 h).
+    pub hour: u64,
+    /// Whether the stream is live (file names carry the UTC date).
+    pub live: bool,
+    /// Stream identity of the last committed batch.
+    pub stream: u64,
+    /// Frame of the last committed batch: the watermark.
+    pub frame: u64,
+    /// Publisher (tracker) identity of the last committed batch.
+    pub origin: u128,
+    /// Committed length of the open trajectory partial file (0: none).
+    pub csv_len: u64,
+    /// Committed length of the open MOT partial file (0: none).
+    pub mot_len: u64,
+    /// Offset added to the tracker's ids.
+    pub offset: u32,
+    /// Largest id written so far.
+    pub max_id: u32,
+    /// Rows acknowledged in all, over the life of this folder.
+    pub rows: u64,
+    /// The stream ended and its files are final.
+    pub done: bool,
+}
+
+impl Commit {
+    fn line(&self) -> String {
+        let body = format!(
+            "{VERSION} {} {} {:016x} {} {:032x} {} {} {} {} {} {}",
+            self.hour,
+            u8::from(self.live),
+            self.stream,
+            self.frame,
+            self.origin,
+            self.csv_len,
+            self.mot_len,
+            self.offset,
+            self.max_id,
+            self.rows,
+            u8::from(self.done)
+        );
+        format!("{body} {:08x}\n", fnv1a32(body.as_bytes()))
+    }
+
+    fn parse(line: &str) -> Option<Self> {
+        let (body, crc) = line.rsplit_once(' ')?;
+        if u32::from_str_radix(crc, 16).ok()? != fnv1a32(body.as_bytes()) {
+            return None;
+        }
+        let f: Vec<&str> = body.split(' ').collect();
+        if f.len() != 12 || f[0] != VERSION {
+            return None;
+        }
+        Some(Self {
+            hour: f[1].parse().ok()?,
+            live: f[2] == "1",
+            stream: u64::from_str_radix(f[3], 16).ok()?,
+            frame: f[4].parse().ok()?,
+            origin: u128::from_str_radix(f[5], 16).ok()?,
+            csv_len: f[6].parse().ok()?,
+            mot_len: f[7].parse().ok()?,
+            offset: f[8].parse().ok()?,
+            max_id: f[9].parse().ok()?,
+            rows: f[10].parse().ok()?,
+            done: f[11] == "1",
+        })
+    }
+}
+
+/// FNV-1a, 32 bits: the journal's checksum and the file streams' identity.
+pub fn fnv1a32(bytes: &[u8]) -> u32 {
+    bytes.iter().fold(0x811c_9dc5u32, |h, &b| (h ^ u32::from(b)).wrapping_mul(0x0100_0193))
+}
+
+/// FNV-1a, 64 bits.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
+}
+
+/// The last good commit of a folder's journal, read only (for the source's resume point).
+pub fn read_watermark(dir: &Path) -> Option<Commit> {
+    let text = std::fs::read(dir.join(JOURNAL)).ok()?;
+    last_record(&text).map(|(c, _)| c)
+}
+
+/// The last record with a good checksum and the byte length up to the end of its line.
+fn last_record(text: &[u8]) -> Option<(Commit, usize)> {
+    let mut best = None;
+    let mut start = 0;
+    while let Some(nl) = text[start..].iter().position(|&b| b == b'\n') {
+        let end = start + nl;
+        if let Some(c) = std::str::from_utf8(&text[start..end]).ok().and_then(Commit::parse) {
+            best = Some((c, end + 1));
+        }
+        start = end + 1;
+    }
+    best
+}
+
+/// Civil date (y, m, d) of a day count since 1970-01-01 (Howard Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (yoe + era * 400 + i64::from(m <= 2), m, d)
+}
+
+/// The final file name of an hour: `trajectories-20261212T10.csv` (UTC) for a live stream,
+/// `trajectories-<stream>-h0003.csv` (hours from the start of the file) for a file.
+pub fn hour_file(prefix: &str, ext: &str, live: bool, stream: u64, hour: u64) -> String {
+    if live {
+        let (y, m, d) = civil_from_days((hour / 24) as i64);
+        format!("{prefix}-{y:04}{m:02}{d:02}T{:02}.{ext}", hour % 24)
+    } else {
+        format!("{prefix}-{stream:016x}-h{hour:04}.{ext}")
+    }
+}
+
+struct Output {
+    path: PathBuf,
+    writer: BufWriter<File>,
+    len: u64,
+    rows: u64,
+}
+
+impl Output {
+    fn create(path: PathBuf, header: &str) -> std::io::Result<Self> {
+        let mut writer = BufWriter::with_capacity(64 * 1024, File::create(&path)?);
+        writer.write_all(header.as_bytes())?;
+        Ok(Self { path, writer, len: header.len() as u64, rows: 0 })
+    }
+
+    fn reopen(path: PathBuf, len: u64) -> std::io::Result<Self> {
+        let file = OpenOptions::new().read(true).write(true).open(&path)?;
+        file.set_len(len)?;
+        file.sync_all()?;
+        let mut file = file;
+        file.seek(SeekFrom::End(0))?;
+        Ok(Self { path, writer: BufWriter::with_capacity(64 * 1024, file), len, rows: 1 })
+    }
+
+    fn sync(&mut self) -> std::io::Result<()> {
+        self.writer.flush()?;
+        self.writer.get_ref().sync_data()
+    }
+
+    fn final_path(&self) -> PathBuf {
+        let s = self.path.to_string_lossy();
+        PathBuf::from(s.strip_suffix(PARTIAL).unwrap_or(&s).to_string())
+    }
+}
+
+struct Hour {
+    hour: u64,
+    csv: Option<Output>,
+    mot: Option<Output>,
+}
+
+/// What an exporter counted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ExportStats {
+    /// Rows acknowledged (durable) by this exporter instance.
+    pub acked_rows: u64,
+    /// Rows written but not yet acknowledged.
+    pub pending_rows: u64,
+    /// Batches skipped because they were at or before the watermark.
+    pub skipped_batches: u64,
+    /// Trajectory rows left out because the track had no ground point.
+    pub no_ground: u64,
+    /// Hour files completed (renamed to their final names).
+    pub files_completed: u64,
+    /// Tracker restarts seen (new publisher or stream: ids offset).
+    pub id_offsets: u64,
+}
+
+/// The exporter of one folder.
+pub struct Exporter {
+    dir: PathBuf,
+    options: ExportOptions,
+    journal: File,
+    committed: Option<Commit>,
+    /// State as of the last batch written (becomes the next commit).
+    state: Commit,
+    open: Option<Hour>,
+    last_sync: Instant,
+    /// Wall-clock send time of the newest batch written, and of the newest acknowledged.
+    written_sent_ns: u64,
+    acked_sent_ns: u64,
+    seen_origin: bool,
+    line: String,
+    stats: ExportStats,
+}
+
+fn io_err(path: &Path, what: &str, e: std::io::Error) -> anyhow::Error {
+    anyhow::anyhow!("export {}: cannot {what}: {e}", path.display())
+}
+
+fn sync_dir(dir: &Path) -> std::io::Result<()> {
+    File::open(dir)?.sync_all()
+}
+
+impl Exporter {
+    /// Opens (creating if needed) the export folder and recovers from an earlier crash.
+    pub fn open(dir: &Path, options: ExportOptions) -> anyhow::Result<Self> {
+        std::fs::create_dir_all(dir).map_err(|e| io_err(dir, "create the folder", e))?;
+        let jpath = dir.join(JOURNAL);
+        let mut journal = OpenOptions::new()
+            .read(true)
+            .append(true)
+            .create(true)
+            .open(&jpath)
+            .map_err(|e| io_err(&jpath, "open the journal", e))?;
+        let mut text = Vec::new();
+        journal.read_to_end(&mut text).map_err(|e| io_err(&jpath, "read the journal", e))?;
+        let last = last_record(&text);
+        let good_len = last.map_or(0, |(_, n)| n);
+        if good_len != text.len() {
+            tracing::warn!(
+                journal = %jpath.display(),
+                cut = text.len() - good_len,
+                "journal ends in a torn or bad record; cut back to the last good commit"
+            );
+            journal.set_len(good_len as u64).map_err(|e| io_err(&jpath, "truncate the journal", e))?;
+            journal.sync_all().map_err(|e| io_err(&jpath, "fsync the journal", e))?;
+        }
+        let committed = last.map(|(c, _)| c);
+        let mut open = None;
+        let mut keep: Vec<PathBuf> = Vec::new();
+        if let Some(c) = committed.filter(|c| !c.done) {
+            let csv = Self::recover_file(dir, "trajectories", "csv", &c, c.csv_len, &mut keep)?;
+            let mot = Self::recover_file(dir, "tracks", "txt", &c, c.mot_len, &mut keep)?;
+            if csv.is_some() || mot.is_some() {
+                open = Some(Hour { hour: c.hour, csv, mot });
+            }
+        }
+        // Partial files no commit names hold only unacknowledged rows.
+        for entry in std::fs::read_dir(dir).map_err(|e| io_err(dir, "list the folder", e))?.flatten() {
+            let path = entry.path();
+            let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            if name.ends_with(PARTIAL) && !keep.contains(&path) {
+                tracing::info!(file = %path.display(), "removing an uncommitted partial file");
+                std::fs::remove_file(&path).map_err(|e| io_err(&path, "remove", e))?;
+            }
+        }
+        let state = committed.unwrap_or_default();
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            options,
+            journal,
+            committed,
+            state: Commit { done: false, ..state },
+            open,
+            last_sync: Instant::now(),
+            written_sent_ns: 0,
+            acked_sent_ns: 0,
+            seen_origin: false,
+            line: String::with_capacity(256),
+            stats: ExportStats::default(),
+        })
+    }
+
+    fn recover_file(
+        dir: &Path,
+        prefix: &str,
+        ext: &str,
+        c: &Commit,
+        len: u64,
+        keep: &mut Vec<PathBuf>,
+    ) -> anyhow::Result<Option<Output>> {
+        if len == 0 {
+            return Ok(None);
+        }
+        let name = hour_file(prefix, ext, c.live, c.stream, c.hour);
+        let partial = dir.join(format!("{name}{PARTIAL}"));
+        if !partial.exists() {
+            // Renamed to its final name after the commit: that hour is complete.
+            return Ok(None);
+        }
+        let have = std::fs::metadata(&partial).map_err(|e| io_err(&partial, "stat", e))?.len();
+        if have < len {
+            anyhow::bail!(
+                "export {}: {have} bytes on disk but {len} were committed (the folder was changed by hand?)",
+                partial.display()
+            );
+        }
+        if have > len {
+            tracing::warn!(file = %partial.display(), cut = have - len, "cutting uncommitted rows");
+        }
+        keep.push(partial.clone());
+        Ok(Some(Output::reopen(partial.clone(), len).map_err(|e| io_err(&partial, "reopen", e))?))
+    }
+
+    /// The last durable commit (the watermark), if any.
+    pub fn committed(&self) -> Option<&Commit> {
+        self.committed.as_ref()
+    }
+
+    /// What this exporter counted.
+    pub fn stats(&self) -> ExportStats {
+        self.stats
+    }
+
+    /// Rows acknowledged by this instance.
+    pub fn acked_rows(&self) -> u64 {
+        self.stats.acked_rows
+    }
+
+    /// Seconds between the newest batch written and the newest acknowledged (by send time).
+    pub fn lag_seconds(&self) -> f64 {
+        self.written_sent_ns.saturating_sub(self.acked_sent_ns) as f64 * 1e-9
+    }
+
+    /// Writes one batch from the tracker `origin`; commits when the interval has passed.
+    /// A batch with [`FLAG_END`] completes the stream's files.
+    pub fn push(&mut self, batch: &TrackBatch, origin: u128) -> anyhow::Result<()> {
+        let live = batch.flags & FLAG_LIVE != 0;
+        if batch.flags & FLAG_END != 0 {
+            return self.finish();
+        }
+        // At or before the watermark of this stream: already written (a resumed source, or a
+        // tracker that replays); never write a row twice.
+        let have_state = self.seen_origin || self.committed.is_some();
+        if have_state && batch.stream == self.state.stream && batch.frame <= self.state.frame {
+            self.stats.skipped_batches += 1;
+            return Ok(());
+        }
+        if origin != self.state.origin || batch.stream != self.state.stream {
+            let restart = self.state.origin != 0 || self.state.stream != 0;
+            if restart && self.state.max_id > 0 {
+                self.state.offset = self.state.max_id;
+                self.stats.id_offsets += 1;
+            }
+            self.state.origin = origin;
+            self.state.stream = batch.stream;
+        }
+        self.seen_origin = true;
+        let hour = batch.timestamp_ns / HOUR_NS;
+        if self.open.as_ref().is_some_and(|h| h.hour != hour || self.state.live != live) {
+            self.complete_hour()?;
+        }
+        self.state.live = live;
+        if self.open.is_none() {
+            self.start_hour(hour, live, batch.stream)?;
+        }
+        self.state.hour = hour;
+        self.state.frame = batch.frame;
+        let rows = batch.as_slice();
+        for row in rows {
+            self.write_row(row)?;
+        }
+        self.written_sent_ns = self.written_sent_ns.max(batch.sent_ns);
+        if self.options.fsync_interval.is_zero() || self.last_sync.elapsed() >= self.options.fsync_interval {
+            self.commit()?;
+        }
+        Ok(())
+    }
+
+    /// Commits what is pending when the interval has passed (call while idle).
+    pub fn tick(&mut self) -> anyhow::Result<()> {
+        if self.stats.pending_rows > 0 && self.last_sync.elapsed() >= self.options.fsync_interval {
+            self.commit()?;
+        }
+        Ok(())
+    }
+
+    fn start_hour(&mut self, hour: u64, live: bool, stream: u64) -> anyhow::Result<()> {
+        let make = |on: bool, prefix: &str, ext: &str, header: &str| -> anyhow::Result<Option<Output>> {
+            if !on {
+                return Ok(None);
+            }
+            let path = self.dir.join(format!("{}{PARTIAL}", hour_file(prefix, ext, live, stream, hour)));
+            Ok(Some(Output::create(path.clone(), header).map_err(|e| io_err(&path, "create", e))?))
+        };
+        let header = format!("{}\n", COLUMNS.join(","));
+        let csv = make(self.options.trajectories, "trajectories", "csv", &header)?;
+        let mot = make(self.options.mot, "tracks", "txt", "")?;
+        self.open = Some(Hour { hour, csv, mot });
+        Ok(())
+    }
+
+    fn write_row(&mut self, row: &TrackMsg) -> anyhow::Result<()> {
+        let id = row.id.saturating_add(self.state.offset);
+        self.state.max_id = self.state.max_id.max(id);
+        let class = RoadUserClass::from_code(i64::from(row.class)).unwrap_or(RoadUserClass::Pedestrian);
+        let frame_id = row.frame + 1;
+        let Some(hour) = self.open.as_mut() else { return Ok(()) };
+        let mut wrote = false;
+        if let Some(out) = hour.csv.as_mut() {
+            let [x, y] = row.ground;
+            let [vx, vy] = row.velocity;
+            if x.is_finite() && y.is_finite() {
+                let (vx, vy) = if vx.is_finite() && vy.is_finite() { (vx, vy) } else { (0.0, 0.0) };
+                let psi = if vx.hypot(vy) > 0.2 { vy.atan2(vx) } else { 0.0 };
+                let (length, width) = class.footprint_m();
+                self.line.clear();
+                let _ = writeln!(
+                    self.line,
+                    "{id},{frame_id},{},{},{x:.3},{y:.3},{vx:.3},{vy:.3},{psi:.4},{length},{width}",
+                    row.timestamp_ns / 1_000_000,
+                    class.name()
+                );
+                out.writer.write_all(self.line.as_bytes()).map_err(|e| io_err(&out.path, "write", e))?;
+                out.len += self.line.len() as u64;
+                out.rows += 1;
+                wrote = true;
+            } else {
+                self.stats.no_ground += 1;
+            }
+        }
+        if let Some(out) = hour.mot.as_mut() {
+            let [bx, by, bw, bh] = row.bbox;
+            self.line.clear();
+            let _ = writeln!(self.line, "{frame_id},{id},{bx:.2},{by:.2},{bw:.2},{bh:.2},1,{},-1,-1", class.code());
+            out.writer.write_all(self.line.as_bytes()).map_err(|e| io_err(&out.path, "write", e))?;
+            out.len += self.line.len() as u64;
+            out.rows += 1;
+            wrote = true;
+        }
+        if wrote {
+            self.stats.pending_rows += 1;
+        }
+        Ok(())
+    }
+
+    /// Makes everything written durable and appends a commit record: the rows are acknowledged.
+    pub fn commit(&mut self) -> anyhow::Result<()> {
+        if let Some(h) = self.open.as_mut() {
+            for out in [h.csv.as_mut(), h.mot.as_mut()].into_iter().flatten() {
+                out.sync().map_err(|e| io_err(&out.path, "fsync", e))?;
+            }
+        }
+        let h = self.open.as_ref();
+        self.state.csv_len = h.and_then(|h| h.csv.as_ref()).map_or(0, |o| o.len);
+        self.state.mot_len = h.and_then(|h| h.mot.as_ref()).map_or(0, |o| o.len);
+        self.state.rows += self.stats.pending_rows;
+        self.append_record()?;
+        self.stats.acked_rows += self.stats.pending_rows;
+        self.stats.pending_rows = 0;
+        self.acked_sent_ns = self.written_sent_ns;
+        self.last_sync = Instant::now();
+        Ok(())
+    }
+
+    fn append_record(&mut self) -> anyhow::Result<()> {
+        let jpath = self.dir.join(JOURNAL);
+        let line = self.state.line();
+        self.journal.write_all(line.as_bytes()).map_err(|e| io_err(&jpath, "append to the journal", e))?;
+        self.journal.sync_data().map_err(|e| io_err(&jpath, "fsync the journal", e))?;
+        self.committed = Some(self.state);
+        Ok(())
+    }
+
+    /// Commits, then gives the open hour's files their final names (empty files are removed:
+    /// a trajectory file without rows is an error for its readers).
+    fn complete_hour(&mut self) -> anyhow::Result<()> {
+        self.commit()?;
+        let Some(hour) = self.open.take() else { return Ok(()) };
+        for out in [hour.csv, hour.mot].into_iter().flatten() {
+            let final_path = out.final_path();
+            let Output { path, writer, rows, .. } = out;
+            drop(writer);
+            if rows == 0 {
+                std::fs::remove_file(&path).map_err(|e| io_err(&path, "remove", e))?;
+            } else {
+                std::fs::rename(&path, &final_path).map_err(|e| io_err(&path, "rename", e))?;
+                self.stats.files_completed += 1;
+            }
+        }
+        sync_dir(&self.dir).map_err(|e| io_err(&self.dir, "fsync the folder", e))?;
+        // The hour is complete: the next record names no open files.
+        self.state.csv_len = 0;
+        self.state.mot_len = 0;
+        self.rotate_journal()
+    }
+
+    /// Rewrites the journal to one record (through a temporary file renamed into place).
+    fn rotate_journal(&mut self) -> anyhow::Result<()> {
+        let jpath = self.dir.join(JOURNAL);
+        let tmp = self.dir.join(format!("{JOURNAL}.tmp"));
+        let line = self.state.line();
+        (|| -> std::io::Result<()> {
+            let mut f = File::create(&tmp)?;
+            f.write_all(line.as_bytes())?;
+            f.sync_all()?;
+            std::fs::rename(&tmp, &jpath)?;
+            sync_dir(&self.dir)
+        })()
+        .map_err(|e| io_err(&jpath, "rewrite the journal", e))?;
+        self.journal = OpenOptions::new().append(true).open(&jpath).map_err(|e| io_err(&jpath, "reopen", e))?;
+        self.committed = Some(self.state);
+        Ok(())
+    }
+
+    /// The stream ended: commit, complete the open hour, and mark the journal done.
+    pub fn finish(&mut self) -> anyhow::Result<()> {
+        self.complete_hour()?;
+        self.state.done = true;
+        self.rotate_journal()?;
+        self.state.done = false;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn records_round_trip_and_reject_damage() {
+        let c = Commit {
+            hour: 7,
+            live: true,
+            stream: 0xabc,
+            frame: 99,
+            origin: 5,
+            csv_len: 1234,
+            rows: 8,
+            ..Default::default()
+        };
+        let line = c.line();
+        assert_eq!(Commit::parse(line.trim_end()), Some(c));
+        let damaged = line.replace("1234", "1235");
+        assert_eq!(Commit::parse(damaged.trim_end()), None);
+        let text = format!("{line}{}", &line[..line.len() / 2]);
+        assert_eq!(last_record(text.as_bytes()), Some((c, line.len())));
+    }
+
+    #[test]
+    fn hour_names() {
+        // 2026-12-12 is day 20_799 since the epoch.
+        assert_eq!(hour_file("trajectories", "csv", true, 0, 20_799 * 24 + 10), "trajectories-20261212T10.csv");
+        assert_eq!(hour_file("trajectories", "csv", true, 0, 0), "trajectories-19700101T00.csv");
+        assert_eq!(hour_file("tracks", "txt", false, 0x1f, 3), "tracks-000000000000001f-h0003.txt");
+        assert_eq!(civil_from_days(11_016), (2000, 2, 29));
+    }
+}

@@ -1,0 +1,221 @@
+//! The runtime's subcommands (`run`, `stage`, `config`, `bench`), kept here so `main.rs` only
+//! dispatches.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+use crate::config::{self, StageMode};
+use crate::metrics::{Endpoint, Metrics};
+use crate::pipeline::stages::{run_stage, Stage, StageContext};
+
+/// Arguments of `vibe-edge run`.
+#[derive(clap::Args, Debug)]
+pub struct RunArgs {
+    /// The configuration file (`vibe-edge config --example` prints a commented one).
+    #[arg(long, value_name = "edge.toml")]
+    pub config: PathBuf,
+    /// Pace a file at its own frame rate, like a camera: slow stages then drop the oldest
+    /// frames (counted) instead of slowing the source. Without it a file is processed as fast
+    /// as the stages allow, losslessly.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Run each stage as its own process under a supervisor that restarts a stage that died
+    /// (same as `pipeline.mode = "processes"`).
+    #[arg(long)]
+    pub processes: bool,
+}
+
+/// The stages `vibe-edge stage` runs.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum StageArg {
+    /// Reads the video and publishes frames into shared memory.
+    Source,
+    /// Runs the ONNX detector on the frames, in place.
+    Detector,
+    /// Runs the ViBe tracker on the detections.
+    Tracker,
+    /// Writes confirmed tracks to disk, crash-safe.
+    Exporter,
+}
+
+/// Arguments of `vibe-edge stage`.
+#[derive(clap::Args, Debug)]
+pub struct StageArgs {
+    /// Which stage.
+    #[arg(value_enum)]
+    pub name: StageArg,
+    /// The configuration file.
+    #[arg(long, value_name = "edge.toml")]
+    pub config: PathBuf,
+    /// Real-time mode (as for `run`).
+    #[arg(long)]
+    pub realtime: bool,
+    /// Set by the supervisor when it restarts a stage whose upstream already finished: the
+    /// stage passes the end of the stream on at once.
+    #[arg(long, hide = true)]
+    pub upstream_done: bool,
+}
+
+/// Arguments of `vibe-edge config`.
+#[derive(clap::Args, Debug)]
+#[command(group(clap::ArgGroup::new("what").required(true)))]
+pub struct ConfigArgs {
+    /// Print the commented default configuration (every key documented).
+    #[arg(long, group = "what")]
+    pub example: bool,
+    /// Check a configuration file and print it resolved, or one line naming the bad key.
+    #[arg(long, value_name = "edge.toml", group = "what")]
+    pub check: Option<PathBuf>,
+}
+
+/// Arguments of `vibe-edge bench`.
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub what: BenchWhat,
+}
+
+/// The benchmarks.
+#[derive(clap::Subcommand, Debug)]
+pub enum BenchWhat {
+    /// Hand-off of one frame: iceoryx2 zero-copy (loan, write header, send, receive, read one
+    /// byte) vs copying the same frame through a Unix socket; prints a Markdown table.
+    Ipc(crate::pipeline::bench::IpcArgs),
+}
+
+fn progress_bar(terminal: bool) -> indicatif::ProgressBar {
+    if !terminal {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(0);
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} frames {per_sec} {msg}")
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar
+}
+
+/// `vibe-edge run`.
+pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    let loaded = Arc::new(config::load(&args.config)?);
+    let metrics = Metrics::new();
+    let port = loaded.config.metrics.port;
+    let _endpoint = if port != 0 { Some(Endpoint::start(port, Arc::clone(&metrics))?) } else { None };
+    let stop = Arc::new(AtomicBool::new(false));
+    let processes = args.processes || loaded.config.pipeline.mode == StageMode::Processes;
+    if processes {
+        let (report, restarts) = crate::supervisor::run_processes(&loaded, args.realtime, metrics, stop)?;
+        eprintln!(
+            "ran 4 stage processes for {:.1} s; restarts: source {}, detector {}, tracker {}, exporter {}",
+            report.elapsed.as_secs_f64(),
+            restarts[0],
+            restarts[1],
+            restarts[2],
+            restarts[3]
+        );
+        return Ok(());
+    }
+    let terminal = std::io::stderr().is_terminal();
+    let bar = progress_bar(terminal);
+    let (cfg, m, s, b) = (Arc::clone(&loaded), Arc::clone(&metrics), Arc::clone(&stop), bar.clone());
+    let realtime = args.realtime;
+    let handle = std::thread::spawn(move || crate::pipeline::run_threads(cfg, realtime, m, s, b));
+    let dropped = |m: &Metrics| {
+        ["queue_full", "no_consumer"]
+            .iter()
+            .map(|r| Metrics::counter(&m.frames_dropped, "reason", r).get())
+            .sum::<u64>()
+    };
+    while !handle.is_finished() {
+        std::thread::sleep(Duration::from_millis(250));
+        bar.set_message(format!(
+            "dropped {} | tracks {} | rows acked {}",
+            dropped(&metrics),
+            metrics.tracks_confirmed.get(),
+            metrics.rows_acked.get()
+        ));
+    }
+    let report = handle.join().map_err(|_| anyhow::anyhow!("the pipeline thread panicked"))??;
+    let secs = report.elapsed.as_secs_f64();
+    eprintln!(
+        "processed {} frames in {secs:.1} s ({:.1} frames/s); dropped {}; skipped by source.rate_hz {}; {} rows acknowledged in {}",
+        report.frames,
+        report.frames as f64 / secs.max(1e-9),
+        dropped(&metrics),
+        Metrics::counter(&metrics.frames_dropped, "reason", "rate").get(),
+        metrics.rows_acked.get(),
+        loaded.export_dir().display()
+    );
+    eprint!("{}", report.summary);
+    Ok(())
+}
+
+/// `vibe-edge stage NAME`.
+pub fn stage(args: &StageArgs) -> anyhow::Result<()> {
+    let loaded = Arc::new(config::load(&args.config)?);
+    let stage = match args.name {
+        StageArg::Source => Stage::Source,
+        StageArg::Detector => Stage::Detector,
+        StageArg::Tracker => Stage::Tracker,
+        StageArg::Exporter => Stage::Exporter,
+    };
+    let metrics = Metrics::new();
+    let port = loaded.config.metrics.port;
+    let _endpoint = if port != 0 {
+        let p = port.saturating_add(1 + stage as u16);
+        match Endpoint::start(p, Arc::clone(&metrics)) {
+            Ok(e) => Some(e),
+            Err(e) => {
+                // a restarted stage may find its port still held for a moment: keep running
+                tracing::warn!("{e:#}");
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let ctx = StageContext {
+        config: loaded,
+        realtime: args.realtime,
+        metrics: Arc::clone(&metrics),
+        stop: Arc::new(AtomicBool::new(false)),
+        progress: indicatif::ProgressBar::hidden(),
+        upstream_done: args.upstream_done,
+    };
+    run_stage(stage, &ctx)?;
+    let s = metrics.summary();
+    if !s.is_empty() {
+        tracing::info!("{}", s.trim_end());
+    }
+    Ok(())
+}
+
+/// `vibe-edge config`.
+pub fn config(args: &ConfigArgs) -> anyhow::Result<()> {
+    if args.example {
+        print!("{}", config::EXAMPLE);
+        return Ok(());
+    }
+    if let Some(path) = &args.check {
+        let l = config::load(path)?;
+        println!("{}: ok", path.display());
+        println!("source: {}", l.source_spec().name().display());
+        println!("export folder: {}", l.export_dir().display());
+        println!(
+            "camera: {}",
+            l.camera_path().map_or_else(|| "none (image space)".into(), |p| p.display().to_string())
+        );
+    }
+    Ok(())
+}
+
+/// `vibe-edge bench`.
+pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
+    match &args.what {
+        BenchWhat::Ipc(a) => crate::pipeline::bench::ipc(a),
+    }
+}

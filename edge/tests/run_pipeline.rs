@@ -1,0 +1,170 @@
+//! `vibe-edge run` end to end on real footage (../shared/data/video/vtest.avi): the four stages
+//! as threads joined by iceoryx2, the crash-safe exporter, `--realtime` pacing, `kill -9` and
+//! restart, and the configuration commands. Each test uses its own iceoryx2 service prefix
+//! (with the pid) so tests running in parallel never share a service.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use vibe_edge::export::{read_watermark, PARTIAL};
+use vibe_shared::formats::mot::{read_mot, MotKind};
+use vibe_shared::formats::trajectory::read_trajectories;
+
+const BIN: &str = env!("CARGO_BIN_EXE_vibe-edge");
+
+/// A camera 20 m above the ground looking straight down, for vtest.avi's 768×576 frames.
+pub const CAMERA: &str = "[image]\nwidth = 768\nheight = 576\n[intrinsics]\nfx = 800.0\nfy = 800.0\ncx = 384.0\ncy = 288.0\n[pose]\nrotation = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]\ntranslation = [0.0, 0.0, 20.0]\n";
+
+fn video() -> Option<PathBuf> {
+    let p = vibe_shared::testdata::shared_dir().join("data/video/vtest.avi");
+    let model = vibe_shared::testdata::shared_dir().join("models/yolox_nano.onnx");
+    if p.is_file() && model.is_file() {
+        Some(p)
+    } else {
+        assert!(!vibe_shared::testdata::in_ci(), "{} or the model is missing", p.display());
+        eprintln!("skipped: {} or the model is missing", p.display());
+        None
+    }
+}
+
+/// Writes a camera and a configuration into `dir`; returns the configuration's path.
+fn write_config(dir: &Path, tag: &str, video: &Path, max_frames: u64, extra: &str) -> PathBuf {
+    std::fs::write(dir.join("cam.toml"), CAMERA).unwrap();
+    let model = vibe_shared::testdata::shared_dir().join("models/yolox_nano.onnx");
+    let text = format!(
+        "[source]\nvideo = {:?}\nmax_frames = {max_frames}\n[detector]\nmodel = {:?}\n[tracker]\ncamera = \"cam.toml\"\n\
+         [export]\ndir = \"out\"\nmot = true\nfsync_interval_ms = 100\n[metrics]\nport = 0\n\
+         [pipeline]\nservice_prefix = \"vibe/test/{tag}-{}\"\nstall_timeout_ms = 1000\n{extra}",
+        video.display().to_string(),
+        model.display().to_string(),
+        std::process::id()
+    );
+    let path = dir.join("edge.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn run(config: &Path, args: &[&str]) -> Output {
+    Command::new(BIN).arg("run").arg("--config").arg(config).args(args).output().expect("run vibe-edge")
+}
+
+fn files(dir: &Path, ext: &str) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == ext))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn threads_run_writes_valid_hourly_files() {
+    let Some(video) = video() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "threads", &video, 60, "");
+    let out = run(&config, &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("processed 60 frames"), "{stderr}");
+    assert!(stderr.contains("dropped 0;"), "batch mode is lossless: {stderr}");
+    let out_dir = dir.path().join("out");
+    let csv = files(&out_dir, "csv");
+    assert_eq!(csv.len(), 1, "one hour: {csv:?}");
+    let t = read_trajectories(&csv[0]).expect("the CSV reads back (no duplicate rows)");
+    assert!(t.rows.len() > 100, "{} rows", t.rows.len());
+    assert!(t.points().all(|p| p.x.is_finite() && p.y.is_finite() && p.frame_id >= 1 && p.frame_id <= 60));
+    // 10 fps video: 100 ms a frame
+    assert!(t.points().all(|p| p.timestamp_ms == i64::from(p.frame_id - 1) * 100), "timestamps follow the frames");
+    let mot = read_mot(&files(&out_dir, "txt")[0], MotKind::Tracks).unwrap();
+    assert_eq!(mot.len(), t.rows.len());
+    let wm = read_watermark(&out_dir).unwrap();
+    assert!(wm.done && wm.rows == t.rows.len() as u64, "{wm:?}");
+    assert!(!std::fs::read_dir(&out_dir).unwrap().flatten().any(|e| e.path().to_string_lossy().ends_with(PARTIAL)));
+    // a second run of the same file into the same folder adds nothing (already exported)
+    let again = run(&config, &[]);
+    assert!(again.status.success());
+    assert_eq!(read_trajectories(&csv[0]).unwrap(), t);
+}
+
+#[test]
+fn realtime_paces_a_file_at_its_frame_rate() {
+    let Some(video) = video() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "realtime", &video, 30, "");
+    let started = Instant::now();
+    let out = run(&config, &["--realtime"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // 30 frames at 10 fps: the last is due 2.9 s after the first
+    assert!(started.elapsed() >= Duration::from_millis(2900), "{:?}", started.elapsed());
+}
+
+#[test]
+fn kill_9_then_restart_keeps_every_acknowledged_row_once() {
+    let Some(video) = video() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "kill", &video, 200, "");
+    let out_dir = dir.path().join("out");
+    let mut child = Command::new(BIN).arg("run").arg("--config").arg(&config).stderr(Stdio::null()).spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        if read_watermark(&out_dir).is_some_and(|c| c.frame >= 60 && c.rows > 0) {
+            break;
+        }
+        assert!(Instant::now() < deadline && child.try_wait().unwrap().is_none(), "no commit before the end");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let wm = read_watermark(&out_dir).unwrap();
+    assert!(!wm.done);
+    let partial = std::fs::read_dir(&out_dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.to_string_lossy().ends_with(&format!(".csv{PARTIAL}")))
+        .expect("the open hour");
+    let acked = std::fs::read(&partial).unwrap()[..wm.csv_len as usize].to_vec();
+    let acked_rows = acked.iter().filter(|&&b| b == b'\n').count() - 1;
+    let out = run(&config, &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let csv = files(&out_dir, "csv");
+    assert_eq!(csv.len(), 1);
+    let text = std::fs::read(&csv[0]).unwrap();
+    assert!(text.starts_with(&acked), "the {acked_rows} acknowledged rows are kept as they were");
+    let t = read_trajectories(&csv[0]).expect("no duplicate (track, frame) rows");
+    assert!(t.rows.len() > acked_rows, "the restart added rows after the watermark");
+    let after: Vec<_> = t.rows[acked_rows..].iter().map(|r| r.point.frame_id).collect();
+    assert!(after.iter().all(|&f| u64::from(f) >= wm.frame + 2), "the restart resumed after frame {}", wm.frame);
+    assert!(t.points().all(|p| p.frame_id <= 200));
+}
+
+#[test]
+fn config_example_parses_and_bad_files_are_one_line() {
+    let out = Command::new(BIN).args(["config", "--example"]).output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    vibe_edge::config::parse(&text, Path::new("edge.toml")).expect("the example parses");
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, text.replace("frame_buffer = 4", "frame_buffer = 4\nframe_bufer = 5")).unwrap();
+    let out = Command::new(BIN).args(["config", "--check"]).arg(&bad).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("bad.toml") && err.contains("pipeline.frame_bufer") && err.contains("line"), "{err}");
+    // a missing model is one line too, before any stage starts
+    let cfg = dir.path().join("edge.toml");
+    std::fs::write(
+        &cfg,
+        "[source]\nvideo = \"v.avi\"\n[detector]\nmodel = \"nope.onnx\"\n[export]\ntrajectories = false\nmot = true\n",
+    )
+    .unwrap();
+    let out = Command::new(BIN).arg("run").arg("--config").arg(&cfg).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("nope.onnx") && err.trim().lines().count() == 1, "{err}");
+}

@@ -1,0 +1,297 @@
+//! The simulator as a [`VecEnv`] for the learners, and the expert's (observation, action) pairs.
+//!
+//! How episodes start and end is each algorithm's choice ([`Episodes`]):
+//! - GAIL: the agent starts where an expert trajectory starts and runs to its end;
+//! - Horizon GAIL: it starts at a random expert state with the whole scene restored to that
+//!   moment and acts for `H` steps (then the episode is cut and its return bootstraps);
+//! - PS-GAIL: several vehicles of one moment share the policy, for at most a number of steps.
+//!
+//! Every episode ends early at the goal and at a collision (with an agent or the scene). The end
+//! of the agent's recording is treated as terminal: the expert's data stops there too.
+
+use super::ppo::{Outcome, VecEnv};
+use crate::sim::record::Recording;
+use crate::sim::world::{Control, Env, SceneIndex, SimConfig, StepInfo};
+use crate::sim::Batch;
+use rayon::prelude::*;
+use std::sync::Arc;
+use vibe_calib::rng::SplitMix64;
+
+/// How an environment's episodes start and end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Episodes {
+    /// From a vehicle track's first frame to its end (GAIL).
+    Full,
+    /// From a random state of a vehicle track, for at most `horizon` steps (Horizon GAIL).
+    Horizon(usize),
+    /// `agents` vehicles present at a random frame, for at most `max_steps` steps (PS-GAIL).
+    Shared {
+        /// Controlled vehicles (at most the slot count).
+        agents: usize,
+        /// Steps before the episode is cut.
+        max_steps: usize,
+    },
+}
+
+/// Vehicle tracks long enough to learn from (at least two frames), as (track index, frames).
+pub fn vehicle_tracks(rec: &Recording) -> Vec<(usize, usize)> {
+    rec.tracks
+        .iter()
+        .enumerate()
+        .filter(|(_, t)| t.class.is_vehicle() && t.states.len() >= 2)
+        .map(|(i, t)| (i, t.states.len()))
+        .collect()
+}
+
+/// The simulator's environments as learner rows (`envs × slots`).
+pub struct SimVecEnv {
+    batch: Batch,
+    episodes: Episodes,
+    tracks: Vec<(usize, usize)>,
+    /// Cumulative state counts of `tracks` (for uniform sampling over expert states).
+    cumulative: Vec<usize>,
+    steps: Vec<usize>,
+    rng: SplitMix64,
+    info: Vec<StepInfo>,
+    after: Vec<f32>,
+    /// Episodes started.
+    pub episodes_started: u64,
+    /// Per-step outcome counts since the last [`take_counts`](Self::take_counts): goals,
+    /// collisions with agents, off-road, recording ends.
+    counts: [u64; 4],
+}
+
+impl SimVecEnv {
+    /// `envs` environments of `slots` slots over a scene and recording (`slots` is 1 except for
+    /// shared episodes). Fails when the recording has no vehicle track to learn from.
+    pub fn new(
+        scene: Arc<SceneIndex>,
+        rec: Arc<Recording>,
+        cfg: SimConfig,
+        envs: usize,
+        slots: usize,
+        episodes: Episodes,
+        seed: u64,
+    ) -> anyhow::Result<Self> {
+        let tracks = vehicle_tracks(&rec);
+        anyhow::ensure!(!tracks.is_empty(), "the recording has no vehicle track with two or more frames");
+        let cumulative = tracks
+            .iter()
+            .scan(0, |acc, &(_, n)| {
+                *acc += n - 1;
+                Some(*acc)
+            })
+            .collect();
+        let batch =
+            Batch::new((0..envs.max(1)).map(|_| Env::new(scene.clone(), rec.clone(), cfg, slots.max(1))).collect());
+        let rows = batch.rows();
+        let len = batch.layout().len();
+        let mut me = Self {
+            batch,
+            episodes,
+            tracks,
+            cumulative,
+            steps: vec![0; envs.max(1)],
+            rng: SplitMix64::new(seed),
+            info: vec![StepInfo::default(); rows],
+            after: vec![0.0; rows * len],
+            episodes_started: 0,
+            counts: [0; 4],
+        };
+        for e in 0..me.steps.len() {
+            me.restart(e)?;
+        }
+        Ok(me)
+    }
+
+    /// The batch (for its layout and environments).
+    pub fn batch(&self) -> &Batch {
+        &self.batch
+    }
+
+    /// Change the episode rule (the curricula of PS-GAIL and Horizon GAIL); running episodes
+    /// finish under the old one.
+    pub fn set_episodes(&mut self, episodes: Episodes) {
+        self.episodes = episodes;
+    }
+
+    /// The generator's state (checkpoints).
+    pub fn rng_state(&self) -> u64 {
+        self.rng.state()
+    }
+
+    /// Goals, agent collisions, off-road and recording ends since the last call.
+    pub fn take_counts(&mut self) -> [u64; 4] {
+        std::mem::take(&mut self.counts)
+    }
+
+    /// Restart every environment with the generator at `state` (resuming a checkpoint).
+    pub fn restart_all(&mut self, state: u64) -> anyhow::Result<()> {
+        self.rng = SplitMix64::from_state(state);
+        for e in 0..self.steps.len() {
+            self.restart(e)?;
+        }
+        Ok(())
+    }
+
+    fn restart(&mut self, e: usize) -> anyhow::Result<()> {
+        self.steps[e] = 0;
+        self.episodes_started += 1;
+        let env = &mut self.batch.envs_mut()[e];
+        let rec = Arc::clone(env.recording());
+        match self.episodes {
+            Episodes::Full => {
+                let (t, _) = self.tracks[self.rng.below(self.tracks.len())];
+                let track = &rec.tracks[t];
+                env.reset(track.first_frame, &Control::Tracks(vec![track.id]))?;
+            }
+            Episodes::Horizon(_) => {
+                // uniform over expert states that have a next state
+                let total = *self.cumulative.last().expect("non-empty");
+                let pick = self.rng.below(total);
+                let k = self.cumulative.partition_point(|&c| c <= pick);
+                let before = if k == 0 { 0 } else { self.cumulative[k - 1] };
+                let track = &rec.tracks[self.tracks[k].0];
+                env.reset(track.first_frame + (pick - before) as u32, &Control::Tracks(vec![track.id]))?;
+            }
+            Episodes::Shared { agents, .. } => {
+                // a frame at a random expert state, then that vehicle and others present
+                let total = *self.cumulative.last().expect("non-empty");
+                let pick = self.rng.below(total);
+                let k = self.cumulative.partition_point(|&c| c <= pick);
+                let before = if k == 0 { 0 } else { self.cumulative[k - 1] };
+                let track = &rec.tracks[self.tracks[k].0];
+                let frame = track.first_frame + (pick - before) as u32;
+                let mut present: Vec<u32> = rec
+                    .active(frame)
+                    .iter()
+                    .map(|&i| &rec.tracks[i as usize])
+                    .filter(|t| t.class.is_vehicle() && t.id != track.id && t.last_frame() > frame)
+                    .map(|t| t.id)
+                    .collect();
+                let want = agents.clamp(1, env.slots());
+                let mut ids = vec![track.id];
+                while ids.len() < want && !present.is_empty() {
+                    ids.push(present.swap_remove(self.rng.below(present.len())));
+                }
+                env.reset(frame, &Control::Tracks(ids))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl VecEnv for SimVecEnv {
+    fn rows(&self) -> usize {
+        self.batch.rows()
+    }
+
+    fn obs_len(&self) -> usize {
+        self.batch.layout().len()
+    }
+
+    fn observe(&mut self, obs: &mut [f32], active: &mut [bool]) {
+        self.batch.observe(obs);
+        let slots = self.batch.slots();
+        for (e, env) in self.batch.envs().iter().enumerate() {
+            for k in 0..slots {
+                active[e * slots + k] = env.slot_track(k).is_some();
+            }
+        }
+    }
+
+    fn step(
+        &mut self,
+        actions: &[[f64; 2]],
+        outcome: &mut [Outcome],
+        reward: &mut [f32],
+        boot: &mut [f32],
+    ) -> anyhow::Result<()> {
+        let slots = self.batch.slots();
+        let len = self.batch.layout().len();
+        let was: Vec<bool> =
+            self.batch.envs().iter().flat_map(|env| (0..slots).map(move |k| env.slot_track(k).is_some())).collect();
+        self.batch.step(actions, &mut self.info, &mut self.after)?;
+        reward.iter_mut().for_each(|r| *r = 0.0);
+        for e in 0..self.steps.len() {
+            self.steps[e] += 1;
+            let cut = match self.episodes {
+                Episodes::Full => false,
+                Episodes::Horizon(h) => self.steps[e] >= h,
+                Episodes::Shared { max_steps, .. } => self.steps[e] >= max_steps,
+            };
+            let mut any_left = false;
+            for k in 0..slots {
+                let row = e * slots + k;
+                let i = self.info[row];
+                outcome[row] = if !was[row] {
+                    Outcome::Idle
+                } else if i.done {
+                    self.counts[0] += i.goal as u64;
+                    self.counts[1] += i.collided_agent as u64;
+                    self.counts[2] += i.offroad as u64;
+                    self.counts[3] += i.timeout as u64;
+                    Outcome::Terminal
+                } else if cut {
+                    boot[row * len..(row + 1) * len].copy_from_slice(&self.after[row * len..(row + 1) * len]);
+                    Outcome::Truncated
+                } else {
+                    any_left = true;
+                    Outcome::Continue
+                };
+            }
+            if !any_left {
+                self.restart(e)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Expert observations (flat, `n × obs_len`) and their actions.
+pub type Pairs = (Vec<f32>, Vec<[f64; 2]>);
+
+/// The expert's pairs: every vehicle track of the recording replayed in the simulator by its own
+/// actions from its first frame, one (observation, action) per step, every `stride`-th kept.
+pub fn expert_pairs(
+    scene: &Arc<SceneIndex>,
+    rec: &Arc<Recording>,
+    cfg: SimConfig,
+    stride: usize,
+) -> anyhow::Result<Pairs> {
+    let tracks = vehicle_tracks(rec);
+    let stride = stride.max(1);
+    let parts: Vec<anyhow::Result<Pairs>> = tracks
+        .par_iter()
+        .map(|&(t, _)| {
+            let mut env = Env::new(scene.clone(), rec.clone(), cfg, 1);
+            let track = &rec.tracks[t];
+            env.reset(track.first_frame, &Control::Tracks(vec![track.id]))?;
+            let len = env.layout().len();
+            let (mut obs, mut acts) = (Vec::new(), Vec::new());
+            let mut row = vec![0.0f32; len];
+            let mut info = [StepInfo::default()];
+            let mut n = 0usize;
+            while let Some(a) = env.expert_action(0) {
+                if n % stride == 0 {
+                    env.observe(0, &mut row);
+                    obs.extend_from_slice(&row);
+                    acts.push(a);
+                }
+                n += 1;
+                env.step(&[a], &mut info)?;
+                if info[0].done {
+                    break;
+                }
+            }
+            Ok((obs, acts))
+        })
+        .collect();
+    let (mut obs, mut acts) = (Vec::new(), Vec::new());
+    for p in parts {
+        let (o, a) = p?;
+        obs.extend(o);
+        acts.extend(a);
+    }
+    Ok((obs, acts))
+}

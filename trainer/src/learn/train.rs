@@ -1,0 +1,462 @@
+//! `vibe-train train`: one algorithm, one seed, one run — BC, GAIL, PS-GAIL or Horizon GAIL —
+//! with checkpoints, exact resume, a per-epoch metrics file and a progress bar.
+//!
+//! Every random choice comes from seeded generators whose states are checkpointed (episode
+//! starts, action noise, minibatch order, discriminator sampling); libtorch's own generator only
+//! initialises the weights. At every checkpoint the running episodes are restarted from the saved
+//! generator state, in an uninterrupted run exactly as in a resumed one, so a run killed and
+//! resumed ends with the same weights as one that was not.
+//!
+//! Output folder: `metrics.jsonl` (one line per epoch), `checkpoint/` (the latest checkpoint),
+//! `policy.ot` (final policy weights), `config.toml` (the configuration used), `summary.json`.
+
+use super::adam::Adam;
+use super::config::{Algorithm, DiscConfig, TrainConfig};
+use super::env::{expert_pairs, Episodes, SimVecEnv};
+use super::net::{matrix, values, Critic, Discriminator, Policy, Shape};
+use super::ppo::{self, VecEnv};
+use crate::sim::record::Recording;
+use crate::sim::world::SceneIndex;
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+use tch::{Device, Kind, Tensor};
+use vibe_calib::rng::SplitMix64;
+
+/// One epoch's line of `metrics.jsonl`.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct EpochMetrics {
+    /// Epoch, from 0.
+    pub epoch: usize,
+    /// Algorithm name.
+    pub algorithm: String,
+    /// Seed of the run.
+    pub seed: u64,
+    /// Environment interactions (BC: expert samples) so far.
+    pub interactions: u64,
+    /// Horizon H (Horizon GAIL), 0 otherwise.
+    pub horizon: usize,
+    /// Controlled agents per episode (PS-GAIL), 1 otherwise.
+    pub agents: usize,
+    /// Mean reward −log D of the rollout (GAIL variants).
+    pub mean_reward: f64,
+    /// Discriminator accuracy on policy pairs.
+    pub disc_acc_policy: f64,
+    /// Discriminator accuracy on expert pairs.
+    pub disc_acc_expert: f64,
+    /// Discriminator loss.
+    pub disc_loss: f64,
+    /// PPO clipped surrogate loss.
+    pub policy_loss: f64,
+    /// PPO value loss.
+    pub value_loss: f64,
+    /// Policy entropy.
+    pub entropy: f64,
+    /// Fraction of PPO ratios clipped.
+    pub clip_fraction: f64,
+    /// BC: mean squared error of the displacement, m².
+    pub bc_mse: f64,
+    /// Episodes that ended in the epoch.
+    pub episodes: u64,
+    /// Of the steps that ended an agent: goals reached, agent collisions, off-road, recording ends.
+    pub goals: u64,
+    /// Agent collisions.
+    pub collisions: u64,
+    /// Off-road ends.
+    pub offroad: u64,
+    /// Recording ends.
+    pub timeouts: u64,
+    /// Wall seconds of the epoch.
+    pub seconds: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+struct State {
+    algorithm: Algorithm,
+    seed: u64,
+    /// Epochs done.
+    epoch: usize,
+    interactions: u64,
+    env_rng: u64,
+    ppo_rng: u64,
+    disc_rng: u64,
+}
+
+/// What a run needs besides its configuration.
+#[derive(Debug, Clone)]
+pub struct TrainRequest {
+    /// The algorithm.
+    pub algorithm: Algorithm,
+    /// The seed.
+    pub seed: u64,
+    /// The scene, indexed.
+    pub scene: Arc<SceneIndex>,
+    /// The training split.
+    pub train: Arc<Recording>,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Continue from the checkpoint in `out`.
+    pub resume: bool,
+    /// The device.
+    pub device: Device,
+    /// Stop after this many epochs in this process (tests of resume; `None`: run to the end).
+    pub stop_after: Option<usize>,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// The result of a run.
+#[derive(Debug)]
+pub struct Trained {
+    /// The policy.
+    pub policy: Policy,
+    /// Epochs done.
+    pub epochs: usize,
+    /// Interactions done.
+    pub interactions: u64,
+    /// Seconds of this process's training.
+    pub seconds: f64,
+    /// The metrics of this process's epochs.
+    pub metrics: Vec<EpochMetrics>,
+}
+
+struct Nets {
+    policy: Policy,
+    critic: Critic,
+    disc: Discriminator,
+    popt: Adam,
+    copt: Adam,
+    dopt: Adam,
+}
+
+impl Nets {
+    fn new(shape: Shape, cfg: &TrainConfig, alg: Algorithm, device: Device) -> Self {
+        let policy = Policy::new(shape, &cfg.net, device);
+        let critic = Critic::new(shape, &cfg.net, device);
+        let disc = Discriminator::new(shape, &cfg.net, device);
+        let plr = if alg == Algorithm::Bc { cfg.bc.lr } else { cfg.ppo.lr };
+        let popt = Adam::new(&policy.vs, plr);
+        let copt = Adam::new(&critic.vs, cfg.ppo.lr);
+        let dopt = Adam::new(&disc.vs, disc_config(cfg, alg).lr);
+        Self { policy, critic, disc, popt, copt, dopt }
+    }
+
+    fn save(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        self.policy.vs.save(dir.join("policy.ot"))?;
+        self.critic.vs.save(dir.join("critic.ot"))?;
+        self.disc.vs.save(dir.join("disc.ot"))?;
+        self.popt.save(&dir.join("adam_policy.ot"))?;
+        self.copt.save(&dir.join("adam_critic.ot"))?;
+        self.dopt.save(&dir.join("adam_disc.ot"))?;
+        Ok(())
+    }
+
+    fn load(&mut self, dir: &Path) -> Result<()> {
+        let ctx = |f: &str| format!("loading {}", dir.join(f).display());
+        self.policy.vs.load(dir.join("policy.ot")).with_context(|| ctx("policy.ot"))?;
+        self.critic.vs.load(dir.join("critic.ot")).with_context(|| ctx("critic.ot"))?;
+        self.disc.vs.load(dir.join("disc.ot")).with_context(|| ctx("disc.ot"))?;
+        self.popt.load(&dir.join("adam_policy.ot")).with_context(|| ctx("adam_policy.ot"))?;
+        self.copt.load(&dir.join("adam_critic.ot")).with_context(|| ctx("adam_critic.ot"))?;
+        self.dopt.load(&dir.join("adam_disc.ot")).with_context(|| ctx("adam_disc.ot"))?;
+        Ok(())
+    }
+}
+
+fn disc_config(cfg: &TrainConfig, alg: Algorithm) -> DiscConfig {
+    match alg {
+        Algorithm::PsGail => cfg.ps_gail.disc,
+        Algorithm::HorizonGail => cfg.horizon_gail.disc,
+        _ => cfg.gail.disc,
+    }
+}
+
+/// The episode rule of an algorithm at an epoch (its curriculum).
+pub fn episodes_at(cfg: &TrainConfig, alg: Algorithm, epoch: usize) -> Episodes {
+    match alg {
+        Algorithm::Bc | Algorithm::Gail => Episodes::Full,
+        Algorithm::HorizonGail => {
+            let h = &cfg.horizon_gail;
+            let mut horizon = h.horizon_start + epoch / h.horizon_every;
+            if h.horizon_max > 0 {
+                horizon = horizon.min(h.horizon_max);
+            }
+            Episodes::Horizon(horizon)
+        }
+        Algorithm::PsGail => {
+            let p = &cfg.ps_gail;
+            let agents = (p.agents_start + epoch / p.agents_every).min(p.agents_max);
+            Episodes::Shared { agents, max_steps: p.max_steps }
+        }
+    }
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+    Ok(())
+}
+
+/// Train one run. Resuming reads `out/checkpoint` and continues the metrics file.
+pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
+    let alg = req.algorithm;
+    tch::set_num_threads(cfg.run.torch_threads.max(1));
+    std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
+    let sim_cfg = cfg.sim.sim_config();
+    let probe = crate::sim::world::Env::new(req.scene.clone(), req.train.clone(), sim_cfg, 1);
+    let layout = probe.layout().clone();
+    drop(probe);
+    let shape = Shape::of(&layout);
+    let len = layout.len();
+
+    // the expert's pairs, thinned to the configured maximum
+    let total_steps: usize = super::env::vehicle_tracks(&req.train).iter().map(|&(_, n)| n - 1).sum();
+    let stride = total_steps.div_ceil(cfg.run.max_expert_pairs.max(1)).max(1);
+    let (expert_obs, expert_act) = expert_pairs(&req.scene, &req.train, sim_cfg, stride)?;
+    anyhow::ensure!(!expert_act.is_empty(), "the training data gives no expert pairs (no vehicle moves)");
+    let n_expert = expert_act.len();
+    let device = req.device;
+    let expert_x = matrix(&expert_obs, len, device);
+    let expert_a = matrix(&expert_act.iter().flat_map(|a| [a[0] as f32, a[1] as f32]).collect::<Vec<_>>(), 2, device);
+
+    let mut nets = super::net::seeded(req.seed, || Nets::new(shape, cfg, alg, device));
+    let ckpt = req.out.join("checkpoint");
+    let metrics_path = req.out.join("metrics.jsonl");
+    let mut state = State {
+        algorithm: alg,
+        seed: req.seed,
+        epoch: 0,
+        interactions: 0,
+        env_rng: req.seed ^ 0x5EED_0001,
+        ppo_rng: req.seed ^ 0x5EED_0002,
+        disc_rng: req.seed ^ 0x5EED_0003,
+    };
+    if req.resume {
+        let text = std::fs::read_to_string(ckpt.join("state.json"))
+            .with_context(|| format!("--resume: no checkpoint in {}", ckpt.display()))?;
+        state = serde_json::from_str(&text).with_context(|| format!("{}", ckpt.join("state.json").display()))?;
+        anyhow::ensure!(
+            state.algorithm == alg && state.seed == req.seed,
+            "--resume: the checkpoint in {} is {} seed {}, not {} seed {}",
+            ckpt.display(),
+            state.algorithm.name(),
+            state.seed,
+            alg.name(),
+            req.seed
+        );
+        nets.load(&ckpt)?;
+        // drop metric lines written after the checkpoint (a run killed between checkpoints)
+        if let Ok(text) = std::fs::read_to_string(&metrics_path) {
+            let kept: String = text
+                .lines()
+                .filter(|l| serde_json::from_str::<EpochMetrics>(l).is_ok_and(|m| m.epoch < state.epoch))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            write_atomic(&metrics_path, kept.as_bytes())?;
+        }
+    } else {
+        // start the normaliser from the expert's observations
+        nets.policy.norm.update(&expert_x);
+        let _ = std::fs::remove_file(&metrics_path);
+    }
+    std::fs::write(req.out.join("config.toml"), toml::to_string(cfg).unwrap_or_default())
+        .with_context(|| format!("writing {}", req.out.join("config.toml").display()))?;
+
+    let mut env = match alg {
+        Algorithm::Bc => None,
+        _ => {
+            let slots = if alg == Algorithm::PsGail { cfg.ps_gail.agents_max } else { 1 };
+            let envs = if alg == Algorithm::PsGail { cfg.run.envs.div_ceil(slots).max(1) } else { cfg.run.envs };
+            let mut e = SimVecEnv::new(
+                req.scene.clone(),
+                req.train.clone(),
+                sim_cfg,
+                envs,
+                slots,
+                episodes_at(cfg, alg, state.epoch),
+                state.env_rng,
+            )?;
+            e.restart_all(state.env_rng)?;
+            Some(e)
+        }
+    };
+    let mut ppo_rng = SplitMix64::from_state(state.ppo_rng);
+    let mut disc_rng = SplitMix64::from_state(state.disc_rng);
+    let mut metrics_file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&metrics_path)
+        .with_context(|| format!("opening {}", metrics_path.display()))?;
+
+    let end = cfg.run.epochs;
+    let stop = req.stop_after.map_or(end, |n| (state.epoch + n).min(end));
+    let bar = if req.progress {
+        let b = indicatif::ProgressBar::new(end as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:30}] {pos}/{len} epochs {elapsed_precise} ETA {eta} {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_prefix(alg.name());
+        b.set_position(state.epoch as u64);
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let started = Instant::now();
+    let mut out_metrics = Vec::new();
+    while state.epoch < stop {
+        let t0 = Instant::now();
+        let epoch = state.epoch;
+        let mut m =
+            EpochMetrics { epoch, algorithm: alg.name().into(), seed: req.seed, agents: 1, ..Default::default() };
+        match (&mut env, alg) {
+            (None, _) => {
+                // BC: one pass of `interactions_per_epoch` expert samples in minibatches
+                let mut mse = 0.0;
+                let mut batches = 0.0;
+                let mut left = cfg.run.interactions_per_epoch;
+                while left > 0 {
+                    let b = left.min(cfg.bc.minibatch.max(1));
+                    left -= b;
+                    let ix: Vec<i64> = (0..b).map(|_| ppo_rng.below(n_expert) as i64).collect();
+                    let ix = Tensor::from_slice(&ix).to_device(device);
+                    let xn = nets.policy.norm.apply(&expert_x.index_select(0, &ix));
+                    let loss = (nets.policy.mean(&xn) - expert_a.index_select(0, &ix)).square().mean(Kind::Float);
+                    nets.popt.zero_grad();
+                    loss.backward();
+                    nets.popt.clip_grad_norm(cfg.ppo.max_grad_norm.max(1.0));
+                    nets.popt.step();
+                    mse += loss.double_value(&[]) * 2.0; // per displacement (2 values)
+                    batches += 1.0;
+                }
+                m.bc_mse = mse / batches;
+                state.interactions += cfg.run.interactions_per_epoch as u64;
+            }
+            (Some(env), _) => {
+                let episodes = episodes_at(cfg, alg, epoch);
+                env.set_episodes(episodes);
+                match episodes {
+                    Episodes::Horizon(h) => m.horizon = h,
+                    Episodes::Shared { agents, .. } => m.agents = agents,
+                    Episodes::Full => {}
+                }
+                let dcfg = disc_config(cfg, alg);
+                let mut rollout = ppo::collect(
+                    env as &mut dyn VecEnv,
+                    &mut nets.policy,
+                    &nets.critic,
+                    cfg.run.interactions_per_epoch,
+                    true,
+                    &mut ppo_rng,
+                )?;
+                let n = rollout.len();
+                let x = matrix(&rollout.obs, len, device);
+                let xn = nets.policy.norm.apply(&x);
+                let a = matrix(
+                    &rollout.action.iter().flat_map(|a| [a[0] as f32, a[1] as f32]).collect::<Vec<_>>(),
+                    2,
+                    device,
+                );
+                // reward −log D(s, a) with D the probability of "policy": softplus(−logit)
+                let logits = tch::no_grad(|| nets.disc.logit(&xn, &a));
+                let rewards = values(&(-&logits).softplus().clamp(0.0, dcfg.reward_clip));
+                rollout.reward.copy_from_slice(&rewards);
+                m.mean_reward = rewards.iter().map(|&r| r as f64).sum::<f64>() / n.max(1) as f64;
+                // the discriminator: policy pairs labelled 1, expert pairs 0
+                let (mut dl, mut accp, mut acce) = (0.0, 0.0, 0.0);
+                for _ in 0..dcfg.steps {
+                    let b = dcfg.minibatch.min(n).max(1);
+                    let pi: Vec<i64> = (0..b).map(|_| disc_rng.below(n) as i64).collect();
+                    let ei: Vec<i64> = (0..b).map(|_| disc_rng.below(n_expert) as i64).collect();
+                    let pi = Tensor::from_slice(&pi).to_device(device);
+                    let ei = Tensor::from_slice(&ei).to_device(device);
+                    let lp = nets.disc.logit(&xn.index_select(0, &pi), &a.index_select(0, &pi));
+                    let xe = nets.policy.norm.apply(&expert_x.index_select(0, &ei));
+                    let le = nets.disc.logit(&xe, &expert_a.index_select(0, &ei));
+                    let loss = lp.binary_cross_entropy_with_logits::<Tensor>(
+                        &lp.ones_like(),
+                        None,
+                        None,
+                        tch::Reduction::Mean,
+                    ) + le.binary_cross_entropy_with_logits::<Tensor>(
+                        &le.zeros_like(),
+                        None,
+                        None,
+                        tch::Reduction::Mean,
+                    );
+                    nets.dopt.zero_grad();
+                    loss.backward();
+                    nets.dopt.clip_grad_norm(cfg.ppo.max_grad_norm.max(1.0));
+                    nets.dopt.step();
+                    dl += loss.double_value(&[]);
+                    accp += lp.gt(0.0).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+                    acce += le.le(0.0).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+                }
+                let steps = dcfg.steps.max(1) as f64;
+                (m.disc_loss, m.disc_acc_policy, m.disc_acc_expert) = (dl / steps, accp / steps, acce / steps);
+                let lambda =
+                    if alg == Algorithm::HorizonGail { cfg.horizon_gail.gae_lambda } else { cfg.ppo.gae_lambda };
+                let (adv, ret) = ppo::advantages(&rollout, cfg.ppo.gamma, lambda);
+                let u = ppo::update(
+                    &nets.policy,
+                    &nets.critic,
+                    &mut nets.popt,
+                    &mut nets.copt,
+                    &rollout,
+                    &adv,
+                    &ret,
+                    &cfg.ppo,
+                    &mut ppo_rng,
+                );
+                (m.policy_loss, m.value_loss, m.entropy, m.clip_fraction) =
+                    (u.policy_loss, u.value_loss, u.entropy, u.clip_fraction);
+                m.episodes = rollout.episode_ends().0 as u64;
+                [m.goals, m.collisions, m.offroad, m.timeouts] = env.take_counts();
+                state.interactions += n as u64;
+            }
+        }
+        state.epoch += 1;
+        m.interactions = state.interactions;
+        m.seconds = t0.elapsed().as_secs_f64();
+        writeln!(metrics_file, "{}", serde_json::to_string(&m)?)
+            .with_context(|| format!("writing {}", metrics_path.display()))?;
+        bar.set_position(state.epoch as u64);
+        bar.set_message(match alg {
+            Algorithm::Bc => format!("mse {:.4} m²", m.bc_mse),
+            _ => format!(
+                "H {} agents {} reward {:.3} D acc {:.2}/{:.2} vloss {:.3}",
+                m.horizon, m.agents, m.mean_reward, m.disc_acc_policy, m.disc_acc_expert, m.value_loss
+            ),
+        });
+        out_metrics.push(m);
+        if state.epoch % cfg.run.checkpoint_every.max(1) == 0 || state.epoch == end {
+            if let Some(env) = &mut env {
+                // episodes restart at every checkpoint: an uninterrupted run does what a resumed one does
+                state.env_rng = env.rng_state();
+                env.set_episodes(episodes_at(cfg, alg, state.epoch));
+                env.restart_all(state.env_rng)?;
+            }
+            state.ppo_rng = ppo_rng.state();
+            state.disc_rng = disc_rng.state();
+            nets.save(&ckpt)?;
+            write_atomic(&ckpt.join("state.json"), serde_json::to_string_pretty(&state)?.as_bytes())?;
+            metrics_file.sync_data().ok();
+        }
+    }
+    bar.finish_and_clear();
+    nets.policy.vs.save(req.out.join("policy.ot"))?;
+    Ok(Trained {
+        policy: nets.policy,
+        epochs: state.epoch,
+        interactions: state.interactions,
+        seconds: started.elapsed().as_secs_f64(),
+        metrics: out_metrics,
+    })
+}

@@ -1,0 +1,597 @@
+//! The simulator core: one scene, one recording, and the agents under policy control.
+//!
+//! An [`Env`] is reset to any frame of a [`Recording`] with every agent at its recorded state.
+//! Each [`step`](Env::step) advances one frame interval: agents under control move by the linear
+//! motion model from their `(forward, left)` displacement actions (see [`super::obs`]); every
+//! other agent is played back from the recording, entering and leaving as recorded. After the
+//! move each controlled agent is checked for collisions (its box against every other agent's, its
+//! centre against the drivable surface for vehicles), for reaching its goal (the exit region of
+//! its recorded last state, or that state itself when it is not near an exit) and for the end of
+//! its recording; then it is scanned by the pseudo-LiDAR.
+//!
+//! A controlled agent leaves the scene when it reaches its goal or its recording ends (it
+//! entered and leaves as recorded); a collision is reported and, with
+//! [`SimConfig::end_on_collision`], also ends it. [`Control::Vehicles`] puts every vehicle
+//! present now or entering later under control (evaluation, PS-GAIL), up to the slot count.
+//!
+//! After [`Env::new`] and the first reset nothing in `step` or `observe` allocates.
+
+use super::collision::OrientedBox;
+use super::grid::EdgeGrid;
+use super::lidar::{AgentShape, Lidar, LidarConfig, ScanBuffer};
+use super::obs::{ObsLayout, SCALARS};
+use super::record::{Recording, State};
+use std::sync::Arc;
+use vibe_shared::formats::scene::{ExitGeometry, Scene};
+use vibe_shared::GroundPoint;
+
+/// Displacement below which the heading is kept rather than taken from the step, metres.
+pub const MOVE_EPS: f64 = 0.05;
+
+/// Settings of the simulator core.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimConfig {
+    /// The LiDAR beam pattern.
+    pub lidar: LidarConfig,
+    /// Scans stacked in an observation.
+    pub stack: usize,
+    /// A recorded last state within this distance of an exit makes that exit the goal, metres.
+    pub exit_match_m: f64,
+    /// The goal is reached within this distance of the goal region, metres.
+    pub goal_radius_m: f64,
+    /// Whether a collision ends the agent's episode (training) or is only counted (evaluation).
+    pub end_on_collision: bool,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self { lidar: LidarConfig::default(), stack: 4, exit_match_m: 8.0, goal_radius_m: 3.0, end_on_collision: true }
+    }
+}
+
+/// The static scene indexed for the simulator (shared by every environment).
+#[derive(Debug)]
+pub struct SceneIndex {
+    /// The scene.
+    pub scene: Scene,
+    /// Its pseudo-LiDAR index.
+    pub lidar: Lidar,
+    /// Its edge grid (point-in-road tests).
+    pub grid: EdgeGrid,
+    /// Exit indices sorted by id (the one-hot order): `exit_order[k]` indexes `scene.exits`.
+    exit_order: Vec<usize>,
+}
+
+impl SceneIndex {
+    /// Index a scene; `None` when it has no finite bounds or the LiDAR config is invalid.
+    pub fn new(scene: Scene, lidar: LidarConfig) -> Option<Self> {
+        let grid = EdgeGrid::new(&scene, 2.0)?;
+        let lidar = Lidar::new(&scene, lidar)?;
+        let mut exit_order: Vec<usize> = (0..scene.exits.len()).collect();
+        exit_order.sort_by_key(|&i| scene.exits[i].id);
+        Some(Self { scene, lidar, grid, exit_order })
+    }
+
+    /// The exit ids in one-hot order.
+    pub fn exit_ids(&self) -> Vec<u32> {
+        self.exit_order.iter().map(|&i| self.scene.exits[i].id).collect()
+    }
+
+    /// The nearest point of one-hot exit `k` to `p`.
+    fn exit_nearest(&self, k: usize, p: GroundPoint) -> GroundPoint {
+        match &self.scene.exits[self.exit_order[k]].geometry {
+            ExitGeometry::Line(pts) => nearest_on_polyline(pts, p, false),
+            ExitGeometry::Area(poly) if poly.contains(p) => p,
+            ExitGeometry::Area(poly) => nearest_on_polyline(&poly.exterior, p, true),
+        }
+    }
+
+    /// The goal of a track that ends at `last`: the nearest exit within `match_m`, else the
+    /// point itself.
+    pub fn goal_of(&self, last: GroundPoint, match_m: f64) -> Goal {
+        (0..self.exit_order.len())
+            .map(|k| (k, self.exit_nearest(k, last).distance(last)))
+            .filter(|&(_, d)| d <= match_m)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(Goal::Point(last), |(k, _)| Goal::Exit(k))
+    }
+
+    /// The nearest point of the goal region to `p`.
+    pub fn goal_nearest(&self, goal: Goal, p: GroundPoint) -> GroundPoint {
+        match goal {
+            Goal::Exit(k) => self.exit_nearest(k, p),
+            Goal::Point(q) => q,
+        }
+    }
+}
+
+fn nearest_on_polyline(pts: &[GroundPoint], p: GroundPoint, closed: bool) -> GroundPoint {
+    let n = pts.len();
+    let segments = if closed { n } else { n.saturating_sub(1) };
+    let mut best = (f64::INFINITY, pts.first().copied().unwrap_or(p));
+    for i in 0..segments {
+        let (a, b) = (pts[i], pts[(i + 1) % n]);
+        let (ex, ey) = (b.x - a.x, b.y - a.y);
+        let len2 = ex * ex + ey * ey;
+        let t = if len2 > 0.0 { (((p.x - a.x) * ex + (p.y - a.y) * ey) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        let q = GroundPoint::new(a.x + t * ex, a.y + t * ey);
+        let d = q.distance(p);
+        if d < best.0 {
+            best = (d, q);
+        }
+    }
+    best.1
+}
+
+/// Where a controlled agent is going.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Goal {
+    /// One-hot exit index (exits sorted by id).
+    Exit(usize),
+    /// The recorded end point (not near any exit).
+    Point(GroundPoint),
+}
+
+/// Which agents a reset puts under control.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Control {
+    /// These track ids (each must be present at the reset frame).
+    Tracks(Vec<u32>),
+    /// Every vehicle present at the reset frame or entering later, while slots are free.
+    Vehicles,
+}
+
+/// What happened to one controlled slot in one step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StepInfo {
+    /// The slot holds an agent (after the step, or it was just released by this step).
+    pub occupied: bool,
+    /// The agent entered control in this step (its observation starts a new episode).
+    pub entered: bool,
+    /// Its box overlaps another agent's.
+    pub collided_agent: bool,
+    /// It (a vehicle) is off the drivable surface or inside an obstacle.
+    pub offroad: bool,
+    /// It reached its goal.
+    pub goal: bool,
+    /// Its recording ended before it reached the goal.
+    pub timeout: bool,
+    /// The episode of this slot ended in this step (the slot is free afterwards).
+    pub done: bool,
+}
+
+/// An error of a reset or step, naming the agent and frame.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// A reset frame outside the recording.
+    #[error("frame {frame} is outside the recording (frames {first}..={last})")]
+    Frame {
+        /// Asked frame.
+        frame: u32,
+        /// First frame.
+        first: u32,
+        /// Last frame.
+        last: u32,
+    },
+    /// A track asked for control that is not present at the frame.
+    #[error("track {track} is not present at frame {frame}")]
+    Absent {
+        /// Track id.
+        track: u32,
+        /// Frame.
+        frame: u32,
+    },
+    /// More agents asked for than slots.
+    #[error("{asked} agents asked for control at frame {frame}, but the environment has {slots} slots")]
+    Slots {
+        /// Asked.
+        asked: usize,
+        /// Slots.
+        slots: usize,
+        /// Frame.
+        frame: u32,
+    },
+    /// A non-finite action.
+    #[error("track {track} frame {frame}: action ({dx}, {dy}) is not finite")]
+    Action {
+        /// Track id.
+        track: u32,
+        /// Frame.
+        frame: u32,
+        /// Forward.
+        dx: f64,
+        /// Left.
+        dy: f64,
+    },
+}
+
+#[derive(Debug, Clone)]
+struct Slot {
+    /// Track index in the recording.
+    track: usize,
+    state: State,
+    goal: Goal,
+    /// `stack` scans, ring-ordered; `head` is the oldest.
+    history: Vec<f32>,
+    head: usize,
+    active: bool,
+    /// Took control in this step; its history is filled once the present agents are known.
+    fresh: bool,
+    /// Released in this step (not reusable until the next).
+    released: bool,
+    /// Its index in `present` this frame.
+    at: usize,
+}
+
+/// One simulated environment.
+#[derive(Debug, Clone)]
+pub struct Env {
+    scene: Arc<SceneIndex>,
+    rec: Arc<Recording>,
+    cfg: SimConfig,
+    layout: ObsLayout,
+    frame: u32,
+    control_vehicles: bool,
+    slots: Vec<Slot>,
+    /// The agents present now: shapes, boxes, (track index, controlling slot or `FREE`).
+    shapes: Vec<AgentShape>,
+    boxes: Vec<OrientedBox>,
+    present: Vec<(usize, usize)>,
+    /// Scratch for scans of past frames (history fill).
+    past: Vec<AgentShape>,
+    /// `left[track] == epoch`: the track was controlled in this episode and has left.
+    left: Vec<u32>,
+    epoch: u32,
+    scan_buf: ScanBuffer,
+    /// Vehicles that wanted a slot but found none (counted; they are played back instead).
+    pub overflow: u64,
+}
+
+const FREE: usize = usize::MAX;
+
+impl Env {
+    /// An environment with `slots` controlled-agent slots over a scene and recording.
+    pub fn new(scene: Arc<SceneIndex>, rec: Arc<Recording>, cfg: SimConfig, slots: usize) -> Self {
+        let cfg = SimConfig { stack: cfg.stack.max(1), ..cfg };
+        let layout = ObsLayout { lidar: cfg.lidar, stack: cfg.stack, exit_ids: scene.exit_ids(), dt: rec.dt };
+        let most = (rec.first_frame..=rec.last_frame()).map(|f| rec.active(f).len()).max().unwrap_or(0);
+        let slot = Slot {
+            track: 0,
+            state: State { x: 0.0, y: 0.0, vx: 0.0, vy: 0.0, psi: 0.0 },
+            goal: Goal::Point(GroundPoint::new(0.0, 0.0)),
+            history: vec![0.0; layout.lidar_len()],
+            head: 0,
+            active: false,
+            fresh: false,
+            released: false,
+            at: 0,
+        };
+        Self {
+            scan_buf: ScanBuffer::new(&cfg.lidar),
+            shapes: Vec::with_capacity(most),
+            boxes: Vec::with_capacity(most),
+            present: Vec::with_capacity(most),
+            past: Vec::with_capacity(most),
+            left: vec![0; rec.tracks.len()],
+            epoch: 0,
+            slots: vec![slot; slots],
+            layout,
+            scene,
+            rec,
+            cfg,
+            frame: 0,
+            control_vehicles: false,
+            overflow: 0,
+        }
+    }
+
+    /// The observation layout.
+    pub fn layout(&self) -> &ObsLayout {
+        &self.layout
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+
+    /// The recording played back.
+    pub fn recording(&self) -> &Arc<Recording> {
+        &self.rec
+    }
+
+    /// The scene.
+    pub fn scene(&self) -> &Arc<SceneIndex> {
+        &self.scene
+    }
+
+    /// The current frame.
+    pub fn frame(&self) -> u32 {
+        self.frame
+    }
+
+    /// Number of slots.
+    pub fn slots(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// The track index (into the recording) of an occupied slot.
+    pub fn slot_track(&self, slot: usize) -> Option<usize> {
+        self.slots.get(slot).filter(|s| s.active).map(|s| s.track)
+    }
+
+    /// The simulated state of an occupied slot.
+    pub fn slot_state(&self, slot: usize) -> Option<State> {
+        self.slots.get(slot).filter(|s| s.active).map(|s| s.state)
+    }
+
+    /// The goal of an occupied slot.
+    pub fn slot_goal(&self, slot: usize) -> Option<Goal> {
+        self.slots.get(slot).filter(|s| s.active).map(|s| s.goal)
+    }
+
+    /// Number of occupied slots.
+    pub fn occupied(&self) -> usize {
+        self.slots.iter().filter(|s| s.active).count()
+    }
+
+    /// Every agent present now: (track index, state, controlling slot); controlled agents at
+    /// their simulated state.
+    pub fn agents(&self) -> impl Iterator<Item = (usize, State, Option<usize>)> + '_ {
+        self.present.iter().map(move |&(track, slot)| {
+            if slot == FREE {
+                (track, *self.rec.tracks[track].at(self.frame).expect("present"), None)
+            } else {
+                (track, self.slots[slot].state, Some(slot))
+            }
+        })
+    }
+
+    /// Reset to `frame` with every agent at its recorded state and `control` under control.
+    pub fn reset(&mut self, frame: u32, control: &Control) -> Result<(), SimError> {
+        let (first, last) = (self.rec.first_frame, self.rec.last_frame());
+        if frame < first || frame > last {
+            return Err(SimError::Frame { frame, first, last });
+        }
+        let mut wanted = Vec::new();
+        if let Control::Tracks(ids) = control {
+            if ids.len() > self.slots.len() {
+                return Err(SimError::Slots { asked: ids.len(), slots: self.slots.len(), frame });
+            }
+            wanted.reserve(ids.len());
+            for &id in ids {
+                let t = self.rec.track_index(id).filter(|&t| self.rec.tracks[t].at(frame).is_some());
+                wanted.push(t.ok_or(SimError::Absent { track: id, frame })?);
+            }
+        }
+        self.frame = frame;
+        self.epoch = self.epoch.wrapping_add(1);
+        if self.epoch == 0 {
+            self.left.iter_mut().for_each(|l| *l = 0);
+            self.epoch = 1;
+        }
+        self.slots.iter_mut().for_each(|s| (s.active, s.fresh, s.released) = (false, false, false));
+        self.control_vehicles = matches!(control, Control::Vehicles);
+        for (k, &t) in wanted.iter().enumerate() {
+            self.occupy(k, t);
+        }
+        self.rebuild_present(true);
+        self.fill_fresh(None);
+        Ok(())
+    }
+
+    fn occupy(&mut self, k: usize, track: usize) {
+        let t = &self.rec.tracks[track];
+        let last = *t.states.last().expect("tracks have states");
+        let goal = self.scene.goal_of(last.position(), self.cfg.exit_match_m);
+        let s = &mut self.slots[k];
+        s.track = track;
+        s.state = *t.at(self.frame).expect("present");
+        s.goal = goal;
+        s.head = 0;
+        s.active = true;
+        s.fresh = true;
+    }
+
+    fn release(&mut self, k: usize) {
+        let s = &mut self.slots[k];
+        s.active = false;
+        s.released = true;
+        self.left[s.track] = self.epoch;
+    }
+
+    /// Rebuild the agents present at `self.frame`; controlled slots keep their simulated state.
+    /// With [`Control::Vehicles`], vehicles entering now (or present at a reset) take free slots.
+    fn rebuild_present(&mut self, at_reset: bool) {
+        self.present.clear();
+        self.shapes.clear();
+        self.boxes.clear();
+        let rec = Arc::clone(&self.rec);
+        for &i in rec.active(self.frame) {
+            let i = i as usize;
+            if self.left[i] == self.epoch {
+                continue;
+            }
+            let t = &rec.tracks[i];
+            let mut slot = self.slots.iter().position(|s| s.active && s.track == i).unwrap_or(FREE);
+            if slot == FREE
+                && self.control_vehicles
+                && t.class.is_vehicle()
+                && (at_reset || t.first_frame == self.frame)
+            {
+                match self.slots.iter().position(|s| !s.active && !s.released) {
+                    Some(k) => {
+                        self.occupy(k, i);
+                        slot = k;
+                    }
+                    None => self.overflow += 1,
+                }
+            }
+            let s = if slot == FREE { *t.at(self.frame).expect("active") } else { self.slots[slot].state };
+            if slot != FREE {
+                self.slots[slot].at = self.present.len();
+            }
+            self.present.push((i, slot));
+            self.shapes.push(shape_of(&s, t.length, t.width));
+            self.boxes.push(OrientedBox { centre: s.position(), heading: s.psi, length: t.length, width: t.width });
+        }
+    }
+
+    /// Fill the history of slots that took control now: scans at the recorded states of the
+    /// last `stack` frames (repeating the agent's first frame before it entered).
+    fn fill_fresh(&mut self, mut info: Option<&mut [StepInfo]>) {
+        let stack = self.cfg.stack;
+        let scan_len = self.layout.scan_len();
+        for k in 0..self.slots.len() {
+            if !(self.slots[k].active && self.slots[k].fresh) {
+                continue;
+            }
+            self.slots[k].fresh = false;
+            self.slots[k].head = 0;
+            if let Some(info) = info.as_deref_mut() {
+                info[k] = StepInfo { occupied: true, entered: true, ..StepInfo::default() };
+            }
+            let track = self.slots[k].track;
+            let (state, at) = (self.slots[k].state, self.slots[k].at);
+            let frame = self.frame;
+            let Self { slots, scene, scan_buf, past, shapes, rec, .. } = self;
+            let t = &rec.tracks[track];
+            for h in 0..stack {
+                let f = frame.saturating_sub((stack - 1 - h) as u32).max(t.first_frame);
+                let out = &mut slots[k].history[h * scan_len..(h + 1) * scan_len];
+                if f == frame {
+                    let s = state;
+                    scene.lidar.scan(s.position(), s.psi, s.vx, s.vy, shapes, Some(at), scan_buf, out);
+                } else {
+                    // a frame in the past: everyone at the recorded state of that frame
+                    past.clear();
+                    let mut me = None;
+                    for &i in rec.active(f) {
+                        let tr = &rec.tracks[i as usize];
+                        if i as usize == track {
+                            me = Some(past.len());
+                        }
+                        past.push(shape_of(tr.at(f).expect("active"), tr.length, tr.width));
+                    }
+                    let s = *t.at(f).expect("present");
+                    scene.lidar.scan(s.position(), s.psi, s.vx, s.vy, past, me, scan_buf, out);
+                }
+            }
+        }
+    }
+
+    /// The action that moves slot `k`'s agent to its recorded position at the next frame (the
+    /// expert's action when the agent is where the recording has it); `None` for an empty slot
+    /// or at the recording's last frame.
+    pub fn expert_action(&self, k: usize) -> Option<[f64; 2]> {
+        let s = self.slots.get(k).filter(|s| s.active)?;
+        let next = self.rec.tracks[s.track].at(self.frame + 1)?;
+        let (dx, dy) = (next.x - s.state.x, next.y - s.state.y);
+        let (sn, cs) = s.state.psi.sin_cos();
+        Some([cs * dx + sn * dy, -sn * dx + cs * dy])
+    }
+
+    /// Advance one frame: controlled agents move by `actions[k]` (`(forward, left)` metres; empty
+    /// slots ignore theirs), the others are played back. `info[k]` says what happened to slot `k`.
+    pub fn step(&mut self, actions: &[[f64; 2]], info: &mut [StepInfo]) -> Result<(), SimError> {
+        let n = self.slots.len();
+        assert!(actions.len() >= n && info.len() >= n, "actions and info need one entry per slot");
+        for (k, s) in self.slots.iter().enumerate() {
+            let [dx, dy] = actions[k];
+            if s.active && !(dx.is_finite() && dy.is_finite()) {
+                return Err(SimError::Action { track: self.rec.tracks[s.track].id, frame: self.frame, dx, dy });
+            }
+        }
+        let dt = self.rec.dt;
+        for (k, s) in self.slots.iter_mut().enumerate() {
+            s.released = false;
+            info[k] = StepInfo::default();
+            if !s.active {
+                continue;
+            }
+            let [f, l] = actions[k];
+            let (sn, cs) = s.state.psi.sin_cos();
+            let (dx, dy) = (cs * f - sn * l, sn * f + cs * l);
+            s.state.x += dx;
+            s.state.y += dy;
+            s.state.vx = dx / dt;
+            s.state.vy = dy / dt;
+            if dx.hypot(dy) > MOVE_EPS {
+                s.state.psi = dy.atan2(dx);
+            }
+        }
+        self.frame += 1;
+        for (k, i) in info.iter_mut().enumerate().take(n) {
+            let s = &self.slots[k];
+            if s.active && self.frame > self.rec.tracks[s.track].last_frame() {
+                *i = StepInfo { occupied: true, timeout: true, done: true, ..StepInfo::default() };
+                self.release(k);
+            }
+        }
+        self.rebuild_present(false);
+        let scan_len = self.layout.scan_len();
+        let stack = self.cfg.stack;
+        for k in 0..n {
+            let Self { slots, scene, scan_buf, shapes, boxes, rec, cfg, .. } = self;
+            let s = &mut slots[k];
+            if !s.active || s.fresh {
+                continue;
+            }
+            let me = s.at;
+            let collided_agent = boxes.iter().enumerate().any(|(j, b)| j != me && b.overlaps(&boxes[me], 0.0));
+            let p = s.state.position();
+            let offroad = rec.tracks[s.track].class.is_vehicle() && !scene.grid.on_road(p);
+            let goal = scene.goal_nearest(s.goal, p).distance(p) <= cfg.goal_radius_m;
+            let out = &mut s.history[s.head * scan_len..(s.head + 1) * scan_len];
+            scene.lidar.scan(p, s.state.psi, s.state.vx, s.state.vy, shapes, Some(me), scan_buf, out);
+            s.head = (s.head + 1) % stack;
+            let done = goal || (cfg.end_on_collision && (collided_agent || offroad));
+            info[k] = StepInfo { occupied: true, entered: false, collided_agent, offroad, goal, timeout: false, done };
+            if done {
+                self.release(k);
+            }
+        }
+        self.fill_fresh(Some(info));
+        Ok(())
+    }
+
+    /// Write the observation of slot `k` into `out` (`layout().len()` values). An empty slot
+    /// gives zeros.
+    pub fn observe(&self, k: usize, out: &mut [f32]) {
+        let layout = &self.layout;
+        debug_assert_eq!(out.len(), layout.len());
+        let Some(s) = self.slots.get(k).filter(|s| s.active) else {
+            out.iter_mut().for_each(|v| *v = 0.0);
+            return;
+        };
+        let scan_len = layout.scan_len();
+        let stack = self.cfg.stack;
+        for h in 0..stack {
+            let src = (s.head + h) % stack;
+            out[h * scan_len..(h + 1) * scan_len].copy_from_slice(&s.history[src * scan_len..(src + 1) * scan_len]);
+        }
+        let tail = &mut out[layout.lidar_len()..];
+        let st = &s.state;
+        let p = st.position();
+        let g = self.scene.goal_nearest(s.goal, p);
+        let (gx, gy) = (g.x - p.x, g.y - p.y);
+        let dist = gx.hypot(gy);
+        let (sn, cs) = st.psi.sin_cos();
+        let (bx, by) = (cs * gx + sn * gy, -sn * gx + cs * gy);
+        let (bc, bs) = if dist > 1e-9 { (bx / dist, by / dist) } else { (1.0, 0.0) };
+        let scalars = [cs, sn, st.speed(), dist, bc, bs];
+        for (o, v) in tail.iter_mut().zip(scalars) {
+            *o = v as f32;
+        }
+        let hot = &mut tail[SCALARS.len()..];
+        hot.iter_mut().for_each(|v| *v = 0.0);
+        if let Goal::Exit(e) = s.goal {
+            hot[e] = 1.0;
+        }
+    }
+}
+
+fn shape_of(s: &State, length: f64, width: f64) -> AgentShape {
+    let b = OrientedBox { centre: s.position(), heading: s.psi, length, width };
+    AgentShape { centre: b.centre, radius: b.radius(), corners: b.corners(), vx: s.vx, vy: s.vy }
+}

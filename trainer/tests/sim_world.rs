@@ -1,0 +1,148 @@
+//! The simulator core against the built-in roundabout's expert traffic: playback is exact, an
+//! agent driven by the expert's own actions retraces its recording with no collision, every
+//! vehicle under control at once behaves the same, and bad requests name the agent and frame.
+
+use std::collections::BTreeSet;
+use std::sync::Arc;
+use vibe_trainer::sim::builtin;
+use vibe_trainer::sim::expert::{simulate, ExpertConfig};
+use vibe_trainer::sim::lidar::LidarConfig;
+use vibe_trainer::sim::record::Recording;
+use vibe_trainer::sim::world::{Control, Env, Goal, SceneIndex, SimConfig, SimError, StepInfo};
+
+fn setup(seconds: f64) -> (Arc<SceneIndex>, Arc<Recording>) {
+    let points = simulate(ExpertConfig { seed: 3, duration_s: seconds, ..ExpertConfig::default() }).unwrap();
+    let scene = builtin::scene();
+    let index = SceneIndex::new(scene, LidarConfig::default()).unwrap();
+    let rec = Recording::with_checks(&points, Default::default(), Some(&index.grid)).unwrap();
+    (Arc::new(index), Arc::new(rec))
+}
+
+#[test]
+fn playback_reproduces_the_recording_exactly() {
+    let (scene, rec) = setup(120.0);
+    let mut env = Env::new(scene, rec.clone(), SimConfig::default(), 4);
+    let start = rec.first_frame + 100;
+    env.reset(start, &Control::Tracks(vec![])).unwrap();
+    let mut info = vec![StepInfo::default(); 4];
+    for f in start..rec.last_frame() {
+        assert_eq!(env.frame(), f);
+        let ids: BTreeSet<usize> = env.agents().map(|a| a.0).collect();
+        let want: BTreeSet<usize> = rec.active(f).iter().map(|&i| i as usize).collect();
+        assert_eq!(ids, want, "frame {f}");
+        for (t, s, slot) in env.agents() {
+            assert!(slot.is_none());
+            assert_eq!(&s, rec.tracks[t].at(f).unwrap());
+        }
+        env.step(&[[0.0; 2]; 4], &mut info).unwrap();
+    }
+}
+
+#[test]
+fn expert_actions_retrace_every_vehicle_without_collisions() {
+    let (scene, rec) = setup(180.0);
+    let slots = 64;
+    let cfg = SimConfig { end_on_collision: false, ..SimConfig::default() };
+    let mut env = Env::new(scene, rec.clone(), cfg, slots);
+    env.reset(rec.first_frame, &Control::Vehicles).unwrap();
+    let mut info = vec![StepInfo::default(); slots];
+    let mut actions = vec![[0.0; 2]; slots];
+    let (mut steps, mut collisions, mut offroad, mut goals, mut timeouts, mut entered) = (0, 0, 0, 0, 0, 0);
+    let mut worst: f64 = 0.0;
+    while env.frame() < rec.last_frame() {
+        for (k, a) in actions.iter_mut().enumerate() {
+            *a = env.expert_action(k).unwrap_or([0.0; 2]);
+        }
+        env.step(&actions, &mut info).unwrap();
+        for (k, i) in info.iter().enumerate() {
+            if !i.occupied {
+                continue;
+            }
+            if i.entered {
+                entered += 1;
+                continue;
+            }
+            steps += 1;
+            collisions += i.collided_agent as usize;
+            offroad += i.offroad as usize;
+            goals += i.goal as usize;
+            timeouts += i.timeout as usize;
+            if let (Some(t), Some(s)) = (env.slot_track(k), env.slot_state(k)) {
+                let r = rec.tracks[t].at(env.frame()).unwrap();
+                worst = worst.max((r.x - s.x).hypot(r.y - s.y));
+            }
+        }
+    }
+    println!(
+        "steps {steps} entered {entered} collisions {collisions} offroad {offroad} goals {goals} timeouts {timeouts} worst {worst:e} overflow {}",
+        env.overflow
+    );
+    assert_eq!(env.overflow, 0);
+    assert!(worst < 1e-9, "expert replay drifted {worst} m");
+    assert_eq!(collisions, 0);
+    assert_eq!(offroad, 0);
+}
+
+#[test]
+fn bad_requests_name_the_agent_and_frame() {
+    let (scene, rec) = setup(60.0);
+    let mut env = Env::new(scene, rec.clone(), SimConfig::default(), 2);
+    let last = rec.last_frame();
+    assert_eq!(
+        env.reset(last + 5, &Control::Tracks(vec![])).unwrap_err(),
+        SimError::Frame { frame: last + 5, first: rec.first_frame, last }
+    );
+    let t = &rec.tracks[0];
+    let absent = t.last_frame() + 1;
+    assert_eq!(
+        env.reset(absent, &Control::Tracks(vec![t.id])).unwrap_err().to_string(),
+        format!("track {} is not present at frame {absent}", t.id)
+    );
+    let ids: Vec<u32> = rec.tracks.iter().take(3).map(|t| t.id).collect();
+    assert!(matches!(env.reset(t.first_frame, &Control::Tracks(ids)), Err(SimError::Slots { asked: 3, slots: 2, .. })));
+    env.reset(t.first_frame, &Control::Tracks(vec![t.id])).unwrap();
+    let mut info = [StepInfo::default(); 2];
+    let err = env.step(&[[f64::NAN, 0.0], [0.0, 0.0]], &mut info).unwrap_err();
+    assert_eq!(err.to_string(), format!("track {} frame {}: action (NaN, 0) is not finite", t.id, t.first_frame));
+    // an empty slot's action is ignored, whatever it is
+    env.step(&[[0.1, 0.0], [f64::NAN, f64::NAN]], &mut info).unwrap();
+}
+
+#[test]
+fn observations_follow_the_sidecar_layout() {
+    let (scene, rec) = setup(90.0);
+    let car = rec.tracks.iter().find(|t| t.class.is_vehicle() && t.states.len() > 200).unwrap();
+    let mut env = Env::new(scene.clone(), rec.clone(), SimConfig::default(), 1);
+    env.reset(car.first_frame + 30, &Control::Tracks(vec![car.id])).unwrap();
+    let layout = env.layout().clone();
+    let sidecar = serde_json::to_value(layout.sidecar()).unwrap();
+    assert_eq!(sidecar["observation"]["length"], layout.len());
+    assert_eq!(layout.len(), 4 * 4 * 64 + 6 + 4);
+    let scalars = sidecar["observation"]["scalars"]["offset"].as_u64().unwrap() as usize;
+    let hot = sidecar["observation"]["goal_exit_one_hot"]["offset"].as_u64().unwrap() as usize;
+    let mut obs = vec![0.0f32; layout.len()];
+    env.observe(0, &mut obs);
+    let s = env.slot_state(0).unwrap();
+    assert!((obs[scalars] as f64 - s.psi.cos()).abs() < 1e-6 && (obs[scalars + 1] as f64 - s.psi.sin()).abs() < 1e-6);
+    assert!((obs[scalars + 2] as f64 - s.speed()).abs() < 1e-5);
+    // the goal is the exit the car leaves by: exactly one 1 in the one-hot
+    let Goal::Exit(e) = env.slot_goal(0).unwrap() else { panic!("a builtin car ends at an exit") };
+    let one_hot = &obs[hot..];
+    assert_eq!(one_hot.iter().filter(|&&v| v == 1.0).count(), 1);
+    assert_eq!(one_hot[e], 1.0);
+    // distances are normalised; the stack's newest scan equals a fresh scan of the same moment
+    assert!(obs[..layout.lidar_len()].chunks(64).step_by(4).all(|c| c.iter().all(|v| (0.0..=1.0).contains(v))));
+    let mut info = [StepInfo::default(); 1];
+    let mut before = obs.clone();
+    let dist0 = obs[scalars + 3];
+    for _ in 0..30 {
+        let a = env.expert_action(0).unwrap();
+        env.step(&[a], &mut info).unwrap();
+        before.copy_from_slice(&obs);
+        env.observe(0, &mut obs);
+    }
+    // the stack shifts: the previous observation's newest three scans are this one's oldest three
+    let scan = layout.scan_len();
+    assert_eq!(&obs[..3 * scan], &before[scan..4 * scan]);
+    assert!(obs[scalars + 3] < dist0, "the expert gets nearer its goal");
+}
