@@ -111,6 +111,10 @@ struct DetectArgs {
     /// within each class only.
     #[arg(long)]
     nms_agnostic: bool,
+    /// How the frame is resampled to the model input (default: bilinear; `area` is what
+    /// FastestDet's own demo uses, a little more precise and several ms slower per frame).
+    #[arg(long, value_enum)]
+    resample: Option<vibe_edge::detect::cli::ResampleArg>,
     /// Also merge overlapping boxes of different vehicle classes (one vehicle called both car
     /// and truck) above this IoU, keeping the higher score; off by default.
     #[arg(long, value_name = "IOU")]
@@ -181,6 +185,13 @@ struct TrackArgs {
     /// Strictly online output: leave out a track's rows from before its confirmation.
     #[arg(long)]
     online: bool,
+    /// Also write the ground-plane tracks as trajectory CSV (INTERACTION columns, metres);
+    /// needs --camera.
+    #[arg(long, value_name = "trajectories.csv", requires = "camera")]
+    trajectories: Option<PathBuf>,
+    /// Frame rate of the detections, for the trajectories' timestamps and velocities.
+    #[arg(long, value_name = "HZ", default_value_t = 15.0)]
+    fps: f64,
 }
 
 /// The trackers `vibe-edge track` offers.
@@ -268,7 +279,7 @@ fn track(args: &TrackArgs) -> Result<(), vibe_shared::FormatError> {
     };
     let options = RunOptions {
         kind,
-        vibe: ViBeConfig { backfill: !args.online, ..ViBeConfig::default() },
+        vibe: ViBeConfig { backfill: !args.online, frame_rate: args.fps, ..ViBeConfig::default() },
         interpolate: args.interpolate,
     };
     let terminal = std::io::stderr().is_terminal();
@@ -298,6 +309,13 @@ fn track(args: &TrackArgs) -> Result<(), vibe_shared::FormatError> {
         return Err(vibe_shared::FormatError::file(&args.out, "no confirmed track to write (nothing written)"));
     }
     write_mot(&args.out, &out)?;
+    if let Some(path) = &args.trajectories {
+        let points = vibe_edge::track::run::tracks_to_trajectories(&tracks, args.fps);
+        vibe_shared::formats::trajectory::write_trajectories(
+            path,
+            &vibe_shared::formats::trajectory::TrajectoryTable::from_points(points),
+        )?;
+    }
     let frames = detections.last().map_or(0, |d| d.frame);
     let ids = {
         let mut ids: Vec<u32> = tracks.iter().map(|t| t.id).collect();
@@ -340,6 +358,7 @@ fn detect(args: &DetectArgs) -> anyhow::Result<()> {
         nms_mode: if args.nms_agnostic { NmsMode::Agnostic } else { NmsMode::ClassAware },
         merge_vehicles_iou: args.merge_vehicles,
         threads: args.threads.max(1),
+        resample: args.resample.map(Into::into),
         ..DetectorConfig::default()
     };
     let spec = vibe_edge::source::SourceSpec::parse(&args.video);

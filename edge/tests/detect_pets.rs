@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 
 use vibe_edge::detect::eval::{MatchCounts, MATCH_IOU};
-use vibe_edge::detect::{run, Detector, DetectorConfig, ModelKind, NmsMode, ScoreThresholds};
+use vibe_edge::detect::{run, Detector, DetectorConfig, ModelKind, NmsMode, Resample, ScoreThresholds};
 use vibe_edge::source::VideoSource;
 use vibe_shared::formats::mot::{read_mot, MotKind};
 use vibe_shared::{BBox, RoadUserClass};
@@ -25,10 +25,21 @@ struct PetsCounts {
     ignore: MatchCounts,
 }
 
-fn pets_counts(kind: ModelKind, score: f32, nms_mode: NmsMode, test: &str) -> Option<PetsCounts> {
+fn pets_counts(
+    kind: ModelKind,
+    score: f32,
+    nms_mode: NmsMode,
+    resample: Option<Resample>,
+    test: &str,
+) -> Option<PetsCounts> {
     let video = vibe_shared::testdata::require("data/video/vtest.avi", test)?;
     let gt_path = vibe_shared::testdata::require("data/mot15/train/PETS09-S2L1/gt/gt.txt", test)?;
-    let model = vibe_shared::testdata::require(&format!("models/{}", kind.default_file()), test)?;
+    // `VIBE_PETS_YOLOX_MODEL` scores another YOLOX file (an int8 quantisation) in the YOLOX test.
+    let other = std::env::var_os("VIBE_PETS_YOLOX_MODEL").filter(|_| kind == ModelKind::Yolox);
+    let model = match other {
+        Some(p) => std::path::PathBuf::from(p),
+        None => vibe_shared::testdata::require(&format!("models/{}", kind.default_file()), test)?,
+    };
     // (scored boxes, conf-0 boxes) per MOT frame.
     let mut gt: BTreeMap<u32, (Vec<BBox>, Vec<BBox>)> = BTreeMap::new();
     for row in read_mot(&gt_path, MotKind::Tracks).unwrap() {
@@ -44,6 +55,7 @@ fn pets_counts(kind: ModelKind, score: f32, nms_mode: NmsMode, test: &str) -> Op
         model: Some(model),
         thresholds: ScoreThresholds::uniform(score),
         nms_mode,
+        resample,
         ..DetectorConfig::default()
     };
     let mut detector = Detector::new(&config).unwrap();
@@ -68,8 +80,9 @@ fn pets_counts(kind: ModelKind, score: f32, nms_mode: NmsMode, test: &str) -> Op
     }
     for (name, c) in [("strict", strict), ("ignore", ignore)] {
         eprintln!(
-            "PETS09-S2L1 {} score ≥ {score}, NMS {nms_mode:?}, {name}: recall {:.3}, precision {:.3}, F1 {:.3} ({} matched, {} detected, {} gt)",
+            "PETS09-S2L1 {} ({}) score ≥ {score}, NMS {nms_mode:?}, resample {resample:?}, {name}: recall {:.3}, precision {:.3}, F1 {:.3} ({} matched, {} detected, {} gt)",
             kind.name(),
+            detector.model_path().display(),
             c.recall(),
             c.precision(),
             c.f1(),
@@ -83,9 +96,24 @@ fn pets_counts(kind: ModelKind, score: f32, nms_mode: NmsMode, test: &str) -> Op
 
 #[test]
 fn yolox_nano_matches_the_python_reference_on_pets() {
-    let Some(PetsCounts { strict, ignore }) =
-        pets_counts(ModelKind::Yolox, 0.3, NmsMode::ClassAware, "yolox_nano_matches_the_python_reference_on_pets")
-    else {
+    if std::env::var_os("VIBE_PETS_YOLOX_MODEL").is_some() {
+        // Another model: print its numbers only (the assertions are the fp32 model's).
+        pets_counts(
+            ModelKind::Yolox,
+            0.3,
+            NmsMode::ClassAware,
+            None,
+            "yolox_nano_matches_the_python_reference_on_pets",
+        );
+        return;
+    }
+    let Some(PetsCounts { strict, ignore }) = pets_counts(
+        ModelKind::Yolox,
+        0.3,
+        NmsMode::ClassAware,
+        None,
+        "yolox_nano_matches_the_python_reference_on_pets",
+    ) else {
         return;
     };
     assert!((ignore.recall() - 0.90).abs() <= 0.01, "recall {:.3}, reference 0.90", ignore.recall());
@@ -98,22 +126,28 @@ fn yolox_nano_matches_the_python_reference_on_pets() {
 #[test]
 fn fastestdet_is_near_its_reference_on_pets() {
     // Reference (README): recall 0.79 / precision 0.50 at score 0.5, matching protocol not stated.
-    // Measured with pixel-area resampling (FastestDet's own demo): 0.820 / 0.479 (bilinear gave
-    // 0.824 / 0.456). Class-agnostic NMS (also the demo's) changes no person box count by more
-    // than 2, so it does not explain the rest of the gap.
+    // Measured (BENCHMARKS.md): bilinear resize 0.824 / 0.456; pixel-area resize (FastestDet's own
+    // demo) 0.820 / 0.479. Class-agnostic NMS (also the demo's) changes no count by more than 2,
+    // so it does not explain the gap.
     let test = "fastestdet_is_near_its_reference_on_pets";
-    let Some(PetsCounts { ignore: c, .. }) = pets_counts(ModelKind::FastestDet, 0.5, NmsMode::ClassAware, test) else {
+    let fd = ModelKind::FastestDet;
+    let Some(PetsCounts { ignore: c, .. }) = pets_counts(fd, 0.5, NmsMode::ClassAware, None, test) else {
         return;
     };
-    let Some(PetsCounts { ignore: a, .. }) = pets_counts(ModelKind::FastestDet, 0.5, NmsMode::Agnostic, test) else {
+    let Some(PetsCounts { ignore: a, .. }) = pets_counts(fd, 0.5, NmsMode::Agnostic, None, test) else {
         return;
     };
-    pets_counts(ModelKind::FastestDet, 0.3, NmsMode::ClassAware, test);
-    assert!((c.recall() - 0.820).abs() <= 0.01, "recall {:.3}, measured 0.820", c.recall());
-    assert!((c.precision() - 0.479).abs() <= 0.01, "precision {:.3}, measured 0.479", c.precision());
-    assert!(c.recall() > 0.75 && c.precision() > 0.45, "recall {:.3}, precision {:.3}", c.recall(), c.precision());
+    let Some(PetsCounts { ignore: area, .. }) = pets_counts(fd, 0.5, NmsMode::ClassAware, Some(Resample::Area), test)
+    else {
+        return;
+    };
+    pets_counts(fd, 0.3, NmsMode::ClassAware, None, test);
+    assert!((c.recall() - 0.824).abs() <= 0.01, "recall {:.3}, measured 0.824", c.recall());
+    assert!((c.precision() - 0.456).abs() <= 0.01, "precision {:.3}, measured 0.456", c.precision());
     assert!(
         a.matched.abs_diff(c.matched) <= 2 && a.detected.abs_diff(c.detected) <= 2,
         "agnostic {a:?} vs aware {c:?}"
     );
+    assert!((area.recall() - 0.820).abs() <= 0.01, "area recall {:.3}, measured 0.820", area.recall());
+    assert!((area.precision() - 0.479).abs() <= 0.01, "area precision {:.3}, measured 0.479", area.precision());
 }

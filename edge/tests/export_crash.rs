@@ -209,3 +209,39 @@ fn a_restarted_tracker_gets_fresh_ids() {
     e.push(&end(), 9).unwrap();
     assert_eq!(e.stats().id_offsets, 0);
 }
+
+#[test]
+fn live_hours_are_named_by_utc_date_and_the_journal_stays_small() {
+    use vibe_edge::pipeline::messages::FLAG_LIVE;
+    let dir = tempfile::tempdir().unwrap();
+    let options = ExportOptions { trajectories: true, mot: false, fsync_interval: Duration::from_secs(3600) };
+    let mut e = Exporter::open(dir.path(), options).unwrap();
+    // 2026-12-12T09:59:00Z, one batch a minute for three hours
+    let start_ns: u64 = (20_799 * 86_400 + 9 * 3600 + 59 * 60) * 1_000_000_000;
+    for f in 0..180u64 {
+        let mut b = batch(f);
+        b.flags = FLAG_LIVE;
+        b.timestamp_ns = start_ns + f * 60_000_000_000;
+        for i in 0..b.len as usize {
+            b.items[i].timestamp_ns = b.timestamp_ns;
+        }
+        e.push(&b, 7).unwrap();
+    }
+    // within an hour nothing is acknowledged before the interval; completed hours are
+    assert!(e.acked_rows() > 0 && e.stats().pending_rows > 0);
+    let names: Vec<String> = outputs(dir.path()).into_iter().map(|(n, _)| n).collect();
+    assert_eq!(
+        names,
+        ["trajectories-20261212T09.csv", "trajectories-20261212T10.csv", "trajectories-20261212T11.csv"],
+        "completed hours"
+    );
+    let journal = std::fs::read_to_string(dir.path().join(JOURNAL)).unwrap();
+    assert_eq!(journal.lines().count(), 1, "rewritten to one record when an hour completes: {journal}");
+    e.push(&TrackBatch { flags: FLAG_END | FLAG_LIVE, ..Default::default() }, 7).unwrap();
+    let names: Vec<String> = outputs(dir.path()).into_iter().map(|(n, _)| n).collect();
+    assert_eq!(names.len(), 4);
+    assert_eq!(names[3], "trajectories-20261212T12.csv");
+    let rows: usize = names.iter().map(|n| read_trajectories(&dir.path().join(n)).unwrap().rows.len()).sum();
+    assert_eq!(rows, 180 * 3);
+    assert!(read_watermark(dir.path()).unwrap().done);
+}

@@ -74,6 +74,14 @@ RECIPES = {
     # 16-bit activations, int8 weights (A16W8): for accelerators that run it; on a CPU the
     # 16-bit QDQ pairs run as fp32 operators between (de)quantisations.
     "qdq-a16w8": dict(act="u16", exclude=("head",)),
+    "qdq-sensitive-fp32": dict(exclude=("stem", "dwact", "spp", "head",
+                                        "convs:Conv_47+Conv_119+Conv_165+Conv_73+Conv_113+Conv_67+Conv_159")),
+    "qdq-dark2-sensitive-fp32": dict(exclude=("to:70", "dwact", "spp", "head",
+                                              "convs:Conv_119+Conv_165+Conv_73+Conv_113+Conv_159")),
+    "qdq-dark3-sensitive-fp32": dict(exclude=("to:110", "dwact", "spp", "head",
+                                              "convs:Conv_119+Conv_165+Conv_113+Conv_159")),
+    "qdq-dark2-sensitive-headfull-fp32": dict(exclude=("to:70", "dwact", "spp", "head", "headfull",
+                                                       "convs:Conv_119+Conv_165+Conv_73+Conv_113+Conv_159")),
     "dynamic": dict(fmt="dynamic"),
 }
 
@@ -164,6 +172,22 @@ def excluded_nodes(model, parts):
             for o in n.output:
                 frontier.extend(consumers.get(o, []))
     for part in parts:
+        if part.startswith("convs:"):
+            # Named convs with their SiLU (found most sensitive to int8 weights by fake-quantising
+            # one conv at a time).
+            wanted = set(part[6:].split("+"))
+            missing = wanted - {n.name for n in g.node}
+            if missing:
+                sys.stderr.write(f"quantize.py: warning: no node {', '.join(sorted(missing))} in this graph "
+                                 "(these recipes were tuned on yolox_nano.onnx); they stay int8\n")
+            for n in g.node:
+                if n.name in wanted:
+                    names.add(n.name)
+                    for o in n.output:
+                        names.update(c.name for c in consumers.get(o, []) if c.op_type in ("Sigmoid", "Mul"))
+        if part.startswith("to:"):
+            # Every node before this position (the first, highest-resolution layers).
+            names.update(n.name for n in g.node[:int(part[3:])])
         if part.startswith("from:"):
             # Every node from this position of the topological order on (the deep layers, neck and
             # head); the first ones, at the highest resolutions, stay int8.

@@ -127,7 +127,7 @@ fn vibe_tracker_on_the_virtual_camera_tracks_in_metres() {
     println!("\n{MINUTES} min of built-in traffic (seed 1), ViBe tracker on the ground, matched within {MATCH_M} m:");
     println!("| run | MOTA | IDF1 | HOTA | MOTP (m) | recall | precision | FP | FN | IDsw | tracks / agents |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
-    print_row("as shipped (bottom-centre anchor, std_measurement 1/20), default faults", &m);
+    print_row("as shipped (per-class anchor, camera-propagated noise), default faults", &m);
     print_row("as shipped, no faults", &clean_m);
     print_row("as shipped, default faults, scored in image space (IoU ≥ 0.5; MOTP = 1 − IoU)", &image_m);
     print_row("centre-at-half-height anchor, default faults", &centre_m);
@@ -177,16 +177,19 @@ fn vibe_tracker_on_the_virtual_camera_tracks_in_metres() {
     }
 
     // Bounds sit somewhat below what was measured (seed 1, 3 min; BENCHMARKS.md has the numbers).
-    // As shipped: the bottom-centre anchor puts a car ~2 m from its centre (the nearest edge of
-    // its footprint), so at 2 m about half the car rows do not match.
-    assert!(m.idf1 > 0.25 && m.hota > 0.3 && m.recall > 0.38, "as shipped: {m:?}");
-    assert!(m.mota > -0.2, "as shipped: MOTA {:.3}", m.mota);
-    // in image space the boxes are right, and the identities suffer as on the ground
-    assert!(image_m.mota > 0.88 && image_m.idf1 > 0.45, "image space: {image_m:?}");
-    // without faults the tracker keeps every identity
+    // As shipped: vehicles anchored at the box centre at half height, pedestrians at the foot
+    // point, and the tracker's scale from the camera-propagated pixel noise (MOTA 0.88, IDF1 0.91
+    // measured; before that change, with the bottom-centre anchor for every class and a scale of
+    // the class height: MOTA -0.10, IDF1 0.31).
+    assert!(m.idf1 > 0.85 && m.hota > 0.75 && m.mota > 0.84, "as shipped: {m:?}");
+    // in image space the boxes are right and the identities hold
+    assert!(image_m.mota > 0.9 && image_m.idf1 > 0.88, "image space: {image_m:?}");
+    // without faults the tracker keeps every identity it starts (a few short-lived agents at the
+    // image's edges are never confirmed)
     assert_eq!(clean_m.num_switches, 0);
-    assert_eq!(clean_m.num_unique_tracks, clean_m.num_unique_objects);
-    assert!(clean_m.idf1 > 0.4);
+    assert!(clean_m.num_unique_tracks <= clean_m.num_unique_objects);
+    assert!(clean_m.num_unique_tracks as f64 >= 0.9 * clean_m.num_unique_objects as f64);
+    assert!(clean_m.idf1 > 0.88);
     // with the paper's anchor the positions are right; identities suffer from the tight noise
     assert!(centre_m.mota > 0.83 && centre_m.idf1 > 0.52 && centre_m.motp < 0.35, "centre anchor: {centre_m:?}");
     // and with a measurement noise that matches the detections' ground noise they hold
@@ -213,6 +216,6 @@ fn dense_traffic_occludes_more_and_the_tracker_still_holds() {
     print_row("centre anchor + std_measurement 0.3, default faults", &tuned);
     let occluded = out.stats.occluded as f64 / out.stats.seen as f64;
     assert!(occluded > 0.03, "occluded {occluded:.3}");
-    assert!(shipped.idf1 > 0.2 && shipped.hota > 0.25, "as shipped: {shipped:?}");
+    assert!(shipped.idf1 > 0.75 && shipped.hota > 0.68 && shipped.mota > 0.78, "as shipped: {shipped:?}");
     assert!(tuned.mota > 0.75 && tuned.idf1 > 0.75 && tuned.num_switches <= 40, "tuned: {tuned:?}");
 }

@@ -55,6 +55,20 @@ enum Command {
     Vcam(vibe_trainer::sim::vcam::VcamArgs),
     /// Train a driving policy (BC, GAIL, PS-GAIL or Horizon GAIL) from trajectories in a scene.
     Train(vibe_trainer::learn::cli::TrainArgs),
+    /// Export a trained policy as ONNX (observation normalisation inside) with a JSON sidecar.
+    Export(vibe_trainer::learn::cli::ExportArgs),
+    /// Build the HTML report (report.html and PNG figures beside it) of training runs and,
+    /// optionally, their evaluation, a tracking table and a calibration map.
+    Report(vibe_trainer::report::ReportArgs),
+    /// Evaluate policies on held-out windows: every vehicle driven by the policy, the others
+    /// played back, no termination on collision; JSDs of speed, occupancy and joint
+    /// velocity-occupancy KDEs against the data, WOSAC-style realism, collision / off-road /
+    /// goal-failure rates, the real-data floor; model selection on --val. Writes eval.json,
+    /// eval.md and every rollout as trajectory CSV.
+    Eval(vibe_trainer::eval::cli::EvalArgs),
+    /// Simulate one recorded window (trajectory CSV) with a policy: every vehicle enters at its
+    /// first recorded state and leaves after its last recorded frame, same track ids.
+    Rollout(vibe_trainer::eval::cli::RolloutArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -85,6 +99,10 @@ enum SceneCommand {
         /// Where to draw the speed and time-gap histograms (PNG).
         #[arg(long)]
         plot: Option<std::path::PathBuf>,
+        /// Pixel noise (standard deviation, seeded by --seed) added to the landmarks' image
+        /// positions, as a person clicking them would make (0: exact).
+        #[arg(long, default_value_t = 0.0)]
+        landmark_noise_px: f64,
     },
 }
 
@@ -171,18 +189,30 @@ fn main() -> ExitCode {
         Command::Prepare(a) => one_line(vibe_trainer::prepare::cli::run_prepare(&a)),
         Command::Vcam(a) => one_line(vibe_trainer::sim::vcam::run_cli(&a)),
         Command::Train(a) => one_line(vibe_trainer::learn::cli::run_train(&a)),
+        Command::Export(a) => one_line(vibe_trainer::learn::cli::run_export(&a)),
+        Command::Report(a) => one_line(vibe_trainer::report::run(&a)),
+        Command::Eval(a) => one_line(vibe_trainer::eval::cli::run_eval(&a)),
+        Command::Rollout(a) => one_line(vibe_trainer::eval::cli::run_rollout(&a)),
         Command::Scene(SceneCommand::ImportLanelet2(a)) => {
             one_line(vibe_trainer::prepare::cli::run_import_lanelet2(&a))
         }
         Command::Score(a) => one_line(vibe_trainer::score::run(&a)),
-        Command::Scene(SceneCommand::Builtin { out, minutes, seed, cars_per_hour, pedestrians_per_hour, plot }) => {
+        Command::Scene(SceneCommand::Builtin {
+            out,
+            minutes,
+            seed,
+            cars_per_hour,
+            pedestrians_per_hour,
+            plot,
+            landmark_noise_px,
+        }) => {
             let traffic = vibe_trainer::sim::expert::ExpertConfig {
                 seed,
                 duration_s: minutes * 60.0,
                 cars_per_hour,
                 pedestrians_per_hour,
             };
-            one_line(scene_builtin(&out, traffic, plot.as_deref()))
+            one_line(scene_builtin(&out, traffic, plot.as_deref(), landmark_noise_px))
         }
         Command::Bench(BenchCommand::Calib { scenes, seed, pets_gt }) => {
             one_line(vibe_trainer::calibrate::bench::run(scenes, seed, pets_gt.as_deref()).map(|t| print!("{t}")))
@@ -233,11 +263,31 @@ fn scene_builtin(
     out: &std::path::Path,
     traffic: vibe_trainer::sim::expert::ExpertConfig,
     plot: Option<&std::path::Path>,
+    landmark_noise_px: f64,
 ) -> anyhow::Result<()> {
     use vibe_trainer::sim::files;
+    anyhow::ensure!(
+        landmark_noise_px.is_finite() && landmark_noise_px >= 0.0,
+        "--landmark-noise-px {landmark_noise_px}: must be a finite number >= 0"
+    );
     let minutes = traffic.duration_s / 60.0;
     let started = std::time::Instant::now();
     let w = files::write_builtin(out, traffic)?;
+    if landmark_noise_px > 0.0 {
+        let path = out.join(files::LANDMARKS_FILE);
+        let exact = vibe_shared::formats::landmarks::read_landmarks(&path)?;
+        let mut rng = vibe_calib::rng::SplitMix64::new(traffic.seed ^ 0x1A2D_3A4C);
+        let noisy: Vec<_> = exact
+            .into_iter()
+            .map(|mut l| {
+                l.image.u += landmark_noise_px * rng.normal();
+                l.image.v += landmark_noise_px * rng.normal();
+                l
+            })
+            .collect();
+        vibe_shared::formats::landmarks::write_landmarks(&path, &noisy)?;
+        println!("landmarks given {landmark_noise_px} px of noise");
+    }
     for p in &w.paths {
         println!("wrote {}", p.display());
     }

@@ -98,7 +98,9 @@ fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
             s.lines()
                 .map(|l| {
                     let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-                    v.as_object_mut().unwrap().remove("seconds");
+                    for k in ["seconds", "rollout_s", "disc_s", "update_s"] {
+                        v.as_object_mut().unwrap().remove(k);
+                    }
                     v
                 })
                 .collect()

@@ -146,3 +146,18 @@ fn observations_follow_the_sidecar_layout() {
     assert_eq!(&obs[..3 * scan], &before[scan..4 * scan]);
     assert!(obs[scalars + 3] < dist0, "the expert gets nearer its goal");
 }
+
+#[test]
+fn a_vehicle_starting_in_an_obstacle_is_reported_with_its_id_and_frame() {
+    let scene = builtin::scene();
+    let index = SceneIndex::new(scene, LidarConfig::default()).unwrap();
+    let mut points = simulate(ExpertConfig { seed: 3, duration_s: 30.0, ..ExpertConfig::default() }).unwrap();
+    // move one car's whole track onto the central island (an obstacle)
+    let victim = points.iter().find(|p| p.agent_type.is_vehicle()).unwrap().track_id;
+    let first = points.iter().filter(|p| p.track_id == victim).map(|p| p.frame_id).min().unwrap();
+    for p in points.iter_mut().filter(|p| p.track_id == victim) {
+        (p.x, p.y) = (1.0, 0.5);
+    }
+    let err = Recording::with_checks(&points, Default::default(), Some(&index.grid)).unwrap_err();
+    assert_eq!(err.to_string(), format!("track {victim} frame {first}: starts at (1.00, 0.50) m, inside an obstacle"));
+}

@@ -36,6 +36,9 @@ rate_hz = 0.0
 realtime = false
 # Stop after this many frames (0 = the whole source).
 max_frames = 0
+# Play a file again from the start when it ends, continuing its frame numbers and clock (for
+# soak tests; a stream or camera ignores it).
+loop_file = false
 
 [detector]
 # Model family: "yolox" (416x416 letterbox) or "fastestdet" (352x352 stretch).
@@ -128,6 +131,8 @@ pub struct SourceConfig {
     pub realtime: bool,
     #[serde(default)]
     pub max_frames: u64,
+    #[serde(default)]
+    pub loop_file: bool,
 }
 
 /// `[detector]`.

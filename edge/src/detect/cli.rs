@@ -26,6 +26,24 @@ impl From<KindArg> for ModelKind {
     }
 }
 
+/// Frame resampling on the command line.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResampleArg {
+    /// Bilinear (the default of both kinds).
+    Linear,
+    /// Pixel-area averaging (FastestDet's own demo; slower, less aliasing when shrinking).
+    Area,
+}
+
+impl From<ResampleArg> for super::Resample {
+    fn from(r: ResampleArg) -> Self {
+        match r {
+            ResampleArg::Linear => super::Resample::Linear,
+            ResampleArg::Area => super::Resample::Area,
+        }
+    }
+}
+
 /// ONNX Runtime graph optimisation levels on the command line.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum OptArg {

@@ -20,7 +20,8 @@ use std::time::{Duration, Instant};
 use opencv::core::Mat;
 
 pub use decode::{Candidate, ScoreThresholds};
-use preprocess::{Fit, InputSpec, Preprocessor, Resample};
+pub use preprocess::Resample;
+use preprocess::{Fit, InputSpec, Preprocessor};
 
 /// IoU above which NMS drops the weaker of two boxes of one class (the reference setting of
 /// both models' own demos).
@@ -35,7 +36,7 @@ pub const MODELS_ENV: &str = "VIBE_MODELS";
 pub enum ModelKind {
     /// YOLOX (Megvii): 416×416 letterbox, BGR 0–255, output `[1, 3549, 85]`.
     Yolox,
-    /// FastestDet: 352×352 stretch (pixel-area resampling), BGR / 255, output `[1, 85, 22, 22]`.
+    /// FastestDet: 352×352 stretch, BGR / 255, output `[1, 85, 22, 22]`.
     FastestDet,
 }
 
@@ -57,10 +58,12 @@ impl ModelKind {
                 resample: Resample::Linear,
                 value_scale: 1.0,
             },
-            // INTER_AREA as in FastestDet's own ONNX Runtime demo: on PETS09-S2L1 at score 0.5 it
-            // gives precision 0.479 where bilinear gave 0.456, at the same recall (BENCHMARKS.md).
+            // Bilinear, although FastestDet's own ONNX Runtime demo uses INTER_AREA: area
+            // resampling gives precision 0.479 instead of 0.456 on PETS09-S2L1 at score 0.5 (same
+            // recall) but costs 3–7 ms more per frame here, as much as the model's inference
+            // (BENCHMARKS.md); `DetectorConfig::resample` chooses it.
             Self::FastestDet => {
-                InputSpec { side: 352, fit: Fit::Stretch, resample: Resample::Area, value_scale: 1.0 / 255.0 }
+                InputSpec { side: 352, fit: Fit::Stretch, resample: Resample::Linear, value_scale: 1.0 / 255.0 }
             }
         }
     }
@@ -157,6 +160,9 @@ pub struct DetectorConfig {
     pub threads: usize,
     /// Further ONNX Runtime session settings (default: full graph optimisation, no entries).
     pub session: SessionOptions,
+    /// Resampling of the frame to the model input; `None` (the default): the kind's own
+    /// ([`ModelKind::input_spec`], bilinear for both).
+    pub resample: Option<Resample>,
 }
 
 impl Default for DetectorConfig {
@@ -171,6 +177,7 @@ impl Default for DetectorConfig {
             merge_vehicles_iou: None,
             threads: DEFAULT_THREADS,
             session: SessionOptions::default(),
+            resample: None,
         }
     }
 }
@@ -232,7 +239,10 @@ impl Detector {
     pub fn new(config: &DetectorConfig) -> anyhow::Result<Self> {
         let model = resolve_model(config.kind, config.model.as_deref())?;
         let session = session_with(&model, config.threads.max(1), &config.session)?;
-        let spec = config.kind.input_spec();
+        let mut spec = config.kind.input_spec();
+        if let Some(r) = config.resample {
+            spec.resample = r;
+        }
         let want = [1, 3, spec.side as i64, spec.side as i64];
         let input_shape = session.inputs().first().and_then(|i| i.dtype().tensor_shape()).map(|s| s.to_vec());
         let fits = input_shape

@@ -17,8 +17,9 @@ use crate::source::{FrameSource, VideoSource};
 pub const PYTHON_ENV: &str = "VIBE_PYTHON";
 /// Environment variable naming the quantisation script, overriding the checkout's.
 pub const SCRIPT_ENV: &str = "VIBE_QUANTIZE_SCRIPT";
-/// The recipe `vibe-edge quantize` uses by default (see `quantize.py --list-recipes`).
-pub const DEFAULT_RECIPE: &str = "qdq-head-fp32";
+/// The recipe `vibe-edge quantize` uses by default (see `quantize.py --list-recipes`): the most
+/// faithful int8 recipe found for YOLOX-nano (BENCHMARKS.md, Detector).
+pub const DEFAULT_RECIPE: &str = "qdq-dark2-sensitive-fp32";
 
 /// Which frames of a video to use: `count` frames from frame `start` on, one every `every`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

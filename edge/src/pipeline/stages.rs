@@ -41,6 +41,16 @@ use crate::source::pace::RatePacer;
 use crate::source::{SourceError, SourceSpec, VideoSource};
 use crate::track::{FrameTracker, ImageSpace, Projector, ViBeConfig, ViBeTracker};
 
+/// Set (by SIGUSR1 in a stage process, see `supervisor`) when the stage before this one has
+/// finished its stream: once the input queue is empty, nothing more can come, so the stage ends
+/// the stream itself (a stage restarted late would otherwise wait for an end marker that was
+/// lost with its predecessor).
+pub static UPSTREAM_FINISHED: AtomicBool = AtomicBool::new(false);
+
+fn upstream_finished() -> bool {
+    UPSTREAM_FINISHED.load(Ordering::Relaxed)
+}
+
 /// Longest wait at the end of the stream for the consumer to take the last items.
 pub const LINGER: Duration = Duration::from_secs(30);
 /// Poll interval of an idle stage.
@@ -352,6 +362,7 @@ fn source(ctx: &StageContext) -> anyhow::Result<()> {
     let mut sent: u64 = 0;
     let mut last_sent: Option<u64> = None;
     let mut last_read: Option<u64> = None;
+    let (mut index_offset, mut ts_offset_ms, mut last_ts_ms) = (0u64, 0.0f64, 0.0f64);
     let started = Instant::now();
     let mut first_ts: Option<f64> = None;
     let flags = if live { FLAG_LIVE } else { 0 };
@@ -398,8 +409,16 @@ fn source(ctx: &StageContext) -> anyhow::Result<()> {
         let mut shm = unsafe { mat_over(h, w, ptr)? };
         let direct = (sw, sh) == (w, h);
         let read = if direct { video.read_into(&mut shm) } else { video.read_into(&mut private) };
-        let info = match read {
+        let mut info = match read {
             Ok(Some(info)) => info,
+            Ok(None) if sc.loop_file && !live && last_read.is_some() => {
+                // play the file again, continuing its frame numbers and clock
+                let period = if fps > 0.0 { 1000.0 / fps } else { 0.0 };
+                index_offset = last_read.map_or(0, |l| l + 1);
+                ts_offset_ms = last_ts_ms + period;
+                video = VideoSource::open_spec(&spec)?;
+                continue;
+            }
             Ok(None) => break,
             Err(e @ SourceError::Truncated { .. }) => {
                 tracing::warn!("{e}");
@@ -414,6 +433,9 @@ fn source(ctx: &StageContext) -> anyhow::Result<()> {
             let mut dst = unsafe { mat_over(h, w, ptr)? };
             opencv::imgproc::resize(from, &mut dst, Size::new(w, h), 0.0, 0.0, opencv::imgproc::INTER_LINEAR)?;
         }
+        info.index += index_offset;
+        info.timestamp_ms += ts_offset_ms;
+        last_ts_ms = info.timestamp_ms;
         ctx.progress.inc(1);
         last_read = Some(info.index);
         if resume_after.is_some_and(|r| info.index <= r) {
@@ -498,7 +520,6 @@ fn detector(ctx: &StageContext) -> anyhow::Result<()> {
         .buffer_size(cfg.config.pipeline.frame_buffer)
         .create()
         .map_err(ice("frames subscriber".into()))?;
-    let realtime = ctx.realtime();
     let m = &ctx.metrics;
     let dropped = Metrics::counter(&m.frames_dropped, "reason", "queue_full");
     let stage_time = Metrics::histogram(&m.stage_latency, "detector");
@@ -506,9 +527,12 @@ fn detector(ctx: &StageContext) -> anyhow::Result<()> {
     let mut gaps = Gaps::default();
     let mut times = crate::detect::StageTimes::default();
     let mut seq: u32 = 0;
-    let mut last: FrameHeader;
+    let mut last = FrameHeader::default();
     loop {
         let Some(sample) = subscriber.receive().map_err(ice("receive a frame".into()))? else {
+            if upstream_finished() {
+                break;
+            }
             if ctx.stopped() || node.wait(IDLE).is_err() {
                 ctx.stop.store(true, Ordering::Relaxed);
                 return Ok(());
@@ -635,6 +659,11 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn() -> ViBeTracker<P
     let mut end = TrackBatch::default();
     loop {
         let Some(sample) = subscriber.receive().map_err(ice("receive detections".into()))? else {
+            if upstream_finished() {
+                end.stream = stream;
+                end.frame = last_frame.unwrap_or(0);
+                break;
+            }
             if ctx.stopped() || node.wait(IDLE).is_err() {
                 ctx.stop.store(true, Ordering::Relaxed);
                 return Ok(());
@@ -750,6 +779,10 @@ fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
     loop {
         let Some(sample) = subscriber.receive().map_err(ice("receive tracks".into()))? else {
             exporter.tick()?;
+            if upstream_finished() {
+                tracing::info!("the tracker finished and the queue is empty: completing the files");
+                return exporter.finish();
+            }
             if ctx.stopped() || node.wait(IDLE).is_err() {
                 ctx.stop.store(true, Ordering::Relaxed);
                 exporter.commit()?;

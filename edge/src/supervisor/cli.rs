@@ -154,8 +154,16 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+extern "C" fn on_upstream_finished(_: libc::c_int) {
+    crate::pipeline::stages::UPSTREAM_FINISHED.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
 /// `vibe-edge stage NAME`.
 pub fn stage(args: &StageArgs) -> anyhow::Result<()> {
+    // SAFETY: the handler only stores to an atomic (async-signal-safe).
+    unsafe {
+        libc::signal(libc::SIGUSR1, on_upstream_finished as extern "C" fn(libc::c_int) as libc::sighandler_t);
+    }
     let loaded = Arc::new(config::load(&args.config)?);
     let stage = match args.name {
         StageArg::Source => Stage::Source,

@@ -8,6 +8,10 @@
 //! ([`crate::pipeline::stages::node`]), so it reconnects to the living stages. On SIGINT /
 //! SIGTERM the supervisor passes SIGTERM on to every stage, waits up to 10 s, then kills.
 //!
+//! When a stage finishes (status 0) the supervisor sends SIGUSR1 to the next stage: "your
+//! upstream is done", so a stage restarted after the end marker was sent still ends once its
+//! queue is empty; a stage restarted after its upstream finished gets `--upstream-done`.
+//!
 //! The supervisor prints one line per (re)start on stderr, `supervisor: <stage> started, pid
 //! <N>`, which the fault tests read.
 
@@ -109,6 +113,7 @@ pub fn run_processes(
                 signal(c, libc::SIGTERM);
             }
         }
+        let mut just_finished = Vec::new();
         for s in &mut slots {
             let Some(child) = s.child.as_mut() else { continue };
             let Ok(Some(status)) = child.try_wait() else { continue };
@@ -116,6 +121,7 @@ pub fn run_processes(
             if status.success() || stopping.is_some() {
                 s.finished = true;
                 metrics.set_state(s.stage as usize, StageState::Finished);
+                just_finished.push(s.stage);
                 continue;
             }
             if s.started.elapsed() > STABLE_AFTER {
@@ -129,6 +135,13 @@ pub fn run_processes(
             s.restart_at = Some(Instant::now() + delay);
             let cleaned = node.try_cleanup_dead_nodes();
             tracing::info!(cleaned = cleaned.cleanups, failed = cleaned.failed_cleanups, "dead-node cleanup");
+        }
+        // tell the next stage that its upstream is done (it ends once its queue is empty)
+        for done in just_finished {
+            let next = Stage::ALL.get(done as usize + 1).copied();
+            if let Some(c) = slots.iter().find(|s| Some(s.stage) == next).and_then(|s| s.child.as_ref()) {
+                signal(c, libc::SIGUSR1);
+            }
         }
         // slots are in reverse pipeline order: the upstream of slot i is slot i + 1
         let finished: Vec<bool> = slots.iter().map(|s| s.finished).collect();

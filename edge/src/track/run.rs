@@ -1,6 +1,6 @@
 //! Running a tracker over a whole detection file, and offline interpolation across gaps.
 
-use super::vibe::GroundPlane;
+use super::vibe::Located;
 use super::{
     FrameTracker, ImageSpace, IouConfig, IouTracker, Projector, SortConfig, SortTracker, ViBeConfig, ViBeTracker,
 };
@@ -54,15 +54,121 @@ pub fn track_detections<P: Projector>(
     rows
 }
 
-/// The ground plane seen by `camera`: a box's ground point is the middle of its bottom edge on
-/// the ground (vibe's default anchor), for the detection's class (a pedestrian when unknown).
-pub fn camera_ground(camera: &Camera) -> impl Projector + '_ {
-    GroundPlane {
-        to_ground: move |b: &BBox, class: Option<RoadUserClass>| {
-            camera.box_to_ground(b, class.unwrap_or(RoadUserClass::Pedestrian), BoxAnchor::BottomCentre).ok()
-        },
-        to_image: move |g: GroundPoint| camera.project_ground(g, 0.0).ok(),
+/// The box anchor of a class on the ground plane: a vehicle's box centre at half its class
+/// height (the bottom edge of a vehicle's box is its nearest footprint edge, metres from its
+/// centre), a pedestrian's or cyclist's foot point (better on PETS09-S2L1's real people: see
+/// BENCHMARKS.md, "Calibration").
+pub fn anchor_for(class: RoadUserClass) -> BoxAnchor {
+    if class.is_vehicle() {
+        BoxAnchor::CentreAtHalfHeight
+    } else {
+        BoxAnchor::BottomCentre
     }
+}
+
+/// The ground plane seen by a camera, for the ViBe tracker.
+///
+/// A box's ground point uses [`anchor_for`] its class (a pedestrian's when unknown). The
+/// tracker's scale (`unit`, which its noises and gates are fractions of) is the larger of the
+/// class height and how far the ground point moves when the box moves by its own height: the
+/// pixel noise of a detection propagated through the camera, so a far box on a grazing ray gets
+/// the metres of uncertainty it really has.
+#[derive(Debug, Clone, Copy)]
+pub struct CameraGround<'a> {
+    camera: &'a Camera,
+}
+
+impl Projector for CameraGround<'_> {
+    fn locate(&self, d: &Detection) -> Option<Located> {
+        let class = d.class.unwrap_or(RoadUserClass::Pedestrian);
+        let anchor = anchor_for(class);
+        let g = self.camera.box_to_ground(&d.bbox, class, anchor).ok()?;
+        let step = d.bbox.h / 20.0;
+        let moved = BBox::new(d.bbox.x, d.bbox.y + step, d.bbox.w, d.bbox.h);
+        let spread = self.camera.box_to_ground(&moved, class, anchor).ok().map_or(0.0, |q| 20.0 * q.distance(g));
+        let unit = class.height_m().max(if spread.is_finite() { spread } else { 0.0 });
+        (g.x.is_finite() && g.y.is_finite()).then_some(Located { position: [g.x, g.y], unit })
+    }
+
+    fn place(&self, last: &BBox, [x, y]: [f64; 2], class: Option<RoadUserClass>) -> BBox {
+        let class = class.unwrap_or(RoadUserClass::Pedestrian);
+        let g = GroundPoint::new(x, y);
+        match anchor_for(class) {
+            BoxAnchor::BottomCentre => match self.camera.project_ground(g, 0.0) {
+                Ok(p) if p.u.is_finite() && p.v.is_finite() => {
+                    BBox::new(p.u - 0.5 * last.w, p.v - last.h, last.w, last.h)
+                }
+                _ => *last,
+            },
+            BoxAnchor::CentreAtHalfHeight => match self.camera.project_ground(g, 0.5 * class.height_m()) {
+                Ok(p) if p.u.is_finite() && p.v.is_finite() => {
+                    BBox::new(p.u - 0.5 * last.w, p.v - 0.5 * last.h, last.w, last.h)
+                }
+                _ => *last,
+            },
+        }
+    }
+
+    fn on_ground(&self) -> bool {
+        true
+    }
+}
+
+/// The ground plane seen by `camera` (see [`CameraGround`]).
+pub fn camera_ground(camera: &Camera) -> CameraGround<'_> {
+    CameraGround { camera }
+}
+
+/// Ground-plane tracks as trajectory rows (INTERACTION columns) at `fps` frames per second:
+/// positions in metres; velocity from the tracker (or, where it has none, from the neighbouring
+/// rows); heading along the velocity while the agent moves faster than 0.5 m/s and held while it
+/// is slower (the first moving heading before that); the class's footprint as length × width.
+/// Rows without a ground point are left out. Sorted by track, then frame.
+pub fn tracks_to_trajectories(tracks: &[Track], fps: f64) -> Vec<vibe_shared::TrajectoryPoint> {
+    let mut rows: Vec<&Track> = tracks.iter().filter(|t| t.ground.is_some()).collect();
+    rows.sort_by_key(|t| (t.id, t.frame));
+    let mut out = Vec::with_capacity(rows.len());
+    let fps = if fps.is_finite() && fps > 0.0 { fps } else { 15.0 };
+    for run in rows.chunk_by(|a, b| a.id == b.id) {
+        let g: Vec<GroundPoint> = run.iter().map(|t| t.ground.expect("filtered")).collect();
+        let vel: Vec<(f64, f64)> = (0..run.len())
+            .map(|i| {
+                run[i].velocity.unwrap_or_else(|| {
+                    let (a, b) = (i.saturating_sub(1), (i + 1).min(run.len() - 1));
+                    let dt = (run[b].frame as f64 - run[a].frame as f64) / fps;
+                    if dt > 0.0 {
+                        ((g[b].x - g[a].x) / dt, (g[b].y - g[a].y) / dt)
+                    } else {
+                        (0.0, 0.0)
+                    }
+                })
+            })
+            .collect();
+        let first_heading = vel.iter().find(|v| v.0.hypot(v.1) > 0.5).map_or(0.0, |v| v.1.atan2(v.0));
+        let mut psi = first_heading;
+        for (i, t) in run.iter().enumerate() {
+            let (vx, vy) = vel[i];
+            if vx.hypot(vy) > 0.5 {
+                psi = vy.atan2(vx);
+            }
+            let class = t.class.unwrap_or(RoadUserClass::Pedestrian);
+            let (length, width) = class.footprint_m();
+            out.push(vibe_shared::TrajectoryPoint {
+                track_id: t.id,
+                frame_id: t.frame,
+                timestamp_ms: (t.frame as f64 * 1000.0 / fps).round() as i64,
+                agent_type: class,
+                x: g[i].x,
+                y: g[i].y,
+                vx,
+                vy,
+                psi_rad: psi,
+                length,
+                width,
+            });
+        }
+    }
+    out
 }
 
 /// The detections of MOTChallenge rows, ordered by frame (stable: a frame keeps its file order).

@@ -126,3 +126,39 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
     println!("outputs in {}: metrics.jsonl, policy.ot, checkpoint/, summary.json", out.display());
     Ok(())
 }
+
+/// Export a trained policy (from a `vibe-train train` output folder) as ONNX with its sidecar.
+#[derive(clap::Args, Debug)]
+pub struct ExportArgs {
+    /// The training output folder (holds config.toml, layout.json and policy.ot).
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Weights to export (default: the run's policy.ot; e.g. checkpoint/policy.ot).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Where to write the ONNX file (the sidecar goes beside it, .json).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Run `vibe-train export`.
+pub fn run_export(a: &ExportArgs) -> Result<()> {
+    let cfg = TrainConfig::read(&a.run.join("config.toml"))?;
+    let layout_path = a.run.join("layout.json");
+    let text = std::fs::read_to_string(&layout_path).with_context(|| format!("reading {}", layout_path.display()))?;
+    let layout: crate::sim::obs::ObsLayout =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a layout file", layout_path.display()))?;
+    let mut policy = super::net::Policy::new(super::net::Shape::of(&layout), &cfg.net, tch::Device::Cpu);
+    let weights = a.weights.clone().unwrap_or_else(|| a.run.join("policy.ot"));
+    policy.vs.load(&weights).with_context(|| format!("loading {}", weights.display()))?;
+    let summary: serde_json::Value = std::fs::read_to_string(a.run.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    let alg = summary["algorithm"].as_str().unwrap_or("unknown");
+    let seed = summary["seed"].as_u64().unwrap_or(0);
+    let epochs = summary["epochs"].as_u64().unwrap_or(0) as usize;
+    super::export::write(&policy, &layout, &a.out, alg, seed, epochs)?;
+    println!("wrote {} and {}", a.out.display(), a.out.with_extension("json").display());
+    Ok(())
+}

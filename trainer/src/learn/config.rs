@@ -233,6 +233,24 @@ impl Validate for TrainConfig {
             return err("sim.beams", "beams and stack must be at least 1");
         }
         check_positive(source, "sim.range_m", self.sim.range_m)?;
+        check_positive(source, "net.init_std", self.net.init_std)?;
+        if self.net.conv1 < 1 || self.net.conv2 < 1 || self.net.hidden < 1 {
+            return err("net.hidden", "conv1, conv2 and hidden must be at least 1");
+        }
+        if self.ppo.epochs == 0 || self.ppo.minibatch == 0 {
+            return err("ppo.minibatch", "epochs and minibatch must be at least 1");
+        }
+        for (key, d) in [
+            ("gail.disc.lr", &self.gail.disc),
+            ("ps_gail.disc.lr", &self.ps_gail.disc),
+            ("horizon_gail.disc.lr", &self.horizon_gail.disc),
+        ] {
+            check_positive(source, key, d.lr)?;
+            check_positive(source, key, d.reward_clip)?;
+        }
+        if !(0.0..=1.0).contains(&self.horizon_gail.gae_lambda) {
+            return err("horizon_gail.gae_lambda", "must be in [0, 1]");
+        }
         check_positive(source, "ppo.lr", self.ppo.lr)?;
         check_positive(source, "bc.lr", self.bc.lr)?;
         if !(0.0..=1.0).contains(&self.ppo.gamma) || !(0.0..=1.0).contains(&self.ppo.gae_lambda) {
@@ -269,7 +287,7 @@ pub const EXAMPLE: &str = r#"# vibe-train train configuration. Every key is opti
 [run]
 epochs = 5000                 # the paper's budget: 5000 epochs ...
 interactions_per_epoch = 1024 # ... of 1024 environment interactions (BC: expert samples)
-envs = 16                     # parallel environments (rollout rows)
+envs = 16                     # parallel environments (PS-GAIL: each with agents_max slots)
 checkpoint_every = 100        # checkpoint (and restart episodes) every N epochs
 torch_threads = 1             # libtorch threads; 1 is fastest for these networks and exact
 max_expert_pairs = 50000      # expert (observation, action) pairs kept, every k-th step
@@ -341,6 +359,22 @@ mod tests {
     fn example_parses_to_the_defaults() {
         let cfg = TrainConfig::parse(EXAMPLE, Path::new("example.toml")).unwrap();
         assert_eq!(cfg, TrainConfig::default());
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn arbitrary_text_never_panics(text in ".{0,400}") {
+            let _ = TrainConfig::parse(&text, Path::new("fuzz.toml"));
+        }
+
+        #[test]
+        fn arbitrary_values_in_known_keys_never_panic(
+            key in proptest::sample::select(vec!["run.epochs", "ppo.gamma", "sim.range_m", "horizon_gail.horizon_every", "net.hidden", "bc.lr"]),
+            value in proptest::sample::select(vec!["0", "-1", "nan", "inf", "1e308", "\"x\"", "[]", "18446744073709551616"]),
+        ) {
+            let (table, field) = key.split_once('.').unwrap();
+            let _ = TrainConfig::parse(&format!("[{table}]\n{field} = {value}\n"), Path::new("fuzz.toml"));
+        }
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! - [`adam`]: Adam with checkpointable state.
 //! - [`ppo`]: the PPO core — rollouts, truncation-aware returns, GAE(λ), clipped updates.
 //! - [`env`]: the simulator as the learners' environment; the expert's (observation, action) pairs.
+//! - [`export`]: the policy as ONNX (normaliser inside) with its JSON sidecar.
 //! - [`config`]: the training TOML, one section per algorithm.
 //! - [`train`]: a run of one algorithm with checkpoints, resume and metrics.
 //! - [`cli`]: `vibe-train train`.
@@ -17,6 +18,7 @@ pub mod check;
 pub mod cli;
 pub mod config;
 pub mod env;
+pub mod export;
 pub mod net;
 pub mod ppo;
 pub mod train;

@@ -8,7 +8,10 @@
 //! resumed ends with the same weights as one that was not.
 //!
 //! Output folder: `metrics.jsonl` (one line per epoch), `checkpoint/` (the latest checkpoint),
-//! `policy.ot` (final policy weights), `config.toml` (the configuration used), `summary.json`.
+//! `snapshots/policy_eNNNNN.ot` (the policy at every checkpoint, for model selection),
+//! `policy.ot` (final policy weights), `policy.onnx` + `policy.json` (the exported policy and its
+//! sidecar), `layout.json` (the observation layout), `config.toml` (the configuration used),
+//! `summary.json` (written by the command).
 
 use super::adam::Adam;
 use super::config::{Algorithm, DiscConfig, TrainConfig};
@@ -71,6 +74,12 @@ pub struct EpochMetrics {
     pub timeouts: u64,
     /// Wall seconds of the epoch.
     pub seconds: f64,
+    /// Of which collecting the rollout (simulator and policy forward passes).
+    pub rollout_s: f64,
+    /// Of which the discriminator (rewards and its updates).
+    pub disc_s: f64,
+    /// Of which the PPO (or BC) update.
+    pub update_s: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -266,12 +275,13 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     }
     std::fs::write(req.out.join("config.toml"), toml::to_string(cfg).unwrap_or_default())
         .with_context(|| format!("writing {}", req.out.join("config.toml").display()))?;
+    write_atomic(&req.out.join("layout.json"), serde_json::to_string_pretty(&layout)?.as_bytes())?;
 
     let mut env = match alg {
         Algorithm::Bc => None,
         _ => {
             let slots = if alg == Algorithm::PsGail { cfg.ps_gail.agents_max } else { 1 };
-            let envs = if alg == Algorithm::PsGail { cfg.run.envs.div_ceil(slots).max(1) } else { cfg.run.envs };
+            let envs = cfg.run.envs;
             let mut e = SimVecEnv::new(
                 req.scene.clone(),
                 req.train.clone(),
@@ -337,6 +347,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
                     batches += 1.0;
                 }
                 m.bc_mse = mse / batches;
+                m.update_s = t0.elapsed().as_secs_f64();
                 state.interactions += cfg.run.interactions_per_epoch as u64;
             }
             (Some(env), _) => {
@@ -348,6 +359,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
                     Episodes::Full => {}
                 }
                 let dcfg = disc_config(cfg, alg);
+                let t_roll = Instant::now();
                 let mut rollout = ppo::collect(
                     env as &mut dyn VecEnv,
                     &mut nets.policy,
@@ -356,6 +368,8 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
                     true,
                     &mut ppo_rng,
                 )?;
+                m.rollout_s = t_roll.elapsed().as_secs_f64();
+                let t_disc = Instant::now();
                 let n = rollout.len();
                 let x = matrix(&rollout.obs, len, device);
                 let xn = nets.policy.norm.apply(&x);
@@ -401,6 +415,8 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
                 }
                 let steps = dcfg.steps.max(1) as f64;
                 (m.disc_loss, m.disc_acc_policy, m.disc_acc_expert) = (dl / steps, accp / steps, acce / steps);
+                m.disc_s = t_disc.elapsed().as_secs_f64();
+                let t_upd = Instant::now();
                 let lambda =
                     if alg == Algorithm::HorizonGail { cfg.horizon_gail.gae_lambda } else { cfg.ppo.gae_lambda };
                 let (adv, ret) = ppo::advantages(&rollout, cfg.ppo.gamma, lambda);
@@ -417,6 +433,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
                 );
                 (m.policy_loss, m.value_loss, m.entropy, m.clip_fraction) =
                     (u.policy_loss, u.value_loss, u.entropy, u.clip_fraction);
+                m.update_s = t_upd.elapsed().as_secs_f64();
                 m.episodes = rollout.episode_ends().0 as u64;
                 [m.goals, m.collisions, m.offroad, m.timeouts] = env.take_counts();
                 state.interactions += n as u64;
@@ -446,12 +463,17 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
             state.ppo_rng = ppo_rng.state();
             state.disc_rng = disc_rng.state();
             nets.save(&ckpt)?;
+            // a policy snapshot per checkpoint, for model selection on the validation split
+            let snaps = req.out.join("snapshots");
+            std::fs::create_dir_all(&snaps).with_context(|| format!("creating {}", snaps.display()))?;
+            nets.policy.vs.save(snaps.join(format!("policy_e{:05}.ot", state.epoch)))?;
             write_atomic(&ckpt.join("state.json"), serde_json::to_string_pretty(&state)?.as_bytes())?;
             metrics_file.sync_data().ok();
         }
     }
     bar.finish_and_clear();
     nets.policy.vs.save(req.out.join("policy.ot"))?;
+    super::export::write(&nets.policy, &layout, &req.out.join("policy.onnx"), alg.name(), req.seed, state.epoch)?;
     Ok(Trained {
         policy: nets.policy,
         epochs: state.epoch,

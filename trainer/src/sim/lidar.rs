@@ -27,7 +27,7 @@ pub const CHANNELS: usize = 4;
 pub const CHANNEL_NAMES: [&str; CHANNELS] = ["road_edge", "crosswalk", "agent", "agent_closing_speed"];
 
 /// The beam pattern.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LidarConfig {
     /// Beams over 2π (64 in the paper).
     pub beams: usize,

@@ -30,7 +30,7 @@ pub const SCALARS: [(&str, &str); 6] = [
 pub const LAYOUT_VERSION: u32 = 1;
 
 /// Sizes of the parts of an observation.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct ObsLayout {
     /// The LiDAR beam pattern.
     pub lidar: LidarConfig,

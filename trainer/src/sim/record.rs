@@ -322,7 +322,16 @@ fn frame_interval(by_track: &BTreeMap<u32, Vec<&TrajectoryPoint>>) -> Result<f64
             what: "no track has two frames, so the frame interval is unknown".into(),
         });
     }
-    let mut sorted: Vec<f64> = steps.iter().map(|s| s.0).collect();
+    // the rate over each whole track (millisecond timestamps round every step; a long span
+    // does not), the median over tracks
+    let mut sorted: Vec<f64> = by_track
+        .values()
+        .filter_map(|rows| {
+            let (a, b) = (rows.first()?, rows.last()?);
+            (b.frame_id > a.frame_id)
+                .then(|| (b.timestamp_ms - a.timestamp_ms) as f64 / (b.frame_id - a.frame_id) as f64)
+        })
+        .collect();
     sorted.sort_by(f64::total_cmp);
     let median = sorted[sorted.len() / 2];
     if median <= 0.0 {

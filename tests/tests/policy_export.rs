@@ -1,0 +1,47 @@
+//! A policy exported by `vibe-train` runs in ONNX Runtime exactly as in libtorch: the file
+//! (normaliser inside) is run with ort on 1000 random observations and matches tch's forward
+//! pass to 1e-5; the sidecar describes the same layout.
+
+use tch::{Device, Kind, Tensor};
+use vibe_edge::runtime::{run_single_f32, session_from_bytes};
+use vibe_trainer::learn::export::{policy_onnx, sidecar};
+use vibe_trainer::learn::net::{matrix, seeded, values, NetConfig, Policy, Shape};
+use vibe_trainer::sim::lidar::LidarConfig;
+use vibe_trainer::sim::obs::ObsLayout;
+
+#[test]
+fn exported_policy_matches_tch_in_onnx_runtime() {
+    let layout = ObsLayout { lidar: LidarConfig::default(), stack: 4, exit_ids: vec![1, 2, 3, 4], dt: 1.0 / 15.0 };
+    let shape = Shape::of(&layout);
+    let mut policy = seeded(21, || Policy::new(shape, &NetConfig::default(), Device::Cpu));
+    // a normaliser with non-trivial statistics, and weights away from their initialisation
+    let fit = Tensor::rand([4096, shape.len()], (Kind::Float, Device::Cpu)) * 3.0 - 1.0;
+    policy.norm.update(&fit);
+    tch::no_grad(|| {
+        for (_, mut t) in policy.vs.variables() {
+            if t.requires_grad() {
+                let moved = &t + Tensor::randn(t.size(), (Kind::Float, Device::Cpu)) * 0.1;
+                t.copy_(&moved);
+            }
+        }
+    });
+    let n = 1000usize;
+    let len = layout.len();
+    let obs: Vec<f32> = values(&(Tensor::rand([n as i64, len as i64], (Kind::Float, Device::Cpu)) * 4.0 - 2.0));
+    let want = values(&tch::no_grad(|| policy.mean(&policy.norm.apply(&matrix(&obs, len, Device::Cpu)))));
+
+    let model = policy_onnx(&policy, &layout, &[("vibe.test", "1")]).expect("graph");
+    let mut session = session_from_bytes(&model.to_bytes(), 1).expect("ort session");
+    let (out_shape, got) = run_single_f32(&mut session, &[n, len], &obs).expect("run");
+    assert_eq!(out_shape, vec![n as i64, 2]);
+    let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    println!("max |ort - tch| over {n} observations: {worst:e}");
+    assert!(worst < 1e-5, "ort and tch disagree by {worst}");
+    assert!(want.iter().any(|v| v.abs() > 1e-3), "the outputs should not all be ~0");
+
+    let side = sidecar(&layout, "horizon-gail", 1, 10);
+    assert_eq!(side["observation"]["length"], len);
+    assert_eq!(side["observation"]["lidar"]["shape"], serde_json::json!([4, 4, 64]));
+    assert_eq!(side["onnx"]["input"], "observation");
+    assert_eq!(side["action"]["length"], 2);
+}

@@ -1,0 +1,19 @@
+//! Evaluation as in the paper, and beyond: simulated held-out windows against the data.
+//!
+//! - [`kde`]: binned Gaussian KDEs on fixed grids and the Jensen–Shannon divergence (log 2).
+//! - [`metrics`]: the features of a window's trajectories (speed, occupancy, joint
+//!   velocity-occupancy; WOSAC-style acceleration, yaw rate, nearest object, time to collision,
+//!   collision, off-road), their JSDs, the realism score and the rates — bandwidths, grids and
+//!   weights are documented there.
+//! - [`protocol`]: windows of held-out data, every vehicle driven by a [`protocol::Driver`]
+//!   (a learnt policy, the expert replay or the do-nothing baseline), rollouts written as CSV,
+//!   the real-data floor, statistics over windows and seeds.
+//! - [`cli`]: `vibe-train eval` (model selection on the validation split, eval.json, eval.md)
+//!   and `vibe-train rollout` (one given window).
+
+#![warn(missing_docs)]
+
+pub mod cli;
+pub mod kde;
+pub mod metrics;
+pub mod protocol;

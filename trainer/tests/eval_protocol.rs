@@ -1,0 +1,78 @@
+//! The evaluation protocol on the built-in roundabout's expert traffic: replaying the expert
+//! scores at (or under) the real-data floor with no collisions, a do-nothing policy fails the
+//! speed metric — so the metrics can fail.
+
+use std::sync::Arc;
+use vibe_trainer::eval::protocol::{stats, DriverSpec, Split};
+use vibe_trainer::sim::expert::{simulate, ExpertConfig};
+use vibe_trainer::sim::record::Recording;
+use vibe_trainer::sim::world::{SceneIndex, SimConfig};
+
+fn split(window: usize, seconds: f64) -> Split {
+    let pts = simulate(ExpertConfig { seed: 3, duration_s: seconds, ..Default::default() }).unwrap();
+    let scene = Arc::new(SceneIndex::new(vibe_trainer::sim::builtin::scene(), Default::default()).unwrap());
+    let rec = Arc::new(Recording::with_checks(&pts, Default::default(), Some(&scene.grid)).unwrap());
+    Split::new(scene, rec, window)
+}
+
+#[test]
+fn expert_replay_is_at_the_floor_and_doing_nothing_fails() {
+    let s = split(300, 90.0);
+    assert_eq!(s.windows.len(), 4, "{:?}", s.windows);
+    assert!(s.windows.iter().all(|w| w.steps == 300));
+    let cfg = SimConfig { end_on_collision: false, ..Default::default() };
+    let dir = tempfile::tempdir().unwrap();
+    let expert = s.evaluate(&s.scene, &DriverSpec::Expert, cfg, &[None], Some((dir.path(), "expert"))).unwrap();
+    let zero = s.evaluate(&s.scene, &DriverSpec::Zero, cfg, &[None], None).unwrap();
+    let (method, pairs) = s.floor();
+    assert_eq!((method, pairs.len()), ("alternate-windows", 2));
+    let (e, z, f) =
+        (stats(expert.iter().map(|w| &w.metrics)), stats(zero.iter().map(|w| &w.metrics)), stats(pairs.iter()));
+    let m = |st: &std::collections::BTreeMap<String, vibe_trainer::eval::protocol::Stat>, k: &str| st[k].mean.unwrap();
+    for k in ["jsd_speed", "jsd_occupancy", "jsd_joint", "jsd_accel", "jsd_yaw_rate", "jsd_nearest", "jsd_ttc"] {
+        // replaying the data is the data: no worse than two halves of the data
+        assert!(m(&e, k) <= m(&f, k) + 1e-9, "{k}: expert {} floor {}", m(&e, k), m(&f, k));
+        // (not exactly 0: simulated velocities are displacements over dt, recorded ones are not)
+        assert!(m(&e, k) < 0.01, "{k}: expert {}", m(&e, k));
+    }
+    for k in vibe_trainer::eval::metrics::metric_infos() {
+        let g = |st: &std::collections::BTreeMap<String, vibe_trainer::eval::protocol::Stat>| st[k.key].mean;
+        println!("{:>18}: expert {:?} zero {:?} floor {:?}", k.key, g(&e), g(&z), g(&f));
+    }
+    assert!(m(&e, "realism") > 0.99);
+    assert_eq!(m(&e, "collision_rate"), 0.0);
+    assert_eq!(m(&e, "offroad_rate"), 0.0);
+    assert_eq!(m(&e, "goal_failure_rate"), 0.0);
+    assert!(e["goal_failure_rate"].n > 0);
+    // standing still: every speed 0 — far from the data's speeds, and far above the floor
+    assert!(m(&z, "jsd_speed") > 0.5, "zero policy JSD speed {}", m(&z, "jsd_speed"));
+    assert!(m(&z, "jsd_speed") > 5.0 * m(&f, "jsd_speed"));
+    assert!(m(&z, "jsd_joint") > m(&f, "jsd_joint"));
+    assert!(m(&z, "realism") < m(&e, "realism"));
+    assert!(m(&z, "goal_failure_rate") > 0.9, "{}", m(&z, "goal_failure_rate"));
+    assert!(expert.iter().all(|w| w.controlled_cars > 0));
+    // the rollouts are in the data's format, with the window and the policy recorded
+    let name = expert[1].rollout_csv.as_ref().unwrap();
+    let t = vibe_shared::formats::trajectory::read_trajectories(&dir.path().join(name)).unwrap();
+    assert_eq!(t.extra_columns, ["controlled", "window_start", "policy"]);
+    let start = s.windows[1].start_frame;
+    assert!(t.rows.iter().all(|r| r.extra[1] == start.to_string() && r.extra[2] == "expert"));
+    assert!(t.rows.iter().all(|r| (start..start + 300).contains(&r.point.frame_id)));
+    assert!(t.rows.iter().any(|r| r.extra[0] == "1"));
+}
+
+#[test]
+fn a_short_recording_is_one_window_and_the_floor_its_two_halves() {
+    let s = split(4000, 30.0);
+    assert_eq!(s.windows.len(), 1);
+    assert_eq!(s.windows[0].steps, s.rec.frames());
+    let (method, pairs) = s.floor();
+    assert_eq!((method, pairs.len()), ("window-halves", 1));
+    assert!(pairs[0]["jsd_speed"].unwrap() > 0.0);
+    // seeds are ignored by drivers without noise, and results are deterministic
+    let cfg = SimConfig { end_on_collision: false, ..Default::default() };
+    let a = s.evaluate(&s.scene, &DriverSpec::Zero, cfg, &[Some(1), Some(2)], None).unwrap();
+    let b = s.evaluate(&s.scene, &DriverSpec::Zero, cfg, &[Some(1), Some(2)], None).unwrap();
+    assert_eq!(a.len(), 2);
+    assert_eq!(a, b);
+}
