@@ -159,8 +159,8 @@ enum BenchCommand {
         /// Thread counts, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "1,2")]
         threads: Vec<usize>,
-        /// Environments in the batch.
-        #[arg(long, default_value_t = 8)]
+        /// Environments in the batch (enough that two threads stay balanced).
+        #[arg(long, default_value_t = 16)]
         envs: usize,
         /// Steps per environment.
         #[arg(long, default_value_t = 300)]
