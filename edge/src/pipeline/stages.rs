@@ -263,35 +263,41 @@ pub fn run_stage(stage: Stage, ctx: &StageContext) -> anyhow::Result<()> {
     result.map_err(|e| anyhow::anyhow!("{}: {e:#}", stage.name()))
 }
 
+/// Publish one end-of-stream batch `end` on `service` as node `node_name`, once `downstream` has
+/// subscribed, and linger until it has read it.
+fn send_end<T: std::fmt::Debug + ZeroCopySend + 'static>(
+    ctx: &StageContext,
+    node_name: &str,
+    service: &str,
+    downstream: &str,
+    end: T,
+) -> anyhow::Result<()> {
+    let node = node(node_name)?;
+    let svc = batch_service::<T>(&node, &ctx.config, service)?;
+    let publisher = svc.publisher_builder().create().map_err(ice(format!("{service} publisher")))?;
+    if !wait_until(ctx, &node, downstream, || svc.dynamic_config().number_of_subscribers() > 0) {
+        return Ok(());
+    }
+    publisher.send_copy(end).map_err(ice("send the end marker".into()))?;
+    linger(ctx, &node, || svc.dynamic_config().number_of_subscribers());
+    Ok(())
+}
+
 /// A stage restarted after its upstream finished: complete the stream downstream.
 fn finish_without_input(stage: Stage, ctx: &StageContext) -> anyhow::Result<()> {
     let cfg = &ctx.config;
     tracing::info!(stage = stage.name(), "upstream finished before this start; passing the end on");
     match stage {
         Stage::Source => Ok(()),
-        Stage::Detector => {
-            let node = node("detector")?;
-            let dets = batch_service::<DetectionBatch>(&node, cfg, "detections")?;
-            let publisher = dets.publisher_builder().create().map_err(ice("detections publisher".into()))?;
-            if !wait_until(ctx, &node, "the tracker", || dets.dynamic_config().number_of_subscribers() > 0) {
-                return Ok(());
-            }
-            let end = DetectionBatch { flags: FLAG_END, ..DetectionBatch::default() };
-            publisher.send_copy(end).map_err(ice("send the end marker".into()))?;
-            linger(ctx, &node, || dets.dynamic_config().number_of_subscribers());
-            Ok(())
-        }
+        Stage::Detector => send_end(
+            ctx,
+            "detector",
+            "detections",
+            "the tracker",
+            DetectionBatch { flags: FLAG_END, ..DetectionBatch::default() },
+        ),
         Stage::Tracker => {
-            let node = node("tracker")?;
-            let tracks = batch_service::<TrackBatch>(&node, cfg, "tracks")?;
-            let publisher = tracks.publisher_builder().create().map_err(ice("tracks publisher".into()))?;
-            if !wait_until(ctx, &node, "the exporter", || tracks.dynamic_config().number_of_subscribers() > 0) {
-                return Ok(());
-            }
-            let end = TrackBatch { flags: FLAG_END, ..TrackBatch::default() };
-            publisher.send_copy(end).map_err(ice("send the end marker".into()))?;
-            linger(ctx, &node, || tracks.dynamic_config().number_of_subscribers());
-            Ok(())
+            send_end(ctx, "tracker", "tracks", "the exporter", TrackBatch { flags: FLAG_END, ..TrackBatch::default() })
         }
         Stage::Exporter => {
             let e = &cfg.config.export;
