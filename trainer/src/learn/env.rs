@@ -137,47 +137,49 @@ impl SimVecEnv {
     fn restart(&mut self, e: usize) -> anyhow::Result<()> {
         self.steps[e] = 0;
         self.episodes_started += 1;
-        let env = &mut self.batch.envs_mut()[e];
-        let rec = Arc::clone(env.recording());
-        match self.episodes {
+        let rec = Arc::clone(self.batch.envs()[e].recording());
+        let slots = self.batch.slots();
+        let (frame, ids) = match self.episodes {
             Episodes::Full => {
                 let (t, _) = self.tracks[self.rng.below(self.tracks.len())];
-                let track = &rec.tracks[t];
-                env.reset(track.first_frame, &Control::Tracks(vec![track.id]))?;
+                (rec.tracks[t].first_frame, vec![rec.tracks[t].id])
             }
+            // uniform over expert states that have a next state
             Episodes::Horizon(_) => {
-                // uniform over expert states that have a next state
-                let total = *self.cumulative.last().expect("non-empty");
-                let pick = self.rng.below(total);
-                let k = self.cumulative.partition_point(|&c| c <= pick);
-                let before = if k == 0 { 0 } else { self.cumulative[k - 1] };
-                let track = &rec.tracks[self.tracks[k].0];
-                env.reset(track.first_frame + (pick - before) as u32, &Control::Tracks(vec![track.id]))?;
+                let (t, frame) = self.random_state();
+                (frame, vec![rec.tracks[t].id])
             }
+            // a frame at a random expert state, then that vehicle and others present
             Episodes::Shared { agents, .. } => {
-                // a frame at a random expert state, then that vehicle and others present
-                let total = *self.cumulative.last().expect("non-empty");
-                let pick = self.rng.below(total);
-                let k = self.cumulative.partition_point(|&c| c <= pick);
-                let before = if k == 0 { 0 } else { self.cumulative[k - 1] };
-                let track = &rec.tracks[self.tracks[k].0];
-                let frame = track.first_frame + (pick - before) as u32;
+                let (t, frame) = self.random_state();
+                let id = rec.tracks[t].id;
                 let mut present: Vec<u32> = rec
                     .active(frame)
                     .iter()
                     .map(|&i| &rec.tracks[i as usize])
-                    .filter(|t| t.class.is_vehicle() && t.id != track.id && t.last_frame() > frame)
+                    .filter(|t| t.class.is_vehicle() && t.id != id && t.last_frame() > frame)
                     .map(|t| t.id)
                     .collect();
-                let want = agents.clamp(1, env.slots());
-                let mut ids = vec![track.id];
+                let want = agents.clamp(1, slots);
+                let mut ids = vec![id];
                 while ids.len() < want && !present.is_empty() {
                     ids.push(present.swap_remove(self.rng.below(present.len())));
                 }
-                env.reset(frame, &Control::Tracks(ids))?;
+                (frame, ids)
             }
-        }
+        };
+        self.batch.envs_mut()[e].reset(frame, &Control::Tracks(ids))?;
         Ok(())
+    }
+
+    /// A uniformly drawn expert state that has a next state: (track index, frame).
+    fn random_state(&mut self) -> (usize, u32) {
+        let total = *self.cumulative.last().expect("non-empty");
+        let pick = self.rng.below(total);
+        let k = self.cumulative.partition_point(|&c| c <= pick);
+        let before = if k == 0 { 0 } else { self.cumulative[k - 1] };
+        let t = self.tracks[k].0;
+        (t, self.batch.envs()[0].recording().tracks[t].first_frame + (pick - before) as u32)
     }
 }
 

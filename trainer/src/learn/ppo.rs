@@ -149,6 +149,21 @@ fn act(policy: &Policy, xn: &Tensor, rng: &mut SplitMix64, deterministic: bool) 
     (acts, mean)
 }
 
+/// Critic values of the given rows of a row-major observation buffer (none for no rows).
+fn row_values(
+    policy: &Policy,
+    critic: &Critic,
+    buf: &[f32],
+    len: usize,
+    rows: impl Iterator<Item = usize>,
+) -> Vec<f32> {
+    let b: Vec<f32> = rows.flat_map(|i| buf[i * len..(i + 1) * len].iter().copied()).collect();
+    if b.is_empty() {
+        return Vec::new();
+    }
+    values(&tch::no_grad(|| critic.value(&policy.norm.apply(&matrix(&b, len, policy.vs.device())))))
+}
+
 /// Collect at least `min_samples` samples (whole steps over every row) with the policy.
 pub fn collect(
     env: &mut dyn VecEnv,
@@ -213,26 +228,18 @@ pub fn collect(
                 truncated.push((s, i));
             }
         }
-        if !truncated.is_empty() {
-            let b: Vec<f32> =
-                truncated.iter().flat_map(|&(_, i)| boot[i * len..(i + 1) * len].iter().copied()).collect();
-            let v = values(&tch::no_grad(|| critic.value(&policy.norm.apply(&matrix(&b, len, device)))));
-            for (k, &(s, _)) in truncated.iter().enumerate() {
-                r.boot_value[s] = v[k];
-            }
+        for (&(s, _), v) in truncated.iter().zip(row_values(policy, critic, &boot, len, truncated.iter().map(|t| t.1)))
+        {
+            r.boot_value[s] = v;
         }
     }
     // episodes still running at the end of the rollout are cut here: bootstrap from their next
     // observation
     env.observe(&mut obs, &mut active);
     let open: Vec<(usize, usize)> = (0..rows).filter_map(|i| last[i].map(|s| (s, i))).collect();
-    if !open.is_empty() {
-        let b: Vec<f32> = open.iter().flat_map(|&(_, i)| obs[i * len..(i + 1) * len].iter().copied()).collect();
-        let v = values(&tch::no_grad(|| critic.value(&policy.norm.apply(&matrix(&b, len, device)))));
-        for (k, &(s, _)) in open.iter().enumerate() {
-            r.outcome[s] = Outcome::Truncated;
-            r.boot_value[s] = v[k];
-        }
+    for (&(s, _), v) in open.iter().zip(row_values(policy, critic, &obs, len, open.iter().map(|o| o.1))) {
+        r.outcome[s] = Outcome::Truncated;
+        r.boot_value[s] = v;
     }
     Ok(r)
 }

@@ -115,12 +115,17 @@ impl ScanBuffer {
     }
 }
 
-/// Distance from `p` to segment `a b`.
-fn point_segment_distance(p: GroundPoint, a: GroundPoint, b: GroundPoint) -> f64 {
+/// The point of segment `a b` nearest to `p`.
+pub(crate) fn nearest_on_segment(p: GroundPoint, a: GroundPoint, b: GroundPoint) -> GroundPoint {
     let (ex, ey) = (b.x - a.x, b.y - a.y);
     let len2 = ex * ex + ey * ey;
     let t = if len2 > 0.0 { (((p.x - a.x) * ex + (p.y - a.y) * ey) / len2).clamp(0.0, 1.0) } else { 0.0 };
-    (p.x - a.x - t * ex).hypot(p.y - a.y - t * ey)
+    GroundPoint::new(a.x + t * ex, a.y + t * ey)
+}
+
+/// Distance from `p` to segment `a b`.
+fn point_segment_distance(p: GroundPoint, a: GroundPoint, b: GroundPoint) -> f64 {
+    nearest_on_segment(p, a, b).distance(p)
 }
 
 impl Lidar {

@@ -110,11 +110,7 @@ fn nearest_on_polyline(pts: &[GroundPoint], p: GroundPoint, closed: bool) -> Gro
     let segments = if closed { n } else { n.saturating_sub(1) };
     let mut best = (f64::INFINITY, pts.first().copied().unwrap_or(p));
     for i in 0..segments {
-        let (a, b) = (pts[i], pts[(i + 1) % n]);
-        let (ex, ey) = (b.x - a.x, b.y - a.y);
-        let len2 = ex * ex + ey * ey;
-        let t = if len2 > 0.0 { (((p.x - a.x) * ex + (p.y - a.y) * ey) / len2).clamp(0.0, 1.0) } else { 0.0 };
-        let q = GroundPoint::new(a.x + t * ex, a.y + t * ey);
+        let q = super::lidar::nearest_on_segment(p, pts[i], pts[(i + 1) % n]);
         let d = q.distance(p);
         if d < best.0 {
             best = (d, q);
