@@ -11,6 +11,7 @@
 //! - [`config`]: the runtime's TOML configuration; [`export`]: the crash-safe exporter;
 //!   [`metrics`]: the Prometheus endpoint; [`supervisor`]: stage processes and restarts.
 
+pub mod appearance;
 pub mod config;
 pub mod detect;
 pub mod doctor;

@@ -7,9 +7,10 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use vibe_edge::track::run::{
-    camera_ground, detections_by_frame, track_detections, track_image_space, RunOptions, TrackerKind,
+    camera_ground, detections_by_frame, track_detections, track_detections_with_features, track_image_space,
+    RunOptions, TrackerKind,
 };
-use vibe_edge::track::ViBeConfig;
+use vibe_edge::track::{ImageSpace, ViBeConfig};
 use vibe_shared::formats::camera::read_camera;
 use vibe_shared::formats::mot::{read_mot, write_mot, MotKind, MotRow};
 
@@ -67,8 +68,14 @@ enum Command {
     Stage(vibe_edge::supervisor::cli::StageArgs),
     /// Print the commented default configuration (--example) or check a file (--check).
     Config(vibe_edge::supervisor::cli::ConfigArgs),
-    /// Benchmarks of the runtime (`bench ipc`: zero-copy frame hand-off vs a Unix socket).
+    /// Benchmarks of the runtime (`bench ipc`: zero-copy frame hand-off vs a Unix socket;
+    /// `bench embed`: the appearance embedder's time per frame).
     Bench(vibe_edge::supervisor::cli::BenchArgs),
+    /// Cut training crops for the appearance model (`vibe-train appearance`): runs the IOU
+    /// tracker over the detections, cuts every tracked detection's crop out of the video (video
+    /// frame n = MOT frame n + 1) and writes a crops directory: crops.json, crops.csv,
+    /// person.u8 / vehicle.u8 and contact_sheet.jpg (a few crops per tracklet, to look at).
+    Crops(vibe_edge::appearance::cli::CropsArgs),
 }
 
 /// Arguments of `vibe-edge detect`.
@@ -192,6 +199,23 @@ struct TrackArgs {
     /// Frame rate of the detections, for the trajectories' timestamps and velocities.
     #[arg(long, value_name = "HZ", default_value_t = 15.0)]
     fps: f64,
+    /// Appearance model (a file, or a directory with one model per class family as
+    /// `vibe-train appearance` writes it): every frame's detections are embedded and the ViBe
+    /// tracker uses the embeddings (stage 1 and the appearance gates). Needs --video.
+    #[arg(long, value_name = "PATH", requires = "video")]
+    appearance: Option<PathBuf>,
+    /// The video the detections were made on (video frame n = MOT frame n + 1), for
+    /// --appearance.
+    #[arg(long, value_name = "V", requires = "appearance")]
+    video: Option<PathBuf>,
+    /// Maximum cosine distance of an appearance match (with --appearance). Default: the
+    /// model's `vibe.max_cosine` (its threshold at 1 % false matches; the person model's when a
+    /// directory holds several), else 0.2.
+    #[arg(long, value_name = "D")]
+    max_cosine: Option<f32>,
+    /// ONNX Runtime intra-op threads of the appearance model.
+    #[arg(long, value_name = "N", default_value_t = vibe_edge::detect::DEFAULT_THREADS)]
+    threads: usize,
 }
 
 /// The trackers `vibe-edge track` offers.
@@ -203,6 +227,10 @@ enum TrackerArg {
     Sort,
     /// The IOU tracker of Bochinski et al. (sigma_l 0, sigma_h 0.5, sigma_iou 0.5, t_min 2).
     Iou,
+    /// Deep SORT (Wojke et al. 2017: image-space Kalman filter, appearance cascade gated by the
+    /// Mahalanobis distance, IOU for the rest; n_init 3, max_age 30), with --appearance the same
+    /// model as the ViBe tracker's.
+    DeepSort,
 }
 
 fn main() -> ExitCode {
@@ -253,6 +281,7 @@ fn main() -> ExitCode {
         Command::Stage(args) => exit(vibe_edge::supervisor::cli::stage(&args)),
         Command::Config(args) => exit(vibe_edge::supervisor::cli::config(&args)),
         Command::Bench(args) => exit(vibe_edge::supervisor::cli::bench(&args)),
+        Command::Crops(args) => exit(crops(&args)),
     }
 }
 
@@ -267,8 +296,55 @@ fn exit(result: anyhow::Result<()>) -> ExitCode {
     }
 }
 
+/// `vibe-edge crops`: cut, write, summarise (a progress bar on a terminal).
+fn crops(args: &vibe_edge::appearance::cli::CropsArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let bar = progress_bar(std::io::stderr().is_terminal());
+    let report = vibe_edge::appearance::cli::make_crops(args, |read, declared| {
+        if declared > 0 && bar.length() != Some(declared) {
+            bar.set_length(declared);
+        }
+        bar.set_position(read);
+    })?;
+    bar.finish_and_clear();
+    if let Some((read, last)) = report.video_ended_early {
+        eprintln!(
+            "warning: {} ended after {read} frames but tracklets go on to frame {last}: their later crops are missing",
+            args.video.display()
+        );
+    }
+    let [p, v] = report.crops;
+    eprintln!(
+        "{} frames: {p} person and {v} vehicle crops of {} tracklets{} written to {} ({:.1} s)",
+        report.manifest.frames,
+        report.tracklets,
+        if args.gt.is_some() {
+            format!(", {} with a gt id ({} identities)", report.with_gt, report.gt_ids)
+        } else {
+            String::new()
+        },
+        args.out.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// A progress bar on a terminal, hidden elsewhere.
+fn progress_bar(terminal: bool) -> indicatif::ProgressBar {
+    if !terminal {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(0);
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} frames {per_sec}")
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar
+}
+
 /// `vibe-edge track`: read, track (with a progress line on a terminal), write, summarise.
-fn track(args: &TrackArgs) -> Result<(), vibe_shared::FormatError> {
+fn track(args: &TrackArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     let rows = read_mot(&args.detections, MotKind::Detections)?;
     let detections = detections_by_frame(&rows);
@@ -276,10 +352,16 @@ fn track(args: &TrackArgs) -> Result<(), vibe_shared::FormatError> {
         TrackerArg::Vibe => TrackerKind::ViBe,
         TrackerArg::Sort => TrackerKind::Sort,
         TrackerArg::Iou => TrackerKind::Iou,
+        TrackerArg::DeepSort => TrackerKind::DeepSort,
     };
-    let options = RunOptions {
+    let mut options = RunOptions {
         kind,
-        vibe: ViBeConfig { backfill: !args.online, frame_rate: args.fps, ..ViBeConfig::default() },
+        vibe: ViBeConfig {
+            backfill: !args.online,
+            frame_rate: args.fps,
+            max_cosine: args.max_cosine.unwrap_or(ViBeConfig::default().max_cosine),
+            ..ViBeConfig::default()
+        },
         interpolate: args.interpolate,
     };
     let terminal = std::io::stderr().is_terminal();
@@ -288,25 +370,72 @@ fn track(args: &TrackArgs) -> Result<(), vibe_shared::FormatError> {
             eprint!("\rtracking: frame {frame}/{last}");
         }
     };
-    let tracks = match &args.camera {
+    let camera = match &args.camera {
         Some(path) => {
-            let camera = vibe_calib::Camera::from_file(&read_camera(path)?);
             if kind != TrackerKind::ViBe {
                 return Err(vibe_shared::FormatError::file(
                     path,
                     "--camera works with --tracker vibe only (the baselines track in image space)",
-                ));
+                )
+                .into());
             }
-            track_detections(&detections, &options, camera_ground(&camera), progress)
+            Some(vibe_calib::Camera::from_file(&read_camera(path)?))
         }
-        None => track_image_space(&detections, &options, progress),
+        None => None,
+    };
+    let mut embedded = None;
+    let tracks = match (&args.appearance, &args.video) {
+        (Some(model), Some(video)) => {
+            if !matches!(kind, TrackerKind::ViBe | TrackerKind::DeepSort) {
+                anyhow::bail!(
+                    "--appearance works with --tracker vibe or deep-sort (SORT and the IOU tracker take none)"
+                );
+            }
+            let embedder = vibe_edge::appearance::Embedder::load(model, args.threads.max(1), 64)?;
+            for family in vibe_shared::formats::crops::CropFamily::ALL {
+                let used = detections.iter().any(|d| vibe_shared::formats::crops::CropFamily::of(d.class) == family);
+                if used && !embedder.has(family) {
+                    eprintln!(
+                        "warning: no {family} appearance model in {}: {family} detections are tracked without appearance",
+                        model.display()
+                    );
+                }
+            }
+            options.vibe.feature_dim = embedder.dim();
+            match (args.max_cosine, embedder.max_cosine()) {
+                (Some(c), _) => eprintln!("appearance: max cosine distance {c} (--max-cosine)"),
+                (None, Some((c, info))) => {
+                    options.vibe.max_cosine = c;
+                    eprintln!("appearance: max cosine distance {c} (vibe.max_cosine of {})", info.path.display());
+                }
+                (None, None) => eprintln!(
+                    "appearance: max cosine distance {} (default; the model carries no vibe.max_cosine)",
+                    options.vibe.max_cosine
+                ),
+            }
+            let source = vibe_edge::source::VideoSource::open(video)?;
+            let mut features =
+                vibe_edge::appearance::VideoEmbeddings::new(source, video.display().to_string(), embedder);
+            let run = match &camera {
+                Some(c) => {
+                    track_detections_with_features(&detections, &options, camera_ground(c), &mut features, progress)?
+                }
+                None => track_detections_with_features(&detections, &options, ImageSpace, &mut features, progress)?,
+            };
+            embedded = Some((run.stage_counts, features.times(), features.frames_embedded()));
+            run.tracks
+        }
+        _ => match &camera {
+            Some(c) => track_detections(&detections, &options, camera_ground(c), progress),
+            None => track_image_space(&detections, &options, progress),
+        },
     };
     if terminal {
         eprintln!();
     }
     let out: Vec<MotRow> = tracks.iter().map(MotRow::from_track).collect();
     if out.is_empty() {
-        return Err(vibe_shared::FormatError::file(&args.out, "no confirmed track to write (nothing written)"));
+        return Err(vibe_shared::FormatError::file(&args.out, "no confirmed track to write (nothing written)").into());
     }
     write_mot(&args.out, &out)?;
     if let Some(path) = &args.trajectories {
@@ -330,6 +459,14 @@ fn track(args: &TrackArgs) -> Result<(), vibe_shared::FormatError> {
         args.out.display(),
         started.elapsed().as_secs_f64() * 1e3
     );
+    if let Some(([s1, s2, s3], times, n)) = embedded {
+        let per = |d: std::time::Duration| if n == 0 { 0.0 } else { d.as_secs_f64() * 1e3 / n as f64 };
+        eprintln!(
+            "appearance: {n} frames embedded (per frame: cut {:.2} ms, run {:.2} ms); matches by stage: appearance {s1}, IOU {s2}, nearest {s3}",
+            per(times.cut),
+            per(times.run)
+        );
+    }
     Ok(())
 }
 

@@ -1,5 +1,6 @@
-//! The exporter survives `kill -9`: a child process exports synthetic track batches (spanning
-//! three hours, so files are completed and renamed on the way) and is killed mid-run; torn
+//! The exporter survives `kill -9`: a child process exports synthetic track batches and their
+//! detections (spanning three hours, so files are completed and renamed on the way) and is
+//! killed mid-run; torn
 //! writes are then added on top (half a CSV line, half a journal record). The next exporter must
 //! recover, and after the same batches are delivered again the output must be byte-identical to
 //! an uninterrupted run: nothing acknowledged lost, nothing duplicated.
@@ -10,7 +11,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use vibe_edge::export::{read_watermark, ExportOptions, Exporter, JOURNAL, PARTIAL};
-use vibe_edge::pipeline::messages::{TrackBatch, TrackMsg, FLAG_END};
+use vibe_edge::pipeline::messages::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg, FLAG_END};
 use vibe_shared::formats::mot::{read_mot, MotKind};
 use vibe_shared::formats::trajectory::read_trajectories;
 
@@ -20,7 +21,7 @@ const STREAM: u64 = 0x5eed;
 const ORIGIN: u128 = 42;
 
 fn options() -> ExportOptions {
-    ExportOptions { trajectories: true, mot: true, fsync_interval: Duration::ZERO }
+    ExportOptions { trajectories: true, mot: true, mot_detections: false, fsync_interval: Duration::ZERO }
 }
 
 /// Batch `frame`: three tracks (ids 1..3, a new set every 100 frames), 20 s apart, so 400
@@ -47,10 +48,21 @@ fn end() -> TrackBatch {
     TrackBatch { flags: FLAG_END, stream: STREAM, frame: FRAMES, ..Default::default() }
 }
 
+/// The detections of batch `frame`: two boxes.
+fn detections(frame: u64) -> DetectionBatch {
+    let mut d = DetectionBatch { stream: STREAM, ..Default::default() };
+    d.clear(frame, frame * 20_000_000_000);
+    for k in 0..2 {
+        let b = vibe_shared::BBox::new(frame as f64, 30.0 * k as f64, 20.0, 50.0);
+        d.push(DetectionMsg::new(b, 0.25 + 0.5 * k as f32, Some(vibe_shared::RoadUserClass::Pedestrian)));
+    }
+    d
+}
+
 fn export_all(dir: &Path, from: u64, origin: u128, mut after: impl FnMut(&Exporter, u64)) {
-    let mut e = Exporter::open(dir, options()).expect("open");
+    let mut e = Exporter::open(dir, ExportOptions { mot_detections: true, ..options() }).expect("open");
     for f in from..FRAMES {
-        e.push(&batch(f), origin).expect("push");
+        e.push_with_detections(&batch(f), Some(&detections(f)), origin).expect("push");
         after(&e, f);
     }
     e.push(&end(), origin).expect("end");
@@ -125,7 +137,12 @@ fn kill_9_then_recovery_loses_and_duplicates_nothing() {
         return;
     }
     let want = reference();
-    assert_eq!(want.len(), 6, "3 hours × (CSV + MOT): {:?}", want.iter().map(|w| &w.0).collect::<Vec<_>>());
+    assert_eq!(
+        want.len(),
+        9,
+        "3 hours × (CSV + MOT tracks + MOT detections): {:?}",
+        want.iter().map(|w| &w.0).collect::<Vec<_>>()
+    );
     for (kill_after, torn) in [(150u64, true), (260, false), (7, true)] {
         let dir = tempfile::tempdir().unwrap();
         let acked = run_child_until(dir.path(), kill_after);
@@ -166,6 +183,8 @@ fn kill_9_then_recovery_loses_and_duplicates_nothing() {
             let p = dir.path().join(n);
             if n.ends_with(".csv") {
                 read_trajectories(&p).unwrap();
+            } else if n.starts_with("detections") {
+                assert!(!read_mot(&p, MotKind::Detections).unwrap().is_empty());
             } else {
                 read_mot(&p, MotKind::Tracks).unwrap();
             }
@@ -214,7 +233,12 @@ fn a_restarted_tracker_gets_fresh_ids() {
 fn live_hours_are_named_by_utc_date_and_the_journal_stays_small() {
     use vibe_edge::pipeline::messages::FLAG_LIVE;
     let dir = tempfile::tempdir().unwrap();
-    let options = ExportOptions { trajectories: true, mot: false, fsync_interval: Duration::from_secs(3600) };
+    let options = ExportOptions {
+        trajectories: true,
+        mot: false,
+        mot_detections: false,
+        fsync_interval: Duration::from_secs(3600),
+    };
     let mut e = Exporter::open(dir.path(), options).unwrap();
     // 2026-12-12T09:59:00Z, one batch a minute for three hours
     let start_ns: u64 = (20_799 * 86_400 + 9 * 3600 + 59 * 60) * 1_000_000_000;
@@ -244,4 +268,67 @@ fn live_hours_are_named_by_utc_date_and_the_journal_stays_small() {
     let rows: usize = names.iter().map(|n| read_trajectories(&dir.path().join(n)).unwrap().rows.len()).sum();
     assert_eq!(rows, 180 * 3);
     assert!(read_watermark(dir.path()).unwrap().done);
+}
+
+#[test]
+fn detections_file_and_held_headings() {
+    use vibe_shared::{BBox, RoadUserClass};
+    let dir = tempfile::tempdir().unwrap();
+    let options =
+        ExportOptions { trajectories: true, mot: false, mot_detections: true, fsync_interval: Duration::ZERO };
+    let mut e = Exporter::open(dir.path(), options).unwrap();
+    // one track: standing (frames 0, 1), north-east at 1.4 m/s (2..6), standing with slow
+    // jitter (6..10), then west
+    let velocity = |f: u64| match f {
+        0..2 => [0.1, 0.0],
+        2..6 => [1.0, 1.0],
+        6..10 => [0.0, 0.1],
+        _ => [-1.0, 0.0],
+    };
+    for f in 0..12u64 {
+        let mut b = TrackBatch { frame: f, timestamp_ns: f * 100_000_000, stream: STREAM, ..Default::default() };
+        b.push(TrackMsg {
+            id: 1,
+            class: 3,
+            bbox: [f as f32, 0.0, 20.0, 50.0],
+            ground: [f as f32 * 0.1, 0.0],
+            velocity: velocity(f),
+            frame: f,
+            timestamp_ns: b.timestamp_ns,
+            ..Default::default()
+        });
+        let mut d = DetectionBatch { stream: STREAM, ..Default::default() };
+        d.clear(f, b.timestamp_ns);
+        for k in 0..2 {
+            d.push(DetectionMsg::new(
+                BBox::new(f as f64, 60.0 * k as f64, 20.0, 50.0),
+                0.5,
+                Some(RoadUserClass::Pedestrian),
+            ));
+        }
+        // frame 3's detections were lost on the way; frame 4's belong to another frame
+        let dets = match f {
+            3 => None,
+            4 => Some(DetectionBatch { frame: 40, ..d }),
+            _ => Some(d),
+        };
+        e.push_with_detections(&b, dets.as_ref(), ORIGIN).unwrap();
+    }
+    e.push(&end(), ORIGIN).unwrap();
+    assert_eq!(e.stats().missing_detections, 2);
+    assert_eq!(e.stats().detection_rows, 20);
+    let files = outputs(dir.path());
+    let det = files.iter().find(|(n, _)| n.starts_with("detections-")).expect("a detections file");
+    let rows = read_mot(&dir.path().join(&det.0), MotKind::Detections).unwrap();
+    assert_eq!(rows.len(), 20);
+    assert!(rows.iter().all(|r| r.frame != 4 && r.frame != 5 && r.id == -1 && r.score == 0.5));
+    assert!(rows.iter().all(|r| r.class() == Some(RoadUserClass::Pedestrian)));
+    let csv = files.iter().find(|(n, _)| n.ends_with(".csv")).unwrap();
+    let t = read_trajectories(&dir.path().join(&csv.0)).unwrap();
+    let psi: Vec<f64> = t.points().map(|p| p.psi_rad).collect();
+    use std::f64::consts::{FRAC_PI_4, PI};
+    assert_eq!(psi.len(), 12);
+    assert!(psi[..2].iter().all(|p| *p == 0.0), "no heading known yet: {psi:?}");
+    assert!(psi[2..10].iter().all(|p| (p - FRAC_PI_4).abs() < 1e-3), "north-east, held while standing: {psi:?}");
+    assert!(psi[10..].iter().all(|p| (p - PI).abs() < 1e-3), "{psi:?}");
 }

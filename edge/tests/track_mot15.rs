@@ -15,6 +15,9 @@ use vibe_shared::formats::mot::{read_mot, MotKind, MotRow};
 use vibe_shared::metrics::{boxes, evaluate, Counts, IouMatcher, Metrics};
 use vibe_shared::testdata::require;
 
+#[path = "common/pets.rs"]
+mod pets;
+
 /// Sequence, and the reference SORT IDF1, MOTA (both %) and ID switches from the data README.
 const SEQUENCES: [(&str, f64, f64, usize); 4] = [
     ("TUD-Campus", 60.7, 62.7, 6),
@@ -95,20 +98,13 @@ fn vibe_beats_sort_on_mot15_and_our_sort_reproduces_the_reference() {
 /// columns 8–9; image-space tracks are mapped through the same camera).
 #[test]
 fn pets_on_the_ground_plane() {
-    use vibe_calib::bench::{parse_ground_truth, real_footage};
-    use vibe_calib::{BoxAnchor, SolveOptions};
+    use vibe_calib::BoxAnchor;
     use vibe_edge::track::run::{camera_ground, track_detections};
-    use vibe_shared::formats::camera::ImageSize;
     use vibe_shared::metrics::{ground_points, GroundMatcher, Observation};
     use vibe_shared::RoadUserClass;
 
     let Some(dir) = require("data/mot15/train/PETS09-S2L1", "pets_on_the_ground_plane") else { return };
-    let gt_text = std::fs::read_to_string(dir.join("gt/gt.txt")).unwrap();
-    let image = ImageSize { width: 768, height: 576 };
-    let calibration =
-        real_footage(&parse_ground_truth(&gt_text).unwrap(), &[1, 200, 400, 600], image, 12, &SolveOptions::default())
-            .unwrap();
-    let camera = calibration.calibration.camera;
+    let camera = pets::calibrated_camera(&dir);
     let dets = detections_by_frame(&read_mot(&dir.join("det/det.txt"), MotKind::Detections).unwrap());
     let gt = read_mot(&dir.join("gt/gt.txt"), MotKind::Tracks).unwrap();
     let options = RunOptions::default();

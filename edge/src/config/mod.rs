@@ -73,6 +73,9 @@ dir = "out/edge"
 trajectories = false
 # Image-space tracks as MOTChallenge text, hourly, beside the CSV files (default false).
 mot = true
+# Every detection the tracker was fed as MOTChallenge detection text (detections-*.txt, hourly:
+# frame, -1, box, score, class code), to score another tracker offline on the same input.
+mot_detections = false
 # Rows are acknowledged (durable) at most this long after they arrive: the data files and the
 # journal are fsynced at this interval; 0 = after every batch.
 fsync_interval_ms = 1000
@@ -82,6 +85,10 @@ fsync_interval_ms = 1000
 # mode the supervisor serves /healthz here and stage N (source 1 .. exporter 4) serves its
 # metrics on port + N.
 port = 9464
+# /healthz answers 503 naming the stage when a running stage has handled nothing for this many
+# seconds while its input is live (it holds an item it does not finish, or in threads mode an
+# item waits in its queue); 0 = off.
+healthz_stall_s = 30.0
 
 [pipeline]
 # "threads": all stages as threads of one process; "processes": each stage its own process
@@ -183,12 +190,13 @@ pub struct ExportSection {
     pub dir: String,
     pub trajectories: bool,
     pub mot: bool,
+    pub mot_detections: bool,
     pub fsync_interval_ms: u64,
 }
 
 impl Default for ExportSection {
     fn default() -> Self {
-        Self { dir: "out/edge".into(), trajectories: true, mot: false, fsync_interval_ms: 1000 }
+        Self { dir: "out/edge".into(), trajectories: true, mot: false, mot_detections: false, fsync_interval_ms: 1000 }
     }
 }
 
@@ -197,11 +205,12 @@ impl Default for ExportSection {
 #[serde(deny_unknown_fields, default)]
 pub struct MetricsSection {
     pub port: u16,
+    pub healthz_stall_s: f64,
 }
 
 impl Default for MetricsSection {
     fn default() -> Self {
-        Self { port: 9464 }
+        Self { port: 9464, healthz_stall_s: 30.0 }
     }
 }
 
@@ -275,6 +284,12 @@ impl Validate for EdgeConfig {
         if self.detector.threads == 0 || self.detector.threads > 64 {
             return key("detector.threads", "must be from 1 to 64".into());
         }
+        if !(self.metrics.healthz_stall_s.is_finite() && self.metrics.healthz_stall_s >= 0.0) {
+            return key(
+                "metrics.healthz_stall_s",
+                format!("{} must be 0 (off) or more seconds", self.metrics.healthz_stall_s),
+            );
+        }
         if self.export.dir.trim().is_empty() {
             return key("export.dir", "must name a folder".into());
         }
@@ -285,8 +300,11 @@ impl Validate for EdgeConfig {
                     .into(),
             );
         }
-        if !self.export.trajectories && !self.export.mot {
-            return key("export.mot", "nothing to export: set export.trajectories or export.mot".into());
+        if !self.export.trajectories && !self.export.mot && !self.export.mot_detections {
+            return key(
+                "export.mot",
+                "nothing to export: set export.trajectories, export.mot or export.mot_detections".into(),
+            );
         }
         let p = &self.pipeline;
         let name_ok = !p.service_prefix.is_empty()
@@ -448,6 +466,9 @@ mod tests {
         let text = "[source]\nvideo = \"v\"\n[tracker]\ncamera = \"c\"\n[detector]\nclass_score = { lorry = 0.5 }\n";
         let e = parse(text, p()).unwrap_err();
         assert_eq!(e.location.field.as_deref(), Some("detector.class_score.lorry"));
+        let text = "[source]\nvideo = \"v\"\n[tracker]\ncamera = \"c\"\n[metrics]\nhealthz_stall_s = -1.0\n";
+        let e = parse(text, p()).unwrap_err();
+        assert_eq!((e.location.line, e.location.field.as_deref()), (Some(6), Some("metrics.healthz_stall_s")));
         let e = parse("[source]\nvideo = \"v\"\n[pipeline]\nmode = \"fibers\"\n", p()).unwrap_err();
         assert_eq!(e.location.field.as_deref(), Some("pipeline.mode"));
         let e = parse("", p()).unwrap_err();

@@ -1,5 +1,6 @@
 //! The crash-safe exporter: confirmed tracks → hourly trajectory CSV (INTERACTION columns,
-//! ground-plane metres) and, optionally, hourly MOTChallenge text of the image-space boxes.
+//! ground-plane metres) and, optionally, hourly MOTChallenge text of the image-space boxes and
+//! of the detections the tracker was fed (`tracks-*.txt`, `detections-*.txt`).
 //!
 //! # Durability protocol
 //!
@@ -32,14 +33,17 @@ use std::time::{Duration, Instant};
 use vibe_shared::formats::trajectory::COLUMNS;
 use vibe_shared::RoadUserClass;
 
-use crate::pipeline::messages::{TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE};
+use crate::pipeline::messages::{DetectionBatch, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE};
 
 /// Name of the commit journal in the export folder.
 pub const JOURNAL: &str = "exporter.journal";
 /// Suffix of a file that is still being written.
 pub const PARTIAL: &str = ".partial";
 const HOUR_NS: u64 = 3_600_000_000_000;
-const VERSION: &str = "v1";
+/// Journal record version: `v2` adds the detections file's committed length; `v1` records
+/// (written before it existed) still read, with no detections file.
+const VERSION: &str = "v2";
+const VERSION_1: &str = "v1";
 
 /// What the exporter writes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -48,8 +52,23 @@ pub struct ExportOptions {
     pub trajectories: bool,
     /// MOTChallenge text of the image-space boxes.
     pub mot: bool,
+    /// MOTChallenge detection text (id -1, the score, the class code in column 8) of every
+    /// detection the tracker was fed, for scoring a tracker offline on the very same input.
+    pub mot_detections: bool,
     /// Longest time between two commits (zero: commit after every batch).
     pub fsync_interval: Duration,
+}
+
+impl ExportOptions {
+    /// The options of a configuration's `[export]` section.
+    pub fn from_section(e: &crate::config::ExportSection) -> Self {
+        Self {
+            trajectories: e.trajectories,
+            mot: e.mot,
+            mot_detections: e.mot_detections,
+            fsync_interval: Duration::from_millis(e.fsync_interval_ms),
+        }
+    }
 }
 
 /// One durable commit: the journal's record.
@@ -69,6 +88,8 @@ pub struct Commit {
     pub csv_len: u64,
     /// Committed length of the open MOT partial file (0: none).
     pub mot_len: u64,
+    /// Committed length of the open detections partial file (0: none).
+    pub det_len: u64,
     /// Offset added to the tracker's ids.
     pub offset: u32,
     /// Largest id written so far.
@@ -81,8 +102,17 @@ pub struct Commit {
 
 impl Commit {
     fn line(&self) -> String {
-        let body = format!(
-            "{VERSION} {} {} {:016x} {} {:032x} {} {} {} {} {} {}",
+        let mut out = String::with_capacity(160);
+        self.write_line(&mut out);
+        out
+    }
+
+    /// The record into `out` (cleared first; no allocation once it has the capacity).
+    fn write_line(&self, out: &mut String) {
+        out.clear();
+        let _ = write!(
+            out,
+            "{VERSION} {} {} {:016x} {} {:032x} {} {} {} {} {} {} {}",
             self.hour,
             u8::from(self.live),
             self.stream,
@@ -90,12 +120,14 @@ impl Commit {
             self.origin,
             self.csv_len,
             self.mot_len,
+            self.det_len,
             self.offset,
             self.max_id,
             self.rows,
             u8::from(self.done)
         );
-        format!("{body} {:08x}\n", fnv1a32(body.as_bytes()))
+        let crc = fnv1a32(out.as_bytes());
+        let _ = writeln!(out, " {crc:08x}");
     }
 
     fn parse(line: &str) -> Option<Self> {
@@ -103,9 +135,12 @@ impl Commit {
         if u32::from_str_radix(crc, 16).ok()? != fnv1a32(body.as_bytes()) {
             return None;
         }
-        let f: Vec<&str> = body.split(' ').collect();
-        if f.len() != 12 || f[0] != VERSION {
-            return None;
+        let mut f: Vec<&str> = body.split(' ').collect();
+        match (f.first().copied(), f.len()) {
+            (Some(VERSION), 13) => {}
+            // a v1 record: no detections file
+            (Some(VERSION_1), 12) => f.insert(8, "0"),
+            _ => return None,
         }
         Some(Self {
             hour: f[1].parse().ok()?,
@@ -115,11 +150,70 @@ impl Commit {
             origin: u128::from_str_radix(f[5], 16).ok()?,
             csv_len: f[6].parse().ok()?,
             mot_len: f[7].parse().ok()?,
-            offset: f[8].parse().ok()?,
-            max_id: f[9].parse().ok()?,
-            rows: f[10].parse().ok()?,
-            done: f[11] == "1",
+            det_len: f[8].parse().ok()?,
+            offset: f[9].parse().ok()?,
+            max_id: f[10].parse().ok()?,
+            rows: f[11].parse().ok()?,
+            done: f[12] == "1",
         })
+    }
+}
+
+/// Slowest speed (m/s) at which a track's velocity gives its heading; slower, the heading of
+/// the last faster row is held (a standing agent's velocity direction is noise).
+pub const MIN_HEADING_SPEED: f64 = 0.5;
+
+/// The heading (rad) of one track along its rows, in order: the velocity's direction while the
+/// track moves faster than [`MIN_HEADING_SPEED`], held while it is slower; before it first
+/// moves, `initial` (offline, the first moving heading; online, none is known yet: 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeadingHold {
+    last: Option<f64>,
+}
+
+impl HeadingHold {
+    /// A track whose rows start now, with the heading to use until it first moves.
+    pub fn new(initial: Option<f64>) -> Self {
+        Self { last: initial }
+    }
+
+    /// The heading of a velocity's direction, if the velocity is fast enough to have one.
+    pub fn moving(vx: f64, vy: f64) -> Option<f64> {
+        (vx.is_finite() && vy.is_finite() && vx.hypot(vy) > MIN_HEADING_SPEED).then(|| vy.atan2(vx))
+    }
+
+    /// The heading of the next row, whose velocity is (`vx`, `vy`) m/s.
+    pub fn update(&mut self, vx: f64, vy: f64) -> f64 {
+        if let Some(h) = Self::moving(vx, vy) {
+            self.last = Some(h);
+        }
+        self.last.unwrap_or(0.0)
+    }
+}
+
+/// Slots of the exporter's heading table (a fixed table: no allocation per row, bounded over
+/// months of ids).
+const HEADING_SLOTS: usize = 1024;
+
+/// The held heading of every live track, in a fixed table indexed by id modulo its size. Ids
+/// are handed out in sequence, so two tracks share a slot only when one lives while 1024 newer
+/// ones are born; then the older one's held heading is lost (it takes its current velocity's,
+/// or 0, again).
+struct Headings {
+    slots: Vec<(u32, HeadingHold)>,
+}
+
+impl Headings {
+    fn new() -> Self {
+        Self { slots: vec![(0, HeadingHold::new(None)); HEADING_SLOTS] }
+    }
+
+    fn update(&mut self, id: u32, vx: f64, vy: f64) -> f64 {
+        let slot = &mut self.slots[id as usize % HEADING_SLOTS];
+        if slot.0 != id {
+            *slot = (id, HeadingHold::new(None));
+        }
+        slot.1.update(vx, vy)
     }
 }
 
@@ -215,6 +309,7 @@ struct Hour {
     hour: u64,
     csv: Option<Output>,
     mot: Option<Output>,
+    det: Option<Output>,
 }
 
 /// What an exporter counted.
@@ -232,6 +327,11 @@ pub struct ExportStats {
     pub files_completed: u64,
     /// Tracker restarts seen (new publisher or stream: ids offset).
     pub id_offsets: u64,
+    /// Detection rows written (the optional detections file).
+    pub detection_rows: u64,
+    /// Batches whose detections were asked for but did not arrive (lost on the way): their
+    /// frames have no detection rows.
+    pub missing_detections: u64,
 }
 
 /// The exporter of one folder.
@@ -248,6 +348,11 @@ pub struct Exporter {
     written_sent_ns: u64,
     acked_sent_ns: u64,
     seen_origin: bool,
+    /// Something was written since the last commit.
+    dirty: bool,
+    headings: Headings,
+    /// The journal record being written (reused).
+    record: String,
     line: String,
     stats: ExportStats,
 }
@@ -290,8 +395,9 @@ impl Exporter {
         if let Some(c) = committed.filter(|c| !c.done) {
             let csv = Self::recover_file(dir, "trajectories", "csv", &c, c.csv_len, &mut keep)?;
             let mot = Self::recover_file(dir, "tracks", "txt", &c, c.mot_len, &mut keep)?;
-            if csv.is_some() || mot.is_some() {
-                open = Some(Hour { hour: c.hour, csv, mot });
+            let det = Self::recover_file(dir, "detections", "txt", &c, c.det_len, &mut keep)?;
+            if csv.is_some() || mot.is_some() || det.is_some() {
+                open = Some(Hour { hour: c.hour, csv, mot, det });
             }
         }
         // Partial files no commit names hold only unacknowledged rows.
@@ -315,6 +421,9 @@ impl Exporter {
             written_sent_ns: 0,
             acked_sent_ns: 0,
             seen_origin: false,
+            dirty: false,
+            headings: Headings::new(),
+            record: String::with_capacity(256),
             line: String::with_capacity(256),
             stats: ExportStats::default(),
         })
@@ -374,6 +483,19 @@ impl Exporter {
     /// Writes one batch from the tracker `origin`; commits when the interval has passed.
     /// A batch with [`FLAG_END`] completes the stream's files.
     pub fn push(&mut self, batch: &TrackBatch, origin: u128) -> anyhow::Result<()> {
+        self.push_with_detections(batch, None, origin)
+    }
+
+    /// As [`push`](Self::push), also writing `detections` (the detector's batch of the same
+    /// frame, `None` when it was lost: counted) to the detections file when that is on. The
+    /// detection rows of a frame go into the same hour and the same commits as its track rows,
+    /// so they share the watermark: after a crash neither is lost or written twice.
+    pub fn push_with_detections(
+        &mut self,
+        batch: &TrackBatch,
+        detections: Option<&DetectionBatch>,
+        origin: u128,
+    ) -> anyhow::Result<()> {
         let live = batch.flags & FLAG_LIVE != 0;
         if batch.flags & FLAG_END != 0 {
             return self.finish();
@@ -405,6 +527,12 @@ impl Exporter {
         }
         self.state.hour = hour;
         self.state.frame = batch.frame;
+        if self.options.mot_detections {
+            match detections.filter(|d| d.frame == batch.frame && d.stream == batch.stream) {
+                Some(d) => self.write_detections(d)?,
+                None => self.stats.missing_detections += 1,
+            }
+        }
         let rows = batch.as_slice();
         for row in rows {
             self.write_row(row)?;
@@ -418,7 +546,7 @@ impl Exporter {
 
     /// Commits what is pending when the interval has passed (call while idle).
     pub fn tick(&mut self) -> anyhow::Result<()> {
-        if self.stats.pending_rows > 0 && self.last_sync.elapsed() >= self.options.fsync_interval {
+        if self.dirty && self.last_sync.elapsed() >= self.options.fsync_interval {
             self.commit()?;
         }
         Ok(())
@@ -435,7 +563,8 @@ impl Exporter {
         let header = format!("{}\n", COLUMNS.join(","));
         let csv = make(self.options.trajectories, "trajectories", "csv", &header)?;
         let mot = make(self.options.mot, "tracks", "txt", "")?;
-        self.open = Some(Hour { hour, csv, mot });
+        let det = make(self.options.mot_detections, "detections", "txt", "")?;
+        self.open = Some(Hour { hour, csv, mot, det });
         Ok(())
     }
 
@@ -451,7 +580,7 @@ impl Exporter {
             let [vx, vy] = row.velocity;
             if x.is_finite() && y.is_finite() {
                 let (vx, vy) = if vx.is_finite() && vy.is_finite() { (vx, vy) } else { (0.0, 0.0) };
-                let psi = if vx.hypot(vy) > 0.2 { vy.atan2(vx) } else { 0.0 };
+                let psi = self.headings.update(id, f64::from(vx), f64::from(vy));
                 let (length, width) = class.footprint_m();
                 self.line.clear();
                 let _ = writeln!(
@@ -479,6 +608,25 @@ impl Exporter {
         }
         if wrote {
             self.stats.pending_rows += 1;
+            self.dirty = true;
+        }
+        Ok(())
+    }
+
+    /// The detection rows of one frame: `frame, -1, box, score, class code (-1: none), -1, -1`.
+    fn write_detections(&mut self, batch: &DetectionBatch) -> anyhow::Result<()> {
+        let Some(out) = self.open.as_mut().and_then(|h| h.det.as_mut()) else { return Ok(()) };
+        let frame_id = batch.frame + 1;
+        for d in batch.as_slice() {
+            let [bx, by, bw, bh] = d.bbox;
+            let class = d.class().map_or(-1, |c| i64::from(c.code()));
+            self.line.clear();
+            let _ = writeln!(self.line, "{frame_id},-1,{bx:.2},{by:.2},{bw:.2},{bh:.2},{:.4},{class},-1,-1", d.score);
+            out.writer.write_all(self.line.as_bytes()).map_err(|e| io_err(&out.path, "write", e))?;
+            out.len += self.line.len() as u64;
+            out.rows += 1;
+            self.stats.detection_rows += 1;
+            self.dirty = true;
         }
         Ok(())
     }
@@ -486,27 +634,29 @@ impl Exporter {
     /// Makes everything written durable and appends a commit record: the rows are acknowledged.
     pub fn commit(&mut self) -> anyhow::Result<()> {
         if let Some(h) = self.open.as_mut() {
-            for out in [h.csv.as_mut(), h.mot.as_mut()].into_iter().flatten() {
+            for out in [h.csv.as_mut(), h.mot.as_mut(), h.det.as_mut()].into_iter().flatten() {
                 out.sync().map_err(|e| io_err(&out.path, "fsync", e))?;
             }
         }
         let h = self.open.as_ref();
         self.state.csv_len = h.and_then(|h| h.csv.as_ref()).map_or(0, |o| o.len);
         self.state.mot_len = h.and_then(|h| h.mot.as_ref()).map_or(0, |o| o.len);
+        self.state.det_len = h.and_then(|h| h.det.as_ref()).map_or(0, |o| o.len);
         self.state.rows += self.stats.pending_rows;
         self.append_record()?;
         self.stats.acked_rows += self.stats.pending_rows;
         self.stats.pending_rows = 0;
+        self.dirty = false;
         self.acked_sent_ns = self.written_sent_ns;
         self.last_sync = Instant::now();
         Ok(())
     }
 
     fn append_record(&mut self) -> anyhow::Result<()> {
-        let jpath = self.dir.join(JOURNAL);
-        let line = self.state.line();
-        self.journal.write_all(line.as_bytes()).map_err(|e| io_err(&jpath, "append to the journal", e))?;
-        self.journal.sync_data().map_err(|e| io_err(&jpath, "fsync the journal", e))?;
+        self.state.write_line(&mut self.record);
+        let jpath = || self.dir.join(JOURNAL);
+        self.journal.write_all(self.record.as_bytes()).map_err(|e| io_err(&jpath(), "append to the journal", e))?;
+        self.journal.sync_data().map_err(|e| io_err(&jpath(), "fsync the journal", e))?;
         self.committed = Some(self.state);
         Ok(())
     }
@@ -516,7 +666,7 @@ impl Exporter {
     fn complete_hour(&mut self) -> anyhow::Result<()> {
         self.commit()?;
         let Some(hour) = self.open.take() else { return Ok(()) };
-        for out in [hour.csv, hour.mot].into_iter().flatten() {
+        for out in [hour.csv, hour.mot, hour.det].into_iter().flatten() {
             let final_path = out.final_path();
             let Output { path, writer, rows, .. } = out;
             drop(writer);
@@ -531,6 +681,7 @@ impl Exporter {
         // The hour is complete: the next record names no open files.
         self.state.csv_len = 0;
         self.state.mot_len = 0;
+        self.state.det_len = 0;
         self.rotate_journal()
     }
 
@@ -580,10 +731,33 @@ mod tests {
         };
         let line = c.line();
         assert_eq!(Commit::parse(line.trim_end()), Some(c));
+        assert!(line.starts_with("v2 "));
+        // a record written before the detections file existed still reads
+        let v1_body = format!("v1 7 1 {:016x} 99 {:032x} 1234 0 0 0 8 0", 0xabc, 5);
+        let v1 = format!("{v1_body} {:08x}", fnv1a32(v1_body.as_bytes()));
+        assert_eq!(Commit::parse(&v1), Some(c));
         let damaged = line.replace("1234", "1235");
         assert_eq!(Commit::parse(damaged.trim_end()), None);
         let text = format!("{line}{}", &line[..line.len() / 2]);
         assert_eq!(last_record(text.as_bytes()), Some((c, line.len())));
+    }
+
+    #[test]
+    fn headings_hold_while_slow_and_start_at_the_first_known() {
+        let mut h = Headings::new();
+        // never moved: 0; then it moves north-east, stops (held), turns west
+        assert_eq!(h.update(7, 0.1, 0.0), 0.0);
+        assert_eq!(h.update(7, f64::NAN, 1.0), 0.0);
+        let ne = std::f64::consts::FRAC_PI_4;
+        assert!((h.update(7, 1.0, 1.0) - ne).abs() < 1e-12);
+        assert!((h.update(7, 0.0, 0.0) - ne).abs() < 1e-12, "held while standing");
+        assert!((h.update(7, -0.2, 0.1) - ne).abs() < 1e-12, "held while slower than 0.5 m/s");
+        assert!((h.update(7, -2.0, 0.0) - std::f64::consts::PI).abs() < 1e-12);
+        // tracks are apart; a new track in the same slot starts afresh
+        assert_eq!(h.update(8, 0.0, 0.0), 0.0);
+        assert_eq!(h.update(7 + HEADING_SLOTS as u32, 0.0, 0.0), 0.0);
+        // offline, the first moving heading is known before the track moves
+        assert_eq!(HeadingHold::new(Some(1.5)).update(0.0, 0.0), 1.5);
     }
 
     #[test]

@@ -9,6 +9,7 @@
 use std::sync::atomic::{AtomicU64, AtomicU8, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use prometheus_client::encoding::text::encode;
 use prometheus_client::metrics::counter::Counter;
@@ -95,6 +96,10 @@ pub struct Metrics {
     pub tracks_confirmed: Gauge,
     /// Tracks rows written in all.
     pub track_rows: Counter,
+    /// Tracker ticks (frames at the tracker's rate: the source's, or `source.rate_hz` when
+    /// paced) that never reached it (dropped on the way), over which it advanced its tracks
+    /// with no detections, so that predictions and missed counts keep real time.
+    pub tracker_gap_frames: Counter,
     /// Rows the exporter acknowledged (durable).
     pub rows_acked: Counter,
     /// Rows written but not yet durable.
@@ -104,6 +109,15 @@ pub struct Metrics {
     /// Stage restarts by the supervisor.
     pub restarts: Family<Labels, Counter>,
     states: [AtomicU8; 4],
+    /// Time base of `busy_ns` and `pending_ns`.
+    started: Instant,
+    /// Per stage: 1 + ns since `started` at which it took its current item; 0 when idle.
+    busy_ns: [AtomicU64; 4],
+    /// Per stage: 1 + ns since `started` of the first item its predecessor (in this process)
+    /// handed on after the stage last took one; 0 when none.
+    pending_ns: [AtomicU64; 4],
+    /// `/healthz` stall threshold in ms (0: off).
+    stall_ms: AtomicU64,
     /// Per-stage latency logs for the summary (index as [`STAGES`]).
     pub latency_log: [LatencyLog; 4],
     /// End-to-end latency (source publish → exporter write) for the summary.
@@ -128,11 +142,16 @@ impl Metrics {
             detector_seconds: latency_histogram(),
             tracks_confirmed: Gauge::default(),
             track_rows: Counter::default(),
+            tracker_gap_frames: Counter::default(),
             rows_acked: Counter::default(),
             rows_pending: Gauge::default(),
             exporter_lag: Gauge::default(),
             restarts: Family::default(),
             states: Default::default(),
+            started: Instant::now(),
+            busy_ns: Default::default(),
+            pending_ns: Default::default(),
+            stall_ms: AtomicU64::new(0),
             latency_log: std::array::from_fn(|_| LatencyLog::new(capacity)),
             e2e_log: LatencyLog::new(capacity),
             registry: Registry::default(),
@@ -149,6 +168,11 @@ impl Metrics {
         registry.register("detector_seconds", "Detector time per frame", m.detector_seconds.clone());
         registry.register("tracks_confirmed", "Confirmed tracks in the last frame", m.tracks_confirmed.clone());
         registry.register("track_rows", "Track rows the tracker reported", m.track_rows.clone());
+        registry.register(
+            "tracker_gap_frames",
+            "Frames the tracker stepped over without detections (never reached it)",
+            m.tracker_gap_frames.clone(),
+        );
         registry.register("rows_acked", "Rows the exporter made durable", m.rows_acked.clone());
         registry.register("rows_pending", "Rows written but not yet durable", m.rows_pending.clone());
         registry.register("exporter_lag_seconds", "Newest written minus newest durable batch", m.exporter_lag.clone());
@@ -170,18 +194,77 @@ impl Metrics {
         }
     }
 
-    /// Whether no stage failed, and one line per stage.
+    fn now_ns(&self) -> u64 {
+        self.started.elapsed().as_nanos() as u64
+    }
+
+    /// `/healthz` reports a running stage as stalled (503) when it has handled nothing for
+    /// longer than `after` while its input is live (zero: never).
+    pub fn set_stall_timeout(&self, after: Duration) {
+        self.stall_ms.store(after.as_millis() as u64, Ordering::Relaxed);
+    }
+
+    /// A stage took an item (a frame, a batch) and is working on it.
+    pub fn begin(&self, stage: usize) {
+        if let (Some(b), Some(p)) = (self.busy_ns.get(stage), self.pending_ns.get(stage)) {
+            b.store(self.now_ns() + 1, Ordering::Relaxed);
+            p.store(0, Ordering::Relaxed);
+        }
+    }
+
+    /// A stage finished with an item without handing anything on (skipped it).
+    pub fn idle(&self, stage: usize) {
+        if let Some(b) = self.busy_ns.get(stage) {
+            b.store(0, Ordering::Relaxed);
+        }
+    }
+
+    /// A stage finished an item and handed it on to the next.
+    pub fn handed_on(&self, stage: usize) {
+        self.idle(stage);
+        if let Some(next) = self.pending_ns.get(stage + 1) {
+            let _ = next.compare_exchange(0, self.now_ns() + 1, Ordering::Relaxed, Ordering::Relaxed);
+        }
+    }
+
+    /// How long a running stage has made no progress while its input is live, if that is past
+    /// the stall threshold. Its input is live when it is working on an item (it took one and has
+    /// not finished it: a hung inference, a stuck write, a source read that does not return) or,
+    /// for a stage whose predecessor runs in this process (threads mode), when the predecessor
+    /// handed on an item that the stage has not taken. In process mode each stage process sees
+    /// only the first kind.
+    pub fn stalled(&self, stage: usize) -> Option<Duration> {
+        let limit = self.stall_ms.load(Ordering::Relaxed);
+        if limit == 0 || self.states.get(stage)?.load(Ordering::Relaxed) != StageState::Running as u8 {
+            return None;
+        }
+        let now = self.now_ns() + 1;
+        let since = |t: &AtomicU64| match t.load(Ordering::Relaxed) {
+            0 => Duration::ZERO,
+            t => Duration::from_nanos(now.saturating_sub(t)),
+        };
+        let idle = since(&self.busy_ns[stage]).max(since(&self.pending_ns[stage]));
+        (idle > Duration::from_millis(limit)).then_some(idle)
+    }
+
+    /// Whether no stage failed or stalled, and one line per stage.
     pub fn health(&self) -> (bool, String) {
         let mut ok = true;
         let mut text = String::new();
-        for (name, s) in STAGES.iter().zip(&self.states) {
+        for (i, (name, s)) in STAGES.iter().zip(&self.states).enumerate() {
             let state = match s.load(Ordering::Relaxed) {
-                0 => "starting",
-                1 => "running",
-                2 => "finished",
+                0 => "starting".to_string(),
+                1 => match self.stalled(i) {
+                    Some(idle) => {
+                        ok = false;
+                        format!("stalled: no item handled for {:.1} s while its input is live", idle.as_secs_f64())
+                    }
+                    None => "running".to_string(),
+                },
+                2 => "finished".to_string(),
                 _ => {
                     ok = false;
-                    "failed"
+                    "failed".to_string()
                 }
             };
             text.push_str(&format!("{name} {state}\n"));
@@ -314,6 +397,41 @@ mod tests {
         let h = get(e.port, "/healthz");
         assert!(h.contains(" 503 ") && h.contains("detector failed"), "{h}");
         assert!(get(e.port, "/nope").contains(" 404 "));
+    }
+
+    #[test]
+    fn healthz_names_a_stalled_stage() {
+        let m = Metrics::with_log_capacity(16);
+        m.set_stall_timeout(Duration::from_millis(100));
+        for stage in 0..4 {
+            m.set_state(stage, StageState::Running);
+        }
+        let e = Endpoint::start(0, Arc::clone(&m)).unwrap();
+        // the detector takes a frame and never finishes it
+        m.begin(1);
+        // the tracker is idle with nothing waiting (the detector handed nothing on): not stalled
+        std::thread::sleep(Duration::from_millis(150));
+        let h = get(e.port, "/healthz");
+        assert!(h.contains(" 503 ") && h.contains("detector stalled"), "{h}");
+        assert!(h.contains("source running") && h.contains("tracker running"), "{h}");
+        // it finishes and hands the frame on: healthy again, but the tracker never takes it
+        m.handed_on(1);
+        assert!(m.health().0, "{}", m.health().1);
+        std::thread::sleep(Duration::from_millis(150));
+        let (ok, text) = m.health();
+        assert!(!ok && text.contains("tracker stalled") && text.contains("detector running"), "{text}");
+        // the tracker takes it: fine; a finished stage never stalls
+        m.begin(2);
+        m.handed_on(2);
+        m.begin(3);
+        m.set_state(3, StageState::Finished);
+        std::thread::sleep(Duration::from_millis(150));
+        assert!(m.health().0, "{}", m.health().1);
+        // the threshold 0 turns the check off
+        m.begin(1);
+        m.set_stall_timeout(Duration::ZERO);
+        std::thread::sleep(Duration::from_millis(20));
+        assert!(m.health().0);
     }
 
     #[test]

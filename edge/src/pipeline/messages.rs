@@ -75,6 +75,11 @@ pub struct DetectionBatch {
     pub flags: u32,
     /// Batches this publisher sent before this one (a gap in `seq` is a dropped batch).
     pub seq: u32,
+    /// The source's frame rate in mHz (0: unknown), as [`FrameHeader::frame_rate_mhz`]: frame
+    /// numbers count the source's frames, so a gap in `frame` is frames that never arrived
+    /// (dropped, or skipped by pacing) and lasted `gap / rate`.
+    pub frame_rate_mhz: u32,
+    pub _reserved: u32,
     /// Identity of the source stream (a hash of the file, or the start time of a live run).
     pub stream: u64,
     /// Wall-clock time (ns since the Unix epoch) at which the source published the frame: the
@@ -92,6 +97,8 @@ impl Default for DetectionBatch {
             overflow: 0,
             flags: 0,
             seq: 0,
+            frame_rate_mhz: 0,
+            _reserved: 0,
             stream: 0,
             sent_ns: 0,
             items: [DetectionMsg::default(); MAX_DETECTIONS],
@@ -226,9 +233,27 @@ pub struct FrameHeader {
     pub flags: u32,
     /// Frames this publisher sent before this one.
     pub seq: u32,
+    /// The source's own frame rate in mHz (0: unknown): the rate `frame` counts at (frames
+    /// skipped by `source.rate_hz` pacing still count).
+    pub frame_rate_mhz: u32,
+    pub _reserved: u32,
 }
 
 impl FrameHeader {
+    /// The frame rate (Hz) of a rate in mHz, if known.
+    pub fn rate_hz(mhz: u32) -> Option<f64> {
+        (mhz > 0).then(|| f64::from(mhz) / 1000.0)
+    }
+
+    /// A frame rate (Hz) in mHz (0 for an unknown or absurd rate).
+    pub fn rate_mhz(hz: f64) -> u32 {
+        if hz.is_finite() && hz > 0.0 && hz < 4.0e6 {
+            (hz * 1000.0).round() as u32
+        } else {
+            0
+        }
+    }
+
     /// Bytes of pixels the header describes (BGR, 3 bytes a pixel).
     pub fn pixel_bytes(&self) -> usize {
         self.width as usize * self.height as usize * 3
@@ -250,5 +275,16 @@ mod tests {
         assert_eq!(b.overflow, 3);
         assert_eq!(b.as_slice()[5].bbox().x, 5.0);
         assert_eq!(b.as_slice()[0].class(), Some(RoadUserClass::Car));
+    }
+
+    #[test]
+    fn frame_rates_travel_in_millihertz() {
+        assert_eq!(FrameHeader::rate_mhz(10.0), 10_000);
+        assert_eq!(FrameHeader::rate_mhz(29.97), 29_970);
+        assert_eq!(FrameHeader::rate_hz(29_970), Some(29.97));
+        for bad in [0.0, -5.0, f64::NAN, f64::INFINITY, 1e9] {
+            assert_eq!(FrameHeader::rate_mhz(bad), 0, "{bad}");
+        }
+        assert_eq!(FrameHeader::rate_hz(0), None);
     }
 }

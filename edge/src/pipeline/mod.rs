@@ -76,6 +76,7 @@ pub fn run_threads(
         stop: Arc::clone(&stop),
         progress,
         upstream_done: false,
+        item_probe: None,
     };
     // consumers first, so each producer finds its consumer connected
     let handles: Vec<_> = Stage::ALL

@@ -40,6 +40,7 @@ use crate::metrics::{Metrics, StageState, STAGES};
 use crate::source::pace::RatePacer;
 use crate::source::{SourceError, SourceSpec, VideoSource};
 use crate::track::{FrameTracker, ImageSpace, Projector, ViBeConfig, ViBeTracker};
+use vibe_shared::RoadUserClass;
 
 /// Set (by SIGUSR1 in a stage process, see `supervisor`) when the stage before this one has
 /// finished its stream: once the input queue is empty, nothing more can come, so the stage ends
@@ -96,6 +97,9 @@ pub struct StageContext {
     /// The stage before this one has already finished its stream (a stage restarted after
     /// that): pass the end marker on at once instead of waiting for input that cannot come.
     pub upstream_done: bool,
+    /// A hook around each item of the detector, tracker and exporter loops (tests); `None` in
+    /// the runtime.
+    pub item_probe: Option<ItemProbe>,
 }
 
 impl StageContext {
@@ -114,7 +118,9 @@ fn wall_ns() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
-fn ice<E: std::fmt::Debug>(what: String) -> impl FnOnce(E) -> anyhow::Error {
+/// The error of an iceoryx2 call, naming what failed. `what` is formatted only on failure (a
+/// `&'static str` on the per-item paths: nothing is allocated when the call succeeds).
+fn ice<E: std::fmt::Debug, W: std::fmt::Display>(what: W) -> impl FnOnce(E) -> anyhow::Error {
     move |e| anyhow::anyhow!("iceoryx2: {what}: {e:?}")
 }
 
@@ -247,6 +253,7 @@ unsafe fn mat_over(rows: i32, cols: i32, data: *mut c_void) -> anyhow::Result<Ma
 
 /// Runs one stage until the end of the stream, an error, or the stop flag.
 pub fn run_stage(stage: Stage, ctx: &StageContext) -> anyhow::Result<()> {
+    ctx.metrics.set_stall_timeout(Duration::from_secs_f64(ctx.config.config.metrics.healthz_stall_s));
     ctx.metrics.set_state(stage as usize, StageState::Running);
     let result = if ctx.upstream_done && stage != Stage::Source {
         finish_without_input(stage, ctx)
@@ -278,7 +285,7 @@ fn send_end<T: std::fmt::Debug + ZeroCopySend + 'static>(
     if !wait_until(ctx, &node, downstream, || svc.dynamic_config().number_of_subscribers() > 0) {
         return Ok(());
     }
-    publisher.send_copy(end).map_err(ice("send the end marker".into()))?;
+    publisher.send_copy(end).map_err(ice("send the end marker"))?;
     linger(ctx, &node, || svc.dynamic_config().number_of_subscribers());
     Ok(())
 }
@@ -300,12 +307,7 @@ fn finish_without_input(stage: Stage, ctx: &StageContext) -> anyhow::Result<()> 
             send_end(ctx, "tracker", "tracks", "the exporter", TrackBatch { flags: FLAG_END, ..TrackBatch::default() })
         }
         Stage::Exporter => {
-            let e = &cfg.config.export;
-            let options = crate::export::ExportOptions {
-                trajectories: e.trajectories,
-                mot: e.mot,
-                fsync_interval: Duration::from_millis(e.fsync_interval_ms),
-            };
+            let options = crate::export::ExportOptions::from_section(&cfg.config.export);
             crate::export::Exporter::open(&cfg.export_dir(), options)?.finish()
         }
     }
@@ -331,11 +333,11 @@ fn source(ctx: &StageContext) -> anyhow::Result<()> {
         .initial_max_slice_len(bytes)
         .allocation_strategy(AllocationStrategy::Static)
         .create()
-        .map_err(ice("frames publisher".into()))?;
+        .map_err(ice("frames publisher"))?;
     let progress_service = batch_service::<u64>(&node, cfg, "progress")?;
-    let progress = progress_service.subscriber_builder().create().map_err(ice("progress subscriber".into()))?;
+    let progress = progress_service.subscriber_builder().create().map_err(ice("progress subscriber"))?;
     let exported_service = batch_service::<u64>(&node, cfg, "exported")?;
-    let exported = exported_service.subscriber_builder().create().map_err(ice("exported subscriber".into()))?;
+    let exported = exported_service.subscriber_builder().create().map_err(ice("exported subscriber"))?;
     // Resume an interrupted run of the same file after the exporter's watermark.
     let resume_after = match (live, crate::export::read_watermark(&cfg.export_dir())) {
         (false, Some(c)) if c.stream == stream => Some(c.frame),
@@ -409,12 +411,14 @@ fn source(ctx: &StageContext) -> anyhow::Result<()> {
             }
         }
         let t0 = Instant::now();
-        let mut sample = publisher.loan_slice_uninit(bytes).map_err(ice("loan a frame".into()))?;
+        let mut sample = publisher.loan_slice_uninit(bytes).map_err(ice("loan a frame"))?;
         let ptr = sample.payload_mut().as_mut_ptr() as *mut c_void;
         // SAFETY: the sample holds `bytes` = h × w × 3 bytes and outlives `shm`.
         let mut shm = unsafe { mat_over(h, w, ptr)? };
         let direct = (sw, sh) == (w, h);
+        m.begin(Stage::Source as usize);
         let read = if direct { video.read_into(&mut shm) } else { video.read_into(&mut private) };
+        m.idle(Stage::Source as usize);
         let mut info = match read {
             Ok(Some(info)) => info,
             Ok(None) if sc.loop_file && !live && last_read.is_some() => {
@@ -478,14 +482,17 @@ fn source(ctx: &StageContext) -> anyhow::Result<()> {
             height: h as u32,
             flags,
             seq,
+            frame_rate_mhz: FrameHeader::rate_mhz(fps),
+            _reserved: 0,
         };
         drop(shm);
         // SAFETY: every byte was written by the decoder or the resize above.
         let sample = unsafe { sample.assume_init() };
-        let receivers = sample.send().map_err(ice("send a frame".into()))?;
+        let receivers = sample.send().map_err(ice("send a frame"))?;
         if receivers == 0 {
             no_consumer.inc();
         }
+        m.handed_on(Stage::Source as usize);
         seq = seq.wrapping_add(1);
         sent += 1;
         last_sent = Some(info.index);
@@ -498,34 +505,59 @@ fn source(ctx: &StageContext) -> anyhow::Result<()> {
     drop(progress);
     drop(exported);
     // the end marker
-    let mut sample = publisher.loan_slice_uninit(0).map_err(ice("loan the end marker".into()))?;
+    let mut sample = publisher.loan_slice_uninit(0).map_err(ice("loan the end marker"))?;
     *sample.user_header_mut() =
         FrameHeader { stream, flags: flags | FLAG_END, seq, sent_ns: wall_ns(), ..Default::default() };
     // SAFETY: an empty slice has nothing to initialise.
-    unsafe { sample.assume_init() }.send().map_err(ice("send the end marker".into()))?;
+    unsafe { sample.assume_init() }.send().map_err(ice("send the end marker"))?;
     ctx.progress.finish_and_clear();
     tracing::info!(frames = sent, "source finished");
     linger(ctx, &node, || frames.dynamic_config().number_of_subscribers());
     Ok(())
 }
 
+/// The ground point (m) of a detection as the tracker places it: [`anchor_for`] its class (a
+/// pedestrian's when unknown) through the camera; NaN when the box does not reach the ground
+/// (above the horizon, behind the camera, a non-finite box).
+///
+/// [`anchor_for`]: crate::track::run::anchor_for
+pub fn ground_point(camera: &vibe_calib::Camera, bbox: &vibe_shared::BBox, class: Option<RoadUserClass>) -> [f32; 2] {
+    let class = class.unwrap_or(RoadUserClass::Pedestrian);
+    match camera.box_to_ground(bbox, class, crate::track::run::anchor_for(class)) {
+        Ok(g) if g.x.is_finite() && g.y.is_finite() => [g.x as f32, g.y as f32],
+        _ => [f32::NAN; 2],
+    }
+}
+
+/// The camera of the configuration, if one is configured.
+fn load_camera(cfg: &Loaded) -> anyhow::Result<Option<vibe_calib::Camera>> {
+    match cfg.camera_path() {
+        Some(path) => Ok(Some(vibe_calib::Camera::from_file(&vibe_shared::formats::camera::read_camera(&path)?))),
+        None => Ok(None),
+    }
+}
+
 fn detector(ctx: &StageContext) -> anyhow::Result<()> {
     let cfg = &ctx.config;
     let mut det = crate::detect::Detector::new(&cfg.detector())?;
+    let camera = load_camera(cfg)?;
     let node = node("detector")?;
     let frames = frames_service(&node, cfg)?;
     let dets = batch_service::<DetectionBatch>(&node, cfg, "detections")?;
     let progress_service = batch_service::<u64>(&node, cfg, "progress")?;
-    let progress = progress_service.publisher_builder().create().map_err(ice("progress publisher".into()))?;
-    let publisher = dets.publisher_builder().create().map_err(ice("detections publisher".into()))?;
-    if !wait_until(ctx, &node, "the tracker to connect", || dets.dynamic_config().number_of_subscribers() > 0) {
+    let progress = progress_service.publisher_builder().create().map_err(ice("progress publisher"))?;
+    let publisher = dets.publisher_builder().create().map_err(ice("detections publisher"))?;
+    // the tracker, and the exporter when it writes the detections too
+    let consumers = 1 + usize::from(cfg.config.export.mot_detections);
+    if !wait_until(ctx, &node, "the tracker to connect", || dets.dynamic_config().number_of_subscribers() >= consumers)
+    {
         return Ok(());
     }
     let subscriber: Subscriber<Svc, [u8], FrameHeader> = frames
         .subscriber_builder()
         .buffer_size(cfg.config.pipeline.frame_buffer)
         .create()
-        .map_err(ice("frames subscriber".into()))?;
+        .map_err(ice("frames subscriber"))?;
     let m = &ctx.metrics;
     let dropped = Metrics::counter(&m.frames_dropped, "reason", "queue_full");
     let stage_time = Metrics::histogram(&m.stage_latency, "detector");
@@ -535,7 +567,7 @@ fn detector(ctx: &StageContext) -> anyhow::Result<()> {
     let mut seq: u32 = 0;
     let mut last = FrameHeader::default();
     loop {
-        let Some(sample) = subscriber.receive().map_err(ice("receive a frame".into()))? else {
+        let Some(sample) = subscriber.receive().map_err(ice("receive a frame"))? else {
             if upstream_finished() {
                 break;
             }
@@ -545,70 +577,80 @@ fn detector(ctx: &StageContext) -> anyhow::Result<()> {
             }
             continue;
         };
-        let t0 = Instant::now();
-        let header = *sample.user_header();
-        let origin = sample.header().publisher_id().value();
-        dropped.inc_by(gaps.lost(origin, header.seq));
-        last = header;
-        if header.flags & FLAG_END != 0 {
+        let flow = item(ctx, Stage::Detector, || -> anyhow::Result<Flow> {
+            let t0 = Instant::now();
+            m.begin(Stage::Detector as usize);
+            let header = *sample.user_header();
+            let origin = sample.header().publisher_id().value();
+            dropped.inc_by(gaps.lost(origin, header.seq));
+            last = header;
+            if header.flags & FLAG_END != 0 {
+                return Ok(Flow::End);
+            }
+            let payload = sample.payload();
+            if payload.len() < header.pixel_bytes() || header.width == 0 {
+                tracing::warn!(frame = header.frame, "frame sample smaller than its header says; skipped");
+                m.idle(Stage::Detector as usize);
+                return Ok(Flow::Next);
+            }
+            // SAFETY: the payload holds height × width × 3 bytes and lives until `sample` drops;
+            // OpenCV only reads through this header (the preprocessor resizes from it).
+            let mat = unsafe { mat_over(header.height as i32, header.width as i32, payload.as_ptr() as *mut c_void)? };
+            let before = times;
+            let boxes = det.detect_timed(&mat, &mut times)?;
+            let spent = (times.preprocess + times.inference + times.postprocess)
+                - (before.preprocess + before.inference + before.postprocess);
+            m.detector_seconds.observe(spent.as_secs_f64());
+            let mut out = publisher
+                .loan_uninit()
+                .map_err(ice("loan a detection batch"))?
+                .write_payload(DetectionBatch::default());
+            let batch = out.payload_mut();
+            batch.clear(header.frame, header.timestamp_ns);
+            batch.flags = header.flags;
+            batch.seq = seq;
+            batch.frame_rate_mhz = header.frame_rate_mhz;
+            batch.stream = header.stream;
+            batch.sent_ns = header.sent_ns;
+            for b in boxes {
+                let mut msg = DetectionMsg::new(b.bbox, b.score, Some(b.class));
+                if let Some(camera) = camera.as_ref() {
+                    msg.ground = ground_point(camera, &b.bbox, Some(b.class));
+                }
+                batch.push(msg);
+            }
+            drop(mat);
+            drop(sample);
+            out.send().map_err(ice("send detections"))?;
+            let _ = progress.send_copy(header.frame);
+            m.handed_on(Stage::Detector as usize);
+            seq = seq.wrapping_add(1);
+            let dt = t0.elapsed().as_secs_f64();
+            stage_time.observe(dt);
+            m.latency_log[1].record(dt);
+            since_source.observe(wall_ns().saturating_sub(header.sent_ns) as f64 * 1e-9);
+
+            Ok(Flow::Next)
+        })?;
+        if flow == Flow::End {
             break;
         }
-        let payload = sample.payload();
-        if payload.len() < header.pixel_bytes() || header.width == 0 {
-            tracing::warn!(frame = header.frame, "frame sample smaller than its header says; skipped");
-            continue;
-        }
-        // SAFETY: the payload holds height × width × 3 bytes and lives until `sample` drops;
-        // OpenCV only reads through this header (the preprocessor resizes from it).
-        let mat = unsafe { mat_over(header.height as i32, header.width as i32, payload.as_ptr() as *mut c_void)? };
-        let before = times;
-        let boxes = det.detect_timed(&mat, &mut times)?;
-        let spent = (times.preprocess + times.inference + times.postprocess)
-            - (before.preprocess + before.inference + before.postprocess);
-        m.detector_seconds.observe(spent.as_secs_f64());
-        let mut out = publisher
-            .loan_uninit()
-            .map_err(ice("loan a detection batch".into()))?
-            .write_payload(DetectionBatch::default());
-        let batch = out.payload_mut();
-        batch.clear(header.frame, header.timestamp_ns);
-        batch.flags = header.flags;
-        batch.seq = seq;
-        batch.stream = header.stream;
-        batch.sent_ns = header.sent_ns;
-        for b in boxes {
-            batch.push(DetectionMsg::new(b.bbox, b.score, Some(b.class)));
-        }
-        drop(mat);
-        drop(sample);
-        out.send().map_err(ice("send detections".into()))?;
-        let _ = progress.send_copy(header.frame);
-        seq = seq.wrapping_add(1);
-        let dt = t0.elapsed().as_secs_f64();
-        stage_time.observe(dt);
-        m.latency_log[1].record(dt);
-        since_source.observe(wall_ns().saturating_sub(header.sent_ns) as f64 * 1e-9);
     }
     drop(subscriber);
-    let mut out =
-        publisher.loan_uninit().map_err(ice("loan the end marker".into()))?.write_payload(DetectionBatch::default());
+    let mut out = publisher.loan_uninit().map_err(ice("loan the end marker"))?.write_payload(DetectionBatch::default());
     let end = out.payload_mut();
     end.flags = last.flags | FLAG_END;
     end.stream = last.stream;
     end.seq = seq;
     end.frame = last.frame;
-    out.send().map_err(ice("send the end marker".into()))?;
+    out.send().map_err(ice("send the end marker"))?;
     linger(ctx, &node, || dets.dynamic_config().number_of_subscribers());
     Ok(())
 }
 
-/// Frame rate of the tracker's velocities: the configured processing rate, else the file's
-/// declared rate, else 15 Hz.
-fn tracker_rate(cfg: &Loaded) -> f64 {
-    let sc = &cfg.config.source;
-    if sc.rate_hz > 0.0 {
-        return sc.rate_hz;
-    }
+/// The source's frame rate when the batches do not carry it: the file's declared rate, else
+/// 15 Hz.
+fn fallback_rate(cfg: &Loaded) -> f64 {
     match cfg.source_spec() {
         spec @ SourceSpec::File(_) => VideoSource::open_spec(&spec).map(|v| v.fps()).ok().filter(|&f| f > 0.0),
         _ => None,
@@ -623,25 +665,37 @@ fn tracker(ctx: &StageContext) -> anyhow::Result<()> {
         confirm_after: t.confirm_after,
         max_missed: t.max_missed,
         backfill: t.backfill,
-        frame_rate: tracker_rate(cfg),
         ..ViBeConfig::default()
     };
-    match cfg.camera_path() {
-        Some(path) => {
-            let file = vibe_shared::formats::camera::read_camera(&path)?;
-            let camera = vibe_calib::Camera::from_file(&file);
-            track_loop(ctx, || ViBeTracker::new(vibe, crate::track::run::camera_ground(&camera)))
-        }
-        None => track_loop(ctx, || ViBeTracker::new(vibe, ImageSpace)),
+    // one tracker per stream, at the stream's tracker rate
+    let at = |rate: f64| ViBeConfig { frame_rate: rate, ..vibe };
+    match load_camera(cfg)? {
+        Some(camera) => track_loop(ctx, |rate| ViBeTracker::new(at(rate), crate::track::run::camera_ground(&camera))),
+        None => track_loop(ctx, |rate| ViBeTracker::new(at(rate), ImageSpace)),
     }
 }
 
-fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn() -> ViBeTracker<P>) -> anyhow::Result<()> {
+/// The tracker's clock for a source of `source_fps` frames a second paced to `rate_hz` (0: not
+/// paced): its rate (Hz: one `update` a tick) and the source frames a tick spans. Paced, the
+/// tracker ticks at the paced rate, so the frames pacing skips on purpose are inside a tick
+/// (the filters predict over them in one step, and a tentative track is not deleted for a frame
+/// nobody looked at); otherwise a tick is one source frame.
+pub fn tracker_clock(source_fps: f64, rate_hz: f64) -> (f64, f64) {
+    if rate_hz > 0.0 && rate_hz < source_fps {
+        (rate_hz, source_fps / rate_hz)
+    } else {
+        (source_fps, 1.0)
+    }
+}
+
+/// The tracker stage's loop; `make(rate)` makes the tracker of a stream at `rate` updates a
+/// second.
+fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) -> ViBeTracker<P>) -> anyhow::Result<()> {
     let cfg = &ctx.config;
     let node = node("tracker")?;
     let dets = batch_service::<DetectionBatch>(&node, cfg, "detections")?;
     let tracks = batch_service::<TrackBatch>(&node, cfg, "tracks")?;
-    let publisher = tracks.publisher_builder().create().map_err(ice("tracks publisher".into()))?;
+    let publisher = tracks.publisher_builder().create().map_err(ice("tracks publisher"))?;
     if !wait_until(ctx, &node, "the exporter to connect", || tracks.dynamic_config().number_of_subscribers() > 0) {
         return Ok(());
     }
@@ -649,12 +703,16 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn() -> ViBeTracker<P
         .subscriber_builder()
         .buffer_size(cfg.config.pipeline.batch_buffer)
         .create()
-        .map_err(ice("detections subscriber".into()))?;
+        .map_err(ice("detections subscriber"))?;
     let m = &ctx.metrics;
     let dropped = Metrics::counter(&m.batches_dropped, "stage", "tracker");
     let stage_time = Metrics::histogram(&m.stage_latency, "tracker");
     let since_source = Metrics::histogram(&m.pipeline_latency, "tracker");
-    let mut tracker = make();
+    let fallback_fps = fallback_rate(cfg);
+    let (rate, mut tick) = tracker_clock(fallback_fps, cfg.config.source.rate_hz);
+    let mut tracker = make(rate);
+    // past this many empty frames every track is deleted: more steps change nothing
+    let max_gap_steps = u64::from(cfg.config.tracker.max_missed) + 1;
     let mut gaps = Gaps::default();
     let mut detections: Vec<vibe_shared::Detection> = Vec::with_capacity(super::messages::MAX_DETECTIONS);
     // capture times of recent frames, for the rows a track had before its confirmation
@@ -664,7 +722,7 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn() -> ViBeTracker<P
     let mut seq: u32 = 0;
     let mut end = TrackBatch::default();
     loop {
-        let Some(sample) = subscriber.receive().map_err(ice("receive detections".into()))? else {
+        let Some(sample) = subscriber.receive().map_err(ice("receive detections"))? else {
             if upstream_finished() {
                 end.stream = stream;
                 end.frame = last_frame.unwrap_or(0);
@@ -676,92 +734,151 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn() -> ViBeTracker<P
             }
             continue;
         };
-        let t0 = Instant::now();
-        let batch: &DetectionBatch = sample.payload();
-        let sent_ns = batch.sent_ns;
-        dropped.inc_by(gaps.lost(sample.header().publisher_id().value(), batch.seq));
-        if batch.flags & FLAG_END != 0 {
-            end.flags = batch.flags;
-            end.stream = batch.stream;
-            end.frame = batch.frame;
+        let flow = item(ctx, Stage::Tracker, || -> anyhow::Result<Flow> {
+            let t0 = Instant::now();
+            m.begin(Stage::Tracker as usize);
+            let batch: &DetectionBatch = sample.payload();
+            let sent_ns = batch.sent_ns;
+            dropped.inc_by(gaps.lost(sample.header().publisher_id().value(), batch.seq));
+            if batch.flags & FLAG_END != 0 {
+                end.flags = batch.flags;
+                end.stream = batch.stream;
+                end.frame = batch.frame;
+                return Ok(Flow::End);
+            }
+            if batch.stream != stream {
+                // a new stream (the first, or a new source): a fresh tracker on its clock
+                let fps = FrameHeader::rate_hz(batch.frame_rate_mhz).unwrap_or(fallback_fps);
+                let (rate, t) = tracker_clock(fps, cfg.config.source.rate_hz);
+                tick = t;
+                tracker = make(rate);
+                stream = batch.stream;
+                last_frame = None;
+            }
+            if last_frame.is_some_and(|l| batch.frame <= l) {
+                // a restarted source re-sends frames this tracker has seen
+                m.idle(Stage::Tracker as usize);
+                return Ok(Flow::Next);
+            }
+            if let Some(l) = last_frame {
+                m.tracker_gap_frames.inc_by(step_over_gap(&mut tracker, l, batch.frame, tick, max_gap_steps));
+            }
+            last_frame = Some(batch.frame);
+            times[(batch.frame % times.len() as u64) as usize] = (batch.frame, batch.timestamp_ns);
+            let mot_frame = u32::try_from(batch.frame + 1).unwrap_or(u32::MAX);
+            detections.clear();
+            detections.extend(batch.as_slice().iter().map(|d| vibe_shared::Detection {
+                frame: mot_frame,
+                bbox: d.bbox(),
+                score: f64::from(d.score),
+                class: d.class(),
+                ground: None,
+            }));
+            let rows = tracker.update(mot_frame, &detections);
+            let mut out =
+                publisher.loan_uninit().map_err(ice("loan a track batch"))?.write_payload(TrackBatch::default());
+            let tb = out.payload_mut();
+            tb.frame = batch.frame;
+            tb.timestamp_ns = batch.timestamp_ns;
+            tb.flags = batch.flags;
+            tb.seq = seq;
+            tb.stream = batch.stream;
+            tb.sent_ns = batch.sent_ns;
+            let mut confirmed = 0i64;
+            for r in rows.iter().take(MAX_TRACKS + 1) {
+                let frame = u64::from(r.frame.saturating_sub(1));
+                let (f, ts) = times[(frame % times.len() as u64) as usize];
+                confirmed += i64::from(frame == batch.frame);
+                let g = r.ground.map_or([f32::NAN; 2], |g| [g.x as f32, g.y as f32]);
+                let v = r.velocity.map_or([f32::NAN; 2], |(x, y)| [x as f32, y as f32]);
+                tb.push(TrackMsg {
+                    id: r.id,
+                    class: r.class.map_or(super::messages::NO_CLASS, |c| c.code()),
+                    _pad: [0; 3],
+                    bbox: [r.bbox.x as f32, r.bbox.y as f32, r.bbox.w as f32, r.bbox.h as f32],
+                    ground: g,
+                    velocity: v,
+                    frame,
+                    timestamp_ns: if f == frame { ts } else { batch.timestamp_ns },
+                });
+            }
+            m.tracks_confirmed.set(confirmed);
+            m.track_rows.inc_by(u64::from(tb.len));
+            drop(sample);
+            out.send().map_err(ice("send tracks"))?;
+            m.handed_on(Stage::Tracker as usize);
+            seq = seq.wrapping_add(1);
+            let dt = t0.elapsed().as_secs_f64();
+            stage_time.observe(dt);
+            m.latency_log[2].record(dt);
+            since_source.observe(wall_ns().saturating_sub(sent_ns) as f64 * 1e-9);
+
+            Ok(Flow::Next)
+        })?;
+        if flow == Flow::End {
             break;
         }
-        if batch.stream != stream {
-            if stream != 0 {
-                tracker = make();
-            }
-            stream = batch.stream;
-            last_frame = None;
-        }
-        if last_frame.is_some_and(|l| batch.frame <= l) {
-            // a restarted source re-sends frames this tracker has seen
-            continue;
-        }
-        last_frame = Some(batch.frame);
-        times[(batch.frame % times.len() as u64) as usize] = (batch.frame, batch.timestamp_ns);
-        let mot_frame = u32::try_from(batch.frame + 1).unwrap_or(u32::MAX);
-        detections.clear();
-        detections.extend(batch.as_slice().iter().map(|d| vibe_shared::Detection {
-            frame: mot_frame,
-            bbox: d.bbox(),
-            score: f64::from(d.score),
-            class: d.class(),
-            ground: None,
-        }));
-        let rows = tracker.update(mot_frame, &detections);
-        let mut out =
-            publisher.loan_uninit().map_err(ice("loan a track batch".into()))?.write_payload(TrackBatch::default());
-        let tb = out.payload_mut();
-        tb.frame = batch.frame;
-        tb.timestamp_ns = batch.timestamp_ns;
-        tb.flags = batch.flags;
-        tb.seq = seq;
-        tb.stream = batch.stream;
-        tb.sent_ns = batch.sent_ns;
-        let mut confirmed = 0i64;
-        for r in rows.iter().take(MAX_TRACKS + 1) {
-            let frame = u64::from(r.frame.saturating_sub(1));
-            let (f, ts) = times[(frame % times.len() as u64) as usize];
-            confirmed += i64::from(frame == batch.frame);
-            let g = r.ground.map_or([f32::NAN; 2], |g| [g.x as f32, g.y as f32]);
-            let v = r.velocity.map_or([f32::NAN; 2], |(x, y)| [x as f32, y as f32]);
-            tb.push(TrackMsg {
-                id: r.id,
-                class: r.class.map_or(super::messages::NO_CLASS, |c| c.code()),
-                _pad: [0; 3],
-                bbox: [r.bbox.x as f32, r.bbox.y as f32, r.bbox.w as f32, r.bbox.h as f32],
-                ground: g,
-                velocity: v,
-                frame,
-                timestamp_ns: if f == frame { ts } else { batch.timestamp_ns },
-            });
-        }
-        m.tracks_confirmed.set(confirmed);
-        m.track_rows.inc_by(u64::from(tb.len));
-        drop(sample);
-        out.send().map_err(ice("send tracks".into()))?;
-        seq = seq.wrapping_add(1);
-        let dt = t0.elapsed().as_secs_f64();
-        stage_time.observe(dt);
-        m.latency_log[2].record(dt);
-        since_source.observe(wall_ns().saturating_sub(sent_ns) as f64 * 1e-9);
     }
     drop(subscriber);
     end.flags |= FLAG_END;
     end.seq = seq;
-    publisher.send_copy(end).map_err(ice("send the end marker".into()))?;
+    publisher.send_copy(end).map_err(ice("send the end marker"))?;
     linger(ctx, &node, || tracks.dynamic_config().number_of_subscribers());
     Ok(())
 }
 
+/// What a stage loop does after one item.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Flow {
+    /// Take the next item.
+    Next,
+    /// The stream ended.
+    End,
+}
+
+/// A hook around each item a stage handles (a frame, a batch): it must call the work exactly
+/// once. Tests use it to count what the per-item work allocates (see tests/pipeline_alloc.rs).
+pub type ItemProbe = Arc<dyn Fn(Stage, &mut dyn FnMut()) + Send + Sync>;
+
+/// Runs one item's work, through the context's [`ItemProbe`] when there is one.
+fn item<T>(ctx: &StageContext, stage: Stage, work: impl FnOnce() -> T) -> T {
+    match ctx.item_probe.as_ref() {
+        None => work(),
+        Some(probe) => {
+            let (mut work, mut out) = (Some(work), None);
+            probe(stage, &mut || {
+                if let Some(w) = work.take() {
+                    out = Some(w());
+                }
+            });
+            out.expect("an item probe must run the item's work")
+        }
+    }
+}
+
+/// Advances `tracker` over the ticks (of `tick` source frames, see [`tracker_clock`]) between
+/// the frames `last` and `next` (0-based source frames) that never reached it — dropped on the
+/// way, or the whole tick skipped — as [`FrameTracker::skip`]s, so its predictions move on and
+/// its confirmed tracks count the misses as a tracker that saw every tick would (a tentative
+/// track is not deleted for a frame nobody saw). At most `max_steps`
+/// ticks are stepped (beyond the tracker's longest miss, more change nothing). What those steps
+/// report is dropped: a row of a frame nobody saw is a prediction, not an observation. Returns
+/// the ticks missed.
+pub fn step_over_gap(tracker: &mut impl FrameTracker, last: u64, next: u64, tick: f64, max_steps: u64) -> u64 {
+    let span = next.saturating_sub(last);
+    let tick = if tick.is_finite() && tick >= 1.0 { tick } else { 1.0 };
+    let missed = ((span as f64 / tick).round() as u64).saturating_sub(1);
+    for i in 1..=missed.min(max_steps) {
+        // the missed ticks' frames, evenly between the two seen ones
+        let frame = last + (i as f64 * span as f64 / (missed + 1) as f64).round() as u64;
+        tracker.skip(u32::try_from(frame + 1).unwrap_or(u32::MAX));
+    }
+    missed
+}
+
 fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
     let cfg = &ctx.config;
-    let e = &cfg.config.export;
-    let options = crate::export::ExportOptions {
-        trajectories: e.trajectories,
-        mot: e.mot,
-        fsync_interval: Duration::from_millis(e.fsync_interval_ms),
-    };
+    let options = crate::export::ExportOptions::from_section(&cfg.config.export);
     let dir = cfg.export_dir();
     let mut exporter = crate::export::Exporter::open(&dir, options)?;
     if let Some(c) = exporter.committed() {
@@ -770,12 +887,26 @@ fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
     let node = node("exporter")?;
     let tracks = batch_service::<TrackBatch>(&node, cfg, "tracks")?;
     let exported_service = batch_service::<u64>(&node, cfg, "exported")?;
-    let exported = exported_service.publisher_builder().create().map_err(ice("exported publisher".into()))?;
+    let exported = exported_service.publisher_builder().create().map_err(ice("exported publisher"))?;
+    // the detections of each frame, for the optional detections file: subscribed before the
+    // tracks (the detector waits for this subscriber too), kept until their frame's tracks come
+    let det_subscriber = if options.mot_detections {
+        let dets = batch_service::<DetectionBatch>(&node, cfg, "detections")?;
+        Some(
+            dets.subscriber_builder()
+                .buffer_size(cfg.config.pipeline.batch_buffer)
+                .create()
+                .map_err(ice("detections subscriber"))?,
+        )
+    } else {
+        None
+    };
+    let mut pending = DetectionRing::new(if options.mot_detections { cfg.config.pipeline.batch_buffer } else { 0 });
     let subscriber = tracks
         .subscriber_builder()
         .buffer_size(cfg.config.pipeline.batch_buffer)
         .create()
-        .map_err(ice("tracks subscriber".into()))?;
+        .map_err(ice("tracks subscriber"))?;
     let m = &ctx.metrics;
     let dropped = Metrics::counter(&m.batches_dropped, "stage", "exporter");
     let stage_time = Metrics::histogram(&m.stage_latency, "exporter");
@@ -783,7 +914,7 @@ fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
     let mut gaps = Gaps::default();
     let mut acked = 0u64;
     loop {
-        let Some(sample) = subscriber.receive().map_err(ice("receive tracks".into()))? else {
+        let Some(sample) = subscriber.receive().map_err(ice("receive tracks"))? else {
             exporter.tick()?;
             if upstream_finished() {
                 tracing::info!("the tracker finished and the queue is empty: completing the files");
@@ -796,34 +927,77 @@ fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
             }
             continue;
         };
-        let t0 = Instant::now();
-        let origin = sample.header().publisher_id().value();
-        let batch: &TrackBatch = sample.payload();
-        dropped.inc_by(gaps.lost(origin, batch.seq));
-        exporter.push(batch, origin)?;
-        let _ = exported.send_copy(batch.frame);
-        let s = exporter.stats();
-        m.rows_acked.inc_by(s.acked_rows - acked);
-        acked = s.acked_rows;
-        m.rows_pending.set(s.pending_rows as i64);
-        m.exporter_lag.set(exporter.lag_seconds());
-        if batch.flags & FLAG_END != 0 {
+        let flow = item(ctx, Stage::Exporter, || -> anyhow::Result<Flow> {
+            let t0 = Instant::now();
+            m.begin(Stage::Exporter as usize);
+            let origin = sample.header().publisher_id().value();
+            let batch: &TrackBatch = sample.payload();
+            dropped.inc_by(gaps.lost(origin, batch.seq));
+            if let Some(d) = det_subscriber.as_ref() {
+                while let Some(s) = d.receive().map_err(ice("receive detections"))? {
+                    pending.insert(s.payload());
+                }
+            }
+            exporter.push_with_detections(batch, pending.take(batch.stream, batch.frame), origin)?;
+            let _ = exported.send_copy(batch.frame);
+            m.handed_on(Stage::Exporter as usize);
             let s = exporter.stats();
-            tracing::info!(
-                rows = s.acked_rows,
-                skipped_batches = s.skipped_batches,
-                files = s.files_completed,
-                no_ground = s.no_ground,
-                "exporter finished"
-            );
+            m.rows_acked.inc_by(s.acked_rows - acked);
+            acked = s.acked_rows;
+            m.rows_pending.set(s.pending_rows as i64);
+            m.exporter_lag.set(exporter.lag_seconds());
+            if batch.flags & FLAG_END != 0 {
+                let s = exporter.stats();
+                tracing::info!(
+                    rows = s.acked_rows,
+                    skipped_batches = s.skipped_batches,
+                    files = s.files_completed,
+                    no_ground = s.no_ground,
+                    "exporter finished"
+                );
+                return Ok(Flow::End);
+            }
+            let dt = t0.elapsed().as_secs_f64();
+            stage_time.observe(dt);
+            m.latency_log[3].record(dt);
+            let e2e = wall_ns().saturating_sub(batch.sent_ns) as f64 * 1e-9;
+            since_source.observe(e2e);
+            m.e2e_log.record(e2e);
+
+            Ok(Flow::Next)
+        })?;
+        if flow == Flow::End {
             return Ok(());
         }
-        let dt = t0.elapsed().as_secs_f64();
-        stage_time.observe(dt);
-        m.latency_log[3].record(dt);
-        let e2e = wall_ns().saturating_sub(batch.sent_ns) as f64 * 1e-9;
-        since_source.observe(e2e);
-        m.e2e_log.record(e2e);
+    }
+}
+
+/// Detection batches waiting for their frame's track batch (the exporter's detections file):
+/// a fixed ring indexed by frame, allocated once.
+struct DetectionRing {
+    slots: Vec<DetectionBatch>,
+}
+
+impl DetectionRing {
+    fn new(capacity: usize) -> Self {
+        Self { slots: vec![DetectionBatch { stream: 0, frame: u64::MAX, ..DetectionBatch::default() }; capacity] }
+    }
+
+    fn insert(&mut self, batch: &DetectionBatch) {
+        if batch.flags & FLAG_END != 0 || self.slots.is_empty() {
+            return;
+        }
+        let n = self.slots.len() as u64;
+        self.slots[(batch.frame % n) as usize] = *batch;
+    }
+
+    /// The batch of `frame` of `stream`, if it is here.
+    fn take(&self, stream: u64, frame: u64) -> Option<&DetectionBatch> {
+        if self.slots.is_empty() {
+            return None;
+        }
+        let n = self.slots.len() as u64;
+        Some(&self.slots[(frame % n) as usize]).filter(|b| b.frame == frame && b.stream == stream)
     }
 }
 
@@ -840,6 +1014,121 @@ mod tests {
         // a restarted publisher starts again at 0: not a loss
         assert_eq!(g.lost(2, 0), 0);
         assert_eq!(g.lost(2, 2), 1);
+    }
+
+    fn camera(rotation: &str, translation: &str) -> vibe_calib::Camera {
+        let text = format!(
+            "[image]\nwidth = 768\nheight = 576\n[intrinsics]\nfx = 800.0\nfy = 800.0\ncx = 384.0\ncy = 288.0\n\
+             [pose]\nrotation = {rotation}\ntranslation = {translation}\n"
+        );
+        let file = vibe_shared::formats::camera::parse_camera(&text, std::path::Path::new("cam.toml")).unwrap();
+        vibe_calib::Camera::from_file(&file)
+    }
+
+    #[test]
+    fn detections_get_the_trackers_ground_point() {
+        use crate::track::run::camera_ground;
+        use vibe_shared::BBox;
+        // 20 m up, looking straight down: image centre = the origin, 800 px = 20 m
+        let down = camera("[[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]", "[0.0, 0.0, 20.0]");
+        let person = BBox::new(374.0, 248.0, 20.0, 40.0); // feet at the image centre
+        let g = ground_point(&down, &person, Some(RoadUserClass::Pedestrian));
+        assert!(g[0].abs() < 1e-4 && g[1].abs() < 1e-4, "{g:?}");
+        // the same point the tracker's projector locates, for every class and unknown
+        for class in [Some(RoadUserClass::Pedestrian), Some(RoadUserClass::Car), Some(RoadUserClass::Bicycle), None] {
+            let b = BBox::new(500.0, 100.0, 60.0, 50.0);
+            let d = vibe_shared::Detection { frame: 1, bbox: b, score: 0.9, class, ground: None };
+            let located = camera_ground(&down).locate(&d).unwrap().position;
+            let g = ground_point(&down, &b, class);
+            assert!((f64::from(g[0]) - located[0]).abs() < 1e-4 && (f64::from(g[1]) - located[1]).abs() < 1e-4);
+        }
+        // a camera 5 m up looking at the horizon: a box whose feet are above the horizon line
+        // (v < cy) does not reach the ground
+        let level = camera("[[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]", "[0.0, 5.0, 0.0]");
+        let below = ground_point(&level, &BBox::new(374.0, 300.0, 20.0, 40.0), Some(RoadUserClass::Pedestrian));
+        assert!(below[0].is_finite() && below[1] > 0.0, "in front of the camera: {below:?}");
+        let above = ground_point(&level, &BBox::new(374.0, 100.0, 20.0, 40.0), Some(RoadUserClass::Pedestrian));
+        assert!(above[0].is_nan() && above[1].is_nan(), "{above:?}");
+        let broken = ground_point(&down, &BBox::new(f64::NAN, 0.0, 1.0, 1.0), None);
+        assert!(broken[0].is_nan());
+    }
+
+    /// One pedestrian box walking right at `speed` px a frame, seen in `frames` (1-based MOT
+    /// frames), through the ViBe tracker fed as the tracker stage feeds it: the ids it got.
+    fn walk(frames: &[u32], speed: f64, step_gaps: bool) -> Vec<(u32, u32)> {
+        walk_ticks(frames, speed, step_gaps, 1.0)
+    }
+
+    /// As [`walk`], on a tracker clock of `tick` source frames.
+    fn walk_ticks(frames: &[u32], speed: f64, step_gaps: bool, tick: f64) -> Vec<(u32, u32)> {
+        use vibe_shared::{BBox, Detection};
+        let config = ViBeConfig { max_missed: 10, frame_rate: 10.0, ..ViBeConfig::default() };
+        let mut t = ViBeTracker::new(config, ImageSpace);
+        let mut ids = Vec::new();
+        let mut last: Option<u64> = None;
+        for &f in frames {
+            let frame = u64::from(f - 1);
+            if let (Some(l), true) = (last, step_gaps) {
+                step_over_gap(&mut t, l, frame, tick, u64::from(config.max_missed) + 1);
+            }
+            last = Some(frame);
+            let b = BBox::new(100.0 + speed * f64::from(f), 200.0, 40.0, 80.0);
+            let d = [Detection { frame: f, bbox: b, score: 0.9, class: Some(RoadUserClass::Pedestrian), ground: None }];
+            ids.extend(t.update(f, &d).iter().filter(|r| r.frame == f).map(|r| (f, r.id)));
+        }
+        ids
+    }
+
+    #[test]
+    fn the_tracker_steps_over_frames_it_never_saw() {
+        // frames 1..=20, then 21..=26 dropped before the tracker, then 27..=40
+        let seen: Vec<u32> = (1..=20).chain(27..=40).collect();
+        let stepped = walk(&seen, 8.0, true);
+        let after: Vec<u32> = stepped.iter().filter(|(f, _)| *f >= 27).map(|&(_, id)| id).collect();
+        let before: Vec<u32> = stepped.iter().filter(|(f, _)| *f <= 20).map(|&(_, id)| id).collect();
+        assert!(!before.is_empty() && !after.is_empty(), "{stepped:?}");
+        assert!(after.iter().chain(&before).all(|&id| id == before[0]), "one identity across the gap: {stepped:?}");
+        // fed as if the frames were consecutive, the filter predicts one frame ahead where six
+        // passed, and the walker comes back under a new id
+        let naive = walk(&seen, 8.0, false);
+        let naive_ids: std::collections::BTreeSet<u32> = naive.iter().map(|&(_, id)| id).collect();
+        assert!(naive_ids.len() > 1, "the test needs a gap the naive feed cannot bridge: {naive:?}");
+        // a gap longer than max_missed (10) deletes the track, as it would in real time
+        let long: Vec<u32> = (1..=20).chain(33..=50).collect();
+        let ids: std::collections::BTreeSet<u32> = walk(&long, 0.0, true).iter().map(|&(_, id)| id).collect();
+        assert_eq!(ids.len(), 2, "{ids:?}");
+        // the gap is counted, the steps are capped
+        let mut t = ViBeTracker::new(ViBeConfig::default(), ImageSpace);
+        assert_eq!(step_over_gap(&mut t, 5, 6, 1.0, 3), 0);
+        assert_eq!(step_over_gap(&mut t, 5, 1_000_000, 1.0, 3), 999_994);
+    }
+
+    #[test]
+    fn paced_frames_are_ticks_and_only_missing_ticks_are_stepped() {
+        // 10 fps paced to 5 Hz: a tick is 2 source frames; 30 → 12 Hz: 2.5
+        assert_eq!(tracker_clock(10.0, 5.0), (5.0, 2.0));
+        assert_eq!(tracker_clock(30.0, 12.0), (12.0, 2.5));
+        assert_eq!(tracker_clock(10.0, 0.0), (10.0, 1.0));
+        assert_eq!(tracker_clock(10.0, 25.0), (10.0, 1.0), "pacing above the source's rate skips nothing");
+        let mut t = ViBeTracker::new(ViBeConfig::default(), ImageSpace);
+        // 30 → 12 Hz admits every 2nd or 3rd frame: no tick missed; a paced frame dropped: one
+        assert_eq!(step_over_gap(&mut t, 10, 12, 2.5, 31), 0);
+        assert_eq!(step_over_gap(&mut t, 12, 15, 2.5, 31), 0);
+        assert_eq!(step_over_gap(&mut t, 15, 20, 2.5, 31), 1);
+        // every other frame, as pacing to half the rate gives: the walker is confirmed and keeps
+        // one identity; stepped a tick per skipped frame too, since a frame nobody saw does not
+        // delete a tentative track (`FrameTracker::skip`; an empty update would, every time)
+        let paced: Vec<u32> = (1..=60).step_by(2).collect();
+        for tick in [2.0, 1.0] {
+            let ids: std::collections::BTreeSet<u32> =
+                walk_ticks(&paced, 4.0, true, tick).iter().map(|&(_, id)| id).collect();
+            assert_eq!(ids.len(), 1, "tick {tick}: {ids:?}");
+        }
+        // and a paced frame dropped on the way (frames 21..=31 never arrive): one identity
+        let dropped: Vec<u32> = paced.iter().copied().filter(|f| !(21..=31).contains(f)).collect();
+        let ids: std::collections::BTreeSet<u32> =
+            walk_ticks(&dropped, 4.0, true, 2.0).iter().map(|&(_, id)| id).collect();
+        assert_eq!(ids.len(), 1, "{ids:?}");
     }
 
     #[test]

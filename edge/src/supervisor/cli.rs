@@ -84,6 +84,9 @@ pub enum BenchWhat {
     /// Hand-off of one frame: iceoryx2 zero-copy (loan, write header, send, receive, read one
     /// byte) vs copying the same frame through a Unix socket; prints a Markdown table.
     Ipc(crate::pipeline::bench::IpcArgs),
+    /// The appearance embedder per frame (cutting the crops + one batched ONNX Runtime run) at
+    /// 10 and 30 detections per frame on real frames; p50 / p99 as a Markdown table.
+    Embed(crate::appearance::cli::EmbedBenchArgs),
 }
 
 fn progress_bar(terminal: bool) -> indicatif::ProgressBar {
@@ -193,6 +196,7 @@ pub fn stage(args: &StageArgs) -> anyhow::Result<()> {
         stop: Arc::new(AtomicBool::new(false)),
         progress: indicatif::ProgressBar::hidden(),
         upstream_done: args.upstream_done,
+        item_probe: None,
     };
     run_stage(stage, &ctx)?;
     let s = metrics.summary();
@@ -225,5 +229,6 @@ pub fn config(args: &ConfigArgs) -> anyhow::Result<()> {
 pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     match &args.what {
         BenchWhat::Ipc(a) => crate::pipeline::bench::ipc(a),
+        BenchWhat::Embed(a) => crate::appearance::cli::bench_embed(a),
     }
 }

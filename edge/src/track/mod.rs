@@ -8,7 +8,8 @@
 //! - [`iou`]: the IOU tracker of Bochinski et al. (greedy IOU, no motion model).
 //! - [`kalman`], [`boxes`], [`assign`]: the constant-velocity filter, the box conversions and the
 //!   assignment (Hungarian, greedy) that the trackers share.
-//! - [`run`]: feeding a whole MOTChallenge detection file through a tracker, and offline
+//! - [`run`]: feeding a whole MOTChallenge detection file through a tracker (with appearance
+//!   features per frame from a [`run::FeatureSource`] for a [`FeatureTracker`]), and offline
 //!   interpolation across short gaps.
 //!
 //! After warm-up none of the trackers allocates per frame: every buffer is sized once from the
@@ -16,6 +17,8 @@
 
 pub mod assign;
 pub mod boxes;
+pub mod deepsort;
+mod gallery;
 pub mod iou;
 pub mod kalman;
 pub mod run;
@@ -34,6 +37,45 @@ pub trait FrameTracker {
     /// Returns the rows this call reports: the confirmed tracks of this frame and, for a track
     /// confirmed in this frame, the rows it had before (with their earlier `frame`).
     fn update(&mut self, frame: u32, detections: &[Detection]) -> &[Track];
+
+    /// A frame that was never observed (dropped before it reached the tracker). By default an
+    /// empty [`update`](Self::update) whose rows are discarded; the ViBe tracker keeps its
+    /// tentative tracks instead ([`ViBeTracker::skip_frame`]).
+    fn skip(&mut self, frame: u32) {
+        let _ = self.update(frame, &[]);
+    }
+}
+
+/// A tracker fed one frame at a time with an appearance feature per detection (the ViBe tracker,
+/// Deep SORT): `features` holds the tracker's `feature_dim` numbers per detection, row after
+/// row; features of another length (or none) make the frame run without appearance.
+pub trait FeatureTracker {
+    /// Track one frame's detections with their features (frames in increasing order, every
+    /// frame); returns the rows this call reports, as [`FrameTracker::update`].
+    fn update_with_features(&mut self, frame: u32, detections: &[Detection], features: &[f32]) -> &[Track];
+
+    /// The length of a feature this tracker was configured for (0: it uses none).
+    fn feature_dim(&self) -> usize;
+}
+
+impl<P: Projector> FeatureTracker for ViBeTracker<P> {
+    fn update_with_features(&mut self, frame: u32, detections: &[Detection], features: &[f32]) -> &[Track] {
+        ViBeTracker::update_with_features(self, frame, detections, features)
+    }
+
+    fn feature_dim(&self) -> usize {
+        self.config().feature_dim
+    }
+}
+
+impl FeatureTracker for deepsort::DeepSortTracker {
+    fn update_with_features(&mut self, frame: u32, detections: &[Detection], features: &[f32]) -> &[Track] {
+        deepsort::DeepSortTracker::update_with_features(self, frame, detections, features)
+    }
+
+    fn feature_dim(&self) -> usize {
+        self.config().feature_dim
+    }
 }
 
 /// How many rows a track remembers before it is confirmed.

@@ -1,9 +1,12 @@
 //! Running a tracker over a whole detection file, and offline interpolation across gaps.
 
+use super::deepsort::{DeepSortConfig, DeepSortTracker};
 use super::vibe::Located;
 use super::{
-    FrameTracker, ImageSpace, IouConfig, IouTracker, Projector, SortConfig, SortTracker, ViBeConfig, ViBeTracker,
+    FeatureTracker, FrameTracker, ImageSpace, IouConfig, IouTracker, Projector, SortConfig, SortTracker, ViBeConfig,
+    ViBeTracker,
 };
+use crate::export::HeadingHold;
 use vibe_calib::{BoxAnchor, Camera};
 use vibe_shared::formats::mot::MotRow;
 use vibe_shared::{BBox, Detection, GroundPoint, RoadUserClass, Track};
@@ -18,6 +21,9 @@ pub enum TrackerKind {
     Sort,
     /// The IOU-tracker baseline.
     Iou,
+    /// Deep SORT (image space; with appearance features when given), the baseline with the
+    /// same appearance model.
+    DeepSort,
 }
 
 /// How to run a tracker over a file.
@@ -25,7 +31,8 @@ pub enum TrackerKind {
 pub struct RunOptions {
     /// Which tracker.
     pub kind: TrackerKind,
-    /// The ViBe tracker's configuration (the baselines use their own defaults).
+    /// The ViBe tracker's configuration (the baselines use their own defaults; Deep SORT takes
+    /// its `feature_dim`, `max_cosine` and `backfill`).
     pub vibe: ViBeConfig,
     /// Offline: fill gaps of up to this many missing frames by interpolation (0: off).
     pub interpolate: u32,
@@ -49,9 +56,23 @@ pub fn track_detections<P: Projector>(
         TrackerKind::ViBe => run_sequence(&mut ViBeTracker::new(options.vibe, projector), detections, progress),
         TrackerKind::Sort => run_sequence(&mut SortTracker::new(SortConfig::default()), detections, progress),
         TrackerKind::Iou => run_sequence(&mut IouTracker::new(IouConfig::default()), detections, progress),
+        TrackerKind::DeepSort => {
+            run_sequence(&mut DeepSortTracker::new(deep_sort_config(options)), detections, progress)
+        }
     };
     interpolate(&mut rows, options.interpolate);
     rows
+}
+
+/// Deep SORT's defaults with the options' feature length, appearance threshold and backfill (so
+/// that a comparison with the ViBe tracker uses the same appearance model the same way).
+pub fn deep_sort_config(options: &RunOptions) -> DeepSortConfig {
+    DeepSortConfig {
+        feature_dim: options.vibe.feature_dim,
+        max_cosine: options.vibe.max_cosine,
+        backfill: options.vibe.backfill,
+        ..DeepSortConfig::default()
+    }
 }
 
 /// The box anchor of a class on the ground plane: a vehicle's box centre at half its class
@@ -121,8 +142,9 @@ pub fn camera_ground(camera: &Camera) -> CameraGround<'_> {
 
 /// Ground-plane tracks as trajectory rows (INTERACTION columns) at `fps` frames per second:
 /// positions in metres; velocity from the tracker (or, where it has none, from the neighbouring
-/// rows); heading along the velocity while the agent moves faster than 0.5 m/s and held while it
-/// is slower (the first moving heading before that); the class's footprint as length × width.
+/// rows); heading along the velocity while the agent moves faster than
+/// [`MIN_HEADING_SPEED`](crate::export::MIN_HEADING_SPEED) and held while it is slower (the first
+/// moving heading before that: [`HeadingHold`], as the exporter does); the class's footprint as length × width.
 /// Rows without a ground point are left out. Sorted by track, then frame.
 pub fn tracks_to_trajectories(tracks: &[Track], fps: f64) -> Vec<vibe_shared::TrajectoryPoint> {
     let mut rows: Vec<&Track> = tracks.iter().filter(|t| t.ground.is_some()).collect();
@@ -144,13 +166,12 @@ pub fn tracks_to_trajectories(tracks: &[Track], fps: f64) -> Vec<vibe_shared::Tr
                 })
             })
             .collect();
-        let first_heading = vel.iter().find(|v| v.0.hypot(v.1) > 0.5).map_or(0.0, |v| v.1.atan2(v.0));
-        let mut psi = first_heading;
+        // offline, the first moving heading is known before the track moves
+        let first = vel.iter().find_map(|&(vx, vy)| HeadingHold::moving(vx, vy));
+        let mut heading = HeadingHold::new(first);
         for (i, t) in run.iter().enumerate() {
             let (vx, vy) = vel[i];
-            if vx.hypot(vy) > 0.5 {
-                psi = vy.atan2(vx);
-            }
+            let psi = heading.update(vx, vy);
             let class = t.class.unwrap_or(RoadUserClass::Pedestrian);
             let (length, width) = class.footprint_m();
             out.push(vibe_shared::TrajectoryPoint {
@@ -199,6 +220,95 @@ pub fn run_sequence(
     }
     sort_rows(&mut out);
     out
+}
+
+/// Appearance features for a frame's detections, frame after frame (an embedder reading the
+/// video in step, or features computed beforehand).
+pub trait FeatureSource {
+    /// The features of `detections` of MOT frame `frame` (1-based, called in increasing
+    /// order, possibly skipping frames): the tracker's `feature_dim` numbers per detection.
+    fn features(&mut self, frame: u32, detections: &[Detection]) -> anyhow::Result<&[f32]>;
+}
+
+/// Features computed beforehand: `frames[f − 1]` holds frame `f`'s, row after row.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PrecomputedFeatures {
+    /// One vector per frame.
+    pub frames: Vec<Vec<f32>>,
+}
+
+impl FeatureSource for PrecomputedFeatures {
+    fn features(&mut self, frame: u32, _detections: &[Detection]) -> anyhow::Result<&[f32]> {
+        let i = (frame as usize).checked_sub(1);
+        Ok(i.and_then(|i| self.frames.get(i)).map_or(&[], Vec::as_slice))
+    }
+}
+
+/// [`run_sequence`] for a tracker that takes appearance features: each frame's detections go
+/// through `features` and then, with their features, through `tracker`. Stops at the first error
+/// of the feature source (a video that ends early, say).
+pub fn run_sequence_with_features(
+    tracker: &mut impl FeatureTracker,
+    detections: &[Detection],
+    features: &mut impl FeatureSource,
+    mut progress: impl FnMut(u32, u32),
+) -> anyhow::Result<Vec<Track>> {
+    let last = detections.iter().map(|d| d.frame).max().unwrap_or(0);
+    let mut out = Vec::with_capacity(detections.len());
+    let mut start = 0;
+    for frame in 1..=last {
+        start += detections[start..].iter().take_while(|d| d.frame < frame).count();
+        let len = detections[start..].iter().take_while(|d| d.frame == frame).count();
+        let dets = &detections[start..start + len];
+        let f = if dets.is_empty() { &[][..] } else { features.features(frame, dets)? };
+        out.extend_from_slice(tracker.update_with_features(frame, dets, f));
+        start += len;
+        progress(frame, last);
+    }
+    sort_rows(&mut out);
+    Ok(out)
+}
+
+/// What a run with appearance gave.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeatureRun {
+    /// The rows, ordered by frame then id (interpolated when the options say so).
+    pub tracks: Vec<Track>,
+    /// Matches made by each stage: appearance, IOU, nearest neighbour (Deep SORT: its
+    /// appearance cascade, its IOU step, 0).
+    pub stage_counts: [u64; 3],
+}
+
+/// [`track_detections`] for the ViBe tracker (in the space of `projector`) or Deep SORT (image
+/// space) with appearance: `features` gives `feature_dim` numbers per detection (set
+/// `options.vibe.feature_dim` to the embedder's length).
+pub fn track_detections_with_features<P: Projector>(
+    detections: &[Detection],
+    options: &RunOptions,
+    projector: P,
+    features: &mut impl FeatureSource,
+    progress: impl FnMut(u32, u32),
+) -> anyhow::Result<FeatureRun> {
+    if options.vibe.feature_dim == 0 {
+        anyhow::bail!("feature_dim is 0: set it to the embedder's embedding length");
+    }
+    let (mut tracks, stage_counts) = match options.kind {
+        TrackerKind::ViBe => {
+            let mut tracker = ViBeTracker::new(options.vibe, projector);
+            (run_sequence_with_features(&mut tracker, detections, features, progress)?, tracker.stage_counts())
+        }
+        TrackerKind::DeepSort => {
+            let mut tracker = DeepSortTracker::new(deep_sort_config(options));
+            let tracks = run_sequence_with_features(&mut tracker, detections, features, progress)?;
+            let [a, b] = tracker.match_counts();
+            (tracks, [a, b, 0])
+        }
+        TrackerKind::Sort | TrackerKind::Iou => {
+            anyhow::bail!("appearance features need the ViBe tracker or Deep SORT (SORT and the IOU tracker take none)")
+        }
+    };
+    interpolate(&mut tracks, options.interpolate);
+    Ok(FeatureRun { tracks, stage_counts })
 }
 
 /// Fill each track's gaps of at most `max_gap` missing frames with boxes interpolated linearly
@@ -311,5 +421,34 @@ mod tests {
         });
         assert_eq!(c.0, [(1, 2), (2, 0), (3, 1)]);
         assert_eq!(calls, 3);
+    }
+
+    #[test]
+    fn features_reach_the_tracker_frame_by_frame() {
+        struct Seen(Vec<(u32, usize, Vec<f32>)>);
+        impl FeatureTracker for Seen {
+            fn update_with_features(&mut self, frame: u32, d: &[Detection], f: &[f32]) -> &[Track] {
+                self.0.push((frame, d.len(), f.to_vec()));
+                &[]
+            }
+            fn feature_dim(&self) -> usize {
+                1
+            }
+        }
+        let det =
+            |frame| Detection { frame, bbox: BBox::new(0.0, 0.0, 1.0, 1.0), score: 1.0, class: None, ground: None };
+        let mut features = PrecomputedFeatures { frames: vec![vec![1.0, 2.0], vec![], vec![3.0]] };
+        let mut t = Seen(Vec::new());
+        run_sequence_with_features(&mut t, &[det(1), det(1), det(3)], &mut features, |_, _| {}).unwrap();
+        assert_eq!(t.0, [(1, 2, vec![1.0, 2.0]), (2, 0, vec![]), (3, 1, vec![3.0])]);
+        // an error of the source stops the run
+        struct Failing;
+        impl FeatureSource for Failing {
+            fn features(&mut self, frame: u32, _: &[Detection]) -> anyhow::Result<&[f32]> {
+                anyhow::bail!("video ended before frame {frame}")
+            }
+        }
+        let e = run_sequence_with_features(&mut Seen(Vec::new()), &[det(2)], &mut Failing, |_, _| {}).unwrap_err();
+        assert_eq!(e.to_string(), "video ended before frame 2");
     }
 }

@@ -5,7 +5,8 @@
 //! what the stages before it left unmatched —
 //! 1. appearance (only when the detections carry features): the minimum cosine distance between
 //!    the detection's feature and the track's stored ones, gated by a radius around the
-//!    prediction and by a cosine threshold; Hungarian;
+//!    prediction, by the Mahalanobis distance to it (as Deep SORT gates its appearance cascade)
+//!    and by a cosine threshold; Hungarian;
 //! 2. IOU against each track's last matched box, moved to where the Kalman prediction is seen in
 //!    the image, for the tracks matched in the previous frame (gated by appearance when there are
 //!    features); Hungarian;
@@ -23,6 +24,7 @@
 
 use super::assign::{Assigner, CostMatrix};
 use super::boxes::centred_at;
+use super::gallery::{mark, Gallery, Ring};
 use super::kalman::{AxisNoise, ConstantVelocity};
 use super::{remember, FrameTracker, History};
 use vibe_shared::{BBox, Detection, GroundPoint, ImagePoint, RoadUserClass, Track};
@@ -39,11 +41,17 @@ pub struct ViBeConfig {
     /// Minimum IoU of a stage 2 match and of an overlap that counts towards confirmation
     /// (default 0.3: SORT's threshold).
     pub min_iou: f64,
-    /// Maximum cosine distance of an appearance match (default 0.2: DeepSORT's).
+    /// Maximum cosine distance of a stage 1 (appearance) match, and stage 2's appearance gate
+    /// (default 0.2: DeepSORT's; a trained model carries its own, its distance at 1 % false
+    /// matches on held-out pairs).
     pub max_cosine: f32,
     /// Stage 1 gate: maximum distance of a detection from the track's prediction, in object
     /// heights (default 1.0).
     pub appearance_radius: f64,
+    /// Stage 1 gate on the squared Mahalanobis distance to the prediction, as Deep SORT gates its
+    /// appearance cascade (default 5.991: the 95% quantile of χ² with 2 degrees of freedom;
+    /// infinity leaves only the radius).
+    pub appearance_gate: f64,
     /// Stage 3 gate on the squared Mahalanobis distance to the prediction (default 5.991: the
     /// 95% quantile of χ² with 2 degrees of freedom).
     pub nn_gate: f64,
@@ -78,6 +86,7 @@ impl Default for ViBeConfig {
             min_iou: 0.3,
             max_cosine: 0.2,
             appearance_radius: 1.0,
+            appearance_gate: 5.991,
             nn_gate: 5.991,
             std_position: 1.0 / 20.0,
             std_velocity: 1.0 / 160.0,
@@ -220,10 +229,8 @@ struct ViBeTrack {
     unit: f64,
     last_box: BBox,
     streak: u32,
-    /// Slot in the feature gallery.
-    slot: usize,
-    features: usize,
-    next_feature: usize,
+    /// Its features in the gallery.
+    ring: Ring,
     history: History,
 }
 
@@ -237,7 +244,6 @@ pub struct ViBeTracker<P> {
     // per-frame buffers, sized once
     located: Vec<Option<Located>>,
     det_free: Vec<bool>,
-    det_norm: Vec<f32>,
     assigned: Vec<Option<(usize, Stage)>>,
     rows: Vec<usize>,
     cols: Vec<usize>,
@@ -245,9 +251,7 @@ pub struct ViBeTracker<P> {
     expected: Vec<BBox>,
     cost: CostMatrix,
     assigner: Assigner,
-    /// `feature_budget × feature_dim` floats per slot, unit length.
-    gallery: Vec<f32>,
-    free_slots: Vec<usize>,
+    gallery: Gallery,
     stage_counts: [u64; 3],
     out: Vec<Track>,
 }
@@ -256,7 +260,6 @@ impl<P: Projector> ViBeTracker<P> {
     /// A tracker with `config` in the space of `projector`.
     pub fn new(config: ViBeConfig, projector: P) -> Self {
         let n = config.capacity.max(1);
-        let slot_len = config.feature_budget * config.feature_dim;
         Self {
             config,
             projector,
@@ -264,15 +267,13 @@ impl<P: Projector> ViBeTracker<P> {
             next_id: 1,
             located: Vec::with_capacity(n),
             det_free: Vec::with_capacity(n),
-            det_norm: Vec::with_capacity(n),
             assigned: Vec::with_capacity(2 * n),
             rows: Vec::with_capacity(2 * n),
             cols: Vec::with_capacity(n),
             expected: Vec::with_capacity(2 * n),
             cost: CostMatrix::with_capacity(2 * n, n),
             assigner: Assigner::with_capacity(2 * n),
-            gallery: vec![0.0; 2 * n * slot_len],
-            free_slots: (0..2 * n).rev().collect(),
+            gallery: Gallery::new(config.feature_dim, config.feature_budget, 2 * n),
             stage_counts: [0; 3],
             out: Vec::with_capacity(n * (config.confirm_after as usize + 2)),
         }
@@ -311,25 +312,24 @@ impl<P: Projector> ViBeTracker<P> {
         self.assigned.resize(self.tracks.len(), None);
         let with_features = !features.is_empty();
         if with_features {
-            self.det_norm.clear();
-            let dim = c.feature_dim;
-            self.det_norm.extend(features.chunks_exact(dim).map(|f| f.iter().map(|x| x * x).sum::<f32>().sqrt()));
+            self.gallery.set_frame(features);
         }
 
-        // stage 1: appearance, gated by a radius around the prediction
+        // stage 1: appearance, gated by a radius around the prediction and by the Mahalanobis distance
         if with_features {
             self.select(|_| true);
             let (tracks, located, dets, rows, cols) = (&self.tracks, &self.located, detections, &self.rows, &self.cols);
-            let (gallery, norms, dim) = (&self.gallery, &self.det_norm, c.feature_dim);
+            let gallery = &self.gallery;
             self.cost.fill(rows.len(), cols.len(), |r, k| {
                 let (t, d) = (&tracks[rows[r]], cols[k]);
                 let Some(l) = located[d] else { return f64::INFINITY };
                 let p = t.kf.position();
-                let far = (p[0] - l.position[0]).hypot(p[1] - l.position[1]) > c.appearance_radius * t.unit;
+                let far = (p[0] - l.position[0]).hypot(p[1] - l.position[1]) > c.appearance_radius * t.unit
+                    || t.kf.mahalanobis_sq(&l.position, &noise(&c, t.unit)) > c.appearance_gate;
                 if t.class != dets[d].class || far {
                     return f64::INFINITY;
                 }
-                let cos = cosine_distance(t, gallery, &c, &features[d * dim..(d + 1) * dim], norms[d]);
+                let cos = gallery.distance(&t.ring, features, d);
                 if cos <= c.max_cosine {
                     f64::from(cos)
                 } else {
@@ -337,7 +337,7 @@ impl<P: Projector> ViBeTracker<P> {
                 }
             });
             let pairs = self.assigner.hungarian(&self.cost, f64::INFINITY);
-            mark(pairs, &self.rows, &self.cols, &mut self.assigned, &mut self.det_free, Stage::Appearance);
+            mark(pairs, &self.rows, &self.cols, &mut self.assigned, &mut self.det_free, |d| (d, Stage::Appearance));
         }
 
         // stage 2: IOU against the last matched box, for the tracks matched in the last frame
@@ -351,23 +351,21 @@ impl<P: Projector> ViBeTracker<P> {
         {
             let (tracks, dets, rows, cols, expected) =
                 (&self.tracks, detections, &self.rows, &self.cols, &self.expected);
-            let (gallery, norms, dim) = (&self.gallery, &self.det_norm, c.feature_dim);
+            let gallery = &self.gallery;
             self.cost.fill(rows.len(), cols.len(), |r, k| {
                 let (t, d) = (&tracks[rows[r]], cols[k]);
                 let iou = expected[r].iou(&dets[d].bbox);
                 if t.class != dets[d].class || iou < c.min_iou {
                     return f64::INFINITY;
                 }
-                if with_features
-                    && cosine_distance(t, gallery, &c, &features[d * dim..(d + 1) * dim], norms[d]) > c.max_cosine
-                {
+                if with_features && gallery.distance(&t.ring, features, d) > c.max_cosine {
                     return f64::INFINITY;
                 }
                 1.0 - iou
             });
         }
         let pairs = self.assigner.hungarian(&self.cost, f64::INFINITY);
-        mark(pairs, &self.rows, &self.cols, &mut self.assigned, &mut self.det_free, Stage::Iou);
+        mark(pairs, &self.rows, &self.cols, &mut self.assigned, &mut self.det_free, |d| (d, Stage::Iou));
 
         // stage 3: nearest neighbour for confirmed tracks, by Mahalanobis distance
         self.select(|t| t.phase != Phase::Tentative);
@@ -388,7 +386,7 @@ impl<P: Projector> ViBeTracker<P> {
             });
         }
         let pairs = self.assigner.greedy(&self.cost, f64::INFINITY);
-        mark(pairs, &self.rows, &self.cols, &mut self.assigned, &mut self.det_free, Stage::Nearest);
+        mark(pairs, &self.rows, &self.cols, &mut self.assigned, &mut self.det_free, |d| (d, Stage::Nearest));
 
         // lifecycle
         for i in 0..self.tracks.len() {
@@ -406,19 +404,42 @@ impl<P: Projector> ViBeTracker<P> {
                 }
             }
         }
-        let free_slots = &mut self.free_slots;
-        self.tracks.retain(|t| {
-            if t.deleted {
-                free_slots.push(t.slot);
-            }
-            !t.deleted
-        });
+        self.remove_deleted();
         for (d, det) in detections.iter().enumerate() {
             if self.det_free[d] {
                 self.birth(frame, det, d, features);
             }
         }
         &self.out
+    }
+
+    /// A frame that was never observed (dropped before it reached the tracker): every filter
+    /// predicts one step and confirmed or lost tracks count a miss, so `max_missed` keeps real
+    /// time; a tentative track is kept as it is (nothing seen contradicts it, and an empty
+    /// [`FrameTracker::update`] would delete it). Reports nothing.
+    pub fn skip_frame(&mut self, _frame: u32) {
+        let c = self.config;
+        for t in &mut self.tracks {
+            t.kf.predict(&noise(&c, t.unit));
+            if t.phase != Phase::Tentative {
+                match next_phase(t.phase, Event::Missed, &c) {
+                    Some(p) => t.phase = p,
+                    None => t.deleted = true,
+                }
+            }
+        }
+        self.remove_deleted();
+    }
+
+    /// Drop the tracks the lifecycle deleted, freeing their gallery slots.
+    fn remove_deleted(&mut self) {
+        let gallery = &mut self.gallery;
+        self.tracks.retain(|t| {
+            if t.deleted {
+                gallery.close(&t.ring);
+            }
+            !t.deleted
+        });
     }
 
     /// Fill `rows` with the unmatched tracks that pass `keep`, and `cols` with the free
@@ -446,7 +467,7 @@ impl<P: Projector> ViBeTracker<P> {
         t.unit = l.unit;
         let was_tentative = t.phase == Phase::Tentative;
         t.phase = next_phase(t.phase, Event::Matched { streak: t.streak }, &c).unwrap_or(t.phase);
-        store_feature(t, &mut self.gallery, &c, features, index);
+        self.gallery.store(&mut t.ring, features, index);
         let row = self.row(i, frame, d);
         let t = &mut self.tracks[i];
         match (was_tentative, t.phase) {
@@ -482,16 +503,7 @@ impl<P: Projector> ViBeTracker<P> {
     fn birth(&mut self, frame: u32, d: &Detection, index: usize, features: &[f32]) {
         let Some(l) = self.located.get(index).copied().flatten() else { return };
         let c = self.config;
-        let slot_len = c.feature_budget * c.feature_dim;
-        let slot = match self.free_slots.pop() {
-            Some(s) => s,
-            None => {
-                // past the capacity: one more slot (a track count beyond any seen before)
-                let s = self.tracks.len();
-                self.gallery.resize(self.gallery.len().max((s + 1) * slot_len), 0.0);
-                s
-            }
-        };
+        let ring = self.gallery.open(self.tracks.len());
         let (p, v) = (2.0 * c.std_position * l.unit, 10.0 * c.std_velocity * l.unit);
         let mut t = ViBeTrack {
             id: 0,
@@ -502,12 +514,10 @@ impl<P: Projector> ViBeTracker<P> {
             unit: l.unit,
             last_box: d.bbox,
             streak: 0,
-            slot,
-            features: 0,
-            next_feature: 0,
+            ring,
             history: History::new(),
         };
-        store_feature(&mut t, &mut self.gallery, &c, features, index);
+        self.gallery.store(&mut t.ring, features, index);
         self.tracks.push(t);
         let i = self.tracks.len() - 1;
         let row = self.row(i, frame, d);
@@ -520,58 +530,13 @@ fn noise(c: &ViBeConfig, unit: f64) -> [AxisNoise; 2] {
     [AxisNoise::from_std(c.std_position, c.std_velocity, c.std_measurement, unit); 2]
 }
 
-/// Record the pairs of one stage: `pairs` index `rows` (tracks) and `cols` (detections).
-fn mark(
-    pairs: &[(usize, usize)],
-    rows: &[usize],
-    cols: &[usize],
-    assigned: &mut [Option<(usize, Stage)>],
-    det_free: &mut [bool],
-    stage: Stage,
-) {
-    for &(r, k) in pairs {
-        let (t, d) = (rows[r], cols[k]);
-        assigned[t] = Some((d, stage));
-        det_free[d] = false;
-    }
-}
-
-/// The smallest cosine distance between `feature` (whose length is `norm`) and the track's
-/// stored features (unit length); 1 when the track has none or the feature is zero.
-fn cosine_distance(t: &ViBeTrack, gallery: &[f32], c: &ViBeConfig, feature: &[f32], norm: f32) -> f32 {
-    let dim = c.feature_dim;
-    if norm <= 0.0 || dim == 0 {
-        return 1.0;
-    }
-    let start = t.slot * c.feature_budget * dim;
-    (0..t.features)
-        .filter_map(|k| gallery.get(start + k * dim..start + (k + 1) * dim))
-        .map(|g| 1.0 - g.iter().zip(feature).map(|(a, b)| a * b).sum::<f32>() / norm)
-        .fold(1.0, f32::min)
-}
-
-/// Store detection `index`'s feature (normalised) in the track's ring of `feature_budget`.
-fn store_feature(t: &mut ViBeTrack, gallery: &mut [f32], c: &ViBeConfig, features: &[f32], index: usize) {
-    let dim = c.feature_dim;
-    if dim == 0 || c.feature_budget == 0 {
-        return;
-    }
-    let Some(f) = features.get(index * dim..(index + 1) * dim) else { return };
-    let norm = f.iter().map(|x| x * x).sum::<f32>().sqrt();
-    if !(norm > 0.0 && norm.is_finite()) {
-        return;
-    }
-    let start = (t.slot * c.feature_budget + t.next_feature) * dim;
-    if let Some(slot) = gallery.get_mut(start..start + dim) {
-        slot.iter_mut().zip(f).for_each(|(g, x)| *g = x / norm);
-        t.next_feature = (t.next_feature + 1) % c.feature_budget;
-        t.features = (t.features + 1).min(c.feature_budget);
-    }
-}
-
 impl<P: Projector> FrameTracker for ViBeTracker<P> {
     fn update(&mut self, frame: u32, detections: &[Detection]) -> &[Track] {
         self.step(frame, detections, &[])
+    }
+
+    fn skip(&mut self, frame: u32) {
+        self.skip_frame(frame);
     }
 }
 
@@ -635,6 +600,46 @@ mod tests {
             let out = t.update(f, &[det(f, 0.0, 0.0, person)]).to_vec();
             assert!(out.iter().all(|r| r.class == person && r.id != 1), "frame {f}: {out:?}");
         }
+    }
+
+    #[test]
+    fn a_skipped_frame_keeps_tentative_tracks_and_counts_a_miss_for_confirmed_ones() {
+        let config = ViBeConfig { max_missed: 3, ..ViBeConfig::default() };
+        let det = |f: u32| {
+            [Detection {
+                frame: f,
+                bbox: BBox::new(100.0 + 2.0 * f64::from(f), 50.0, 20.0, 40.0),
+                score: 0.9,
+                class: None,
+                ground: None,
+            }]
+        };
+        // tentative after 3 frames; a skipped frame keeps it, an empty update deletes it
+        let (mut skipped, mut emptied) = (ViBeTracker::new(config, ImageSpace), ViBeTracker::new(config, ImageSpace));
+        for f in 1..=3 {
+            skipped.update(f, &det(f));
+            emptied.update(f, &det(f));
+        }
+        skipped.skip_frame(4);
+        let _ = emptied.update(4, &[]);
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for f in 5..=12 {
+            a.extend(skipped.update(f, &det(f)).iter().map(|r| (r.id, r.frame)));
+            b.extend(emptied.update(f, &det(f)).iter().map(|r| (r.id, r.frame)));
+        }
+        assert!(skipped.tracks.len() == 1 && emptied.tracks.len() == 1);
+        // the kept track is confirmed with its history from frame 1; the other one was born again
+        // at frame 5 and reports (backfilled) from there
+        assert!(a.iter().all(|&(id, _)| id == a[0].0), "{a:?}");
+        assert_eq!(a.iter().map(|&(_, f)| f).min(), Some(1), "{a:?}");
+        assert_eq!(b.iter().map(|&(_, f)| f).min(), Some(5), "{b:?}");
+        // a confirmed track counts skipped frames as misses: deleted after max_missed of them
+        for f in 13..=15 {
+            skipped.skip_frame(f);
+            assert_eq!(skipped.tracks.len(), 1, "lost, not deleted, after frame {f}");
+        }
+        skipped.skip_frame(16);
+        assert!(skipped.tracks.is_empty());
     }
 
     #[test]

@@ -5,6 +5,7 @@
 
 pub mod camera;
 pub mod config;
+pub mod crops;
 pub mod landmarks;
 pub mod lanelet2;
 pub mod mot;
