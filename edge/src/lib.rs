@@ -5,7 +5,9 @@
 //!   with one clear line when it is missing.
 //! - [`pipeline`]: the iceoryx2 message layouts that join the stages.
 //! - [`doctor`]: a self-check of the native stack on this host.
-//! - [`track`]: the ViBe tracker and its SORT and IOU-tracker baselines.
+//! - [`track`]: the ViBe tracker and its SORT, Deep SORT and IOU-tracker baselines.
+//! - [`appearance`]: the appearance model's crops (one cutting function for training data and
+//!   runtime) and the per-family ONNX embedder; `vibe-edge crops` and `bench embed`.
 //! - [`source`]: frames from a video file with their index and timestamp.
 //! - [`detect`]: the ONNX detector (YOLOX, FastestDet), its decoders and NMS.
 //! - [`config`]: the runtime's TOML configuration; [`export`]: the crash-safe exporter;

@@ -160,11 +160,11 @@ fn the_embedder_matches_a_hand_computation_in_one_batch() {
     }
     assert!(e.embed(&f, &[]).unwrap().is_empty());
 
-    // with the person model only, vehicles get the constant e0
+    // with the person model only, vehicles get zeros: "no feature"
     let mut p = Embedder::load(&dir.path().join("person.onnx"), 1, 4).unwrap();
     assert!(!p.has(CropFamily::Vehicle));
     let only = p.embed(&f, &dets).unwrap().to_vec();
-    assert_eq!(&only[dim..2 * dim], &[1.0, 0.0, 0.0, 0.0]);
+    assert_eq!(&only[dim..2 * dim], &[0.0; 4]);
     assert_eq!(&only[..dim], &got[..dim]);
 }
 

@@ -14,6 +14,15 @@
 //!   here on a scratch service; receiving allocates nothing). The test asserts exactly that: no
 //!   item allocates beyond those. The exporter's end of stream (completing the hour's files)
 //!   allocates about 20 times, once a stream.
+//! - The same with `[appearance]` (a person test model of 128 floats): the detector's item adds
+//!   one `Embedder::embed` = one ort `run` per family with detections (vtest.avi: the person
+//!   family only), whose Rust-side input list and output values allocate like the detector's
+//!   (measured on the same frames and asserted as the bound). Measured (2026-12-12): detector 9
+//!   per frame = 3 (detect) + 4 (embed: the `ort::inputs!` list and the run's outputs) + 2
+//!   sends; tracker and exporter 1 each, as without appearance. The crops, the batch buffers and the embedding
+//!   copy into the shared-memory batch allocate nothing. The tracker's item with embeddings
+//!   (`update_with_features` over the batch's block, read in place) still allocates only its
+//!   one send.
 //!
 //! Its own test binary, so no other test shares the counting allocator.
 
@@ -171,18 +180,22 @@ struct Tally {
     allocations: [std::sync::Mutex<Vec<usize>>; 4],
 }
 
-#[test]
-fn stage_loops_allocate_per_item_on_real_footage() {
-    let test = "stage_loops_allocate_per_item_on_real_footage";
-    let Some(video) = vibe_shared::testdata::require("data/video/vtest.avi", test) else { return };
-    let Some(model) = vibe_shared::testdata::require("models/yolox_nano.onnx", test) else { return };
-    let frames = 150u64;
+/// Runs the four stages as threads over `frames` frames of `video` with `extra` appended to the
+/// configuration, counting every item's allocations after [`WARM_UP`]: per stage (as
+/// `Stage::ALL`), the allocations of each counted item in order (the last is the end marker).
+fn counted_run(
+    tag: &str,
+    video: &std::path::Path,
+    model: &std::path::Path,
+    frames: u64,
+    extra: &str,
+) -> Vec<Vec<usize>> {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("cam.toml"), CAMERA).unwrap();
     let text = format!(
         "[source]\nvideo = {:?}\nmax_frames = {frames}\n[detector]\nmodel = {:?}\n[tracker]\ncamera = \"cam.toml\"\n\
          [export]\ndir = \"out\"\nmot = true\nmot_detections = true\nfsync_interval_ms = 100\n[metrics]\nport = 0\n\
-         [pipeline]\nservice_prefix = \"vibe/test/alloc-{}\"\n",
+         [pipeline]\nservice_prefix = \"vibe/test/alloc-{tag}-{}\"\n{extra}",
         video.display().to_string(),
         model.display().to_string(),
         std::process::id()
@@ -225,39 +238,123 @@ fn stage_loops_allocate_per_item_on_real_footage() {
         h.join().unwrap().unwrap();
     }
     assert_eq!(metrics.frames_in.get(), frames);
-    // per stage: the allocations of each counted item; the last is the end-of-stream marker
-    let counts = |stage: Stage| tally.allocations[stage as usize].lock().unwrap().clone();
-    let send = iceoryx2_send_allocations();
-    eprintln!("one iceoryx2 publish (send_copy of a u64, steady state): {send} allocation(s), inside iceoryx2");
     for stage in [Stage::Detector, Stage::Tracker, Stage::Exporter] {
-        let c = counts(stage);
+        let c = tally.allocations[stage as usize].lock().unwrap().clone();
         let (end, steady) = c.split_last().expect("items were counted");
         let mut hist = std::collections::BTreeMap::new();
         for &n in steady {
             *hist.entry(n).or_insert(0usize) += 1;
         }
         eprintln!(
-            "{}: {} steady items, allocations per item {{count: items}} {hist:?}; end of stream {end}",
+            "{tag}: {}: {} steady items, allocations per item {{count: items}} {hist:?}; end of stream {end}",
             stage.name(),
             steady.len()
         );
         assert!(steady.len() >= 100, "{} items", steady.len());
     }
+    (0..4).map(|i| tally.allocations[i].lock().unwrap().clone()).collect()
+}
+
+#[test]
+fn stage_loops_allocate_per_item_on_real_footage() {
+    let test = "stage_loops_allocate_per_item_on_real_footage";
+    let Some(video) = vibe_shared::testdata::require("data/video/vtest.avi", test) else { return };
+    let Some(model) = vibe_shared::testdata::require("models/yolox_nano.onnx", test) else { return };
+    let counts = counted_run("plain", &video, &model, 150, "");
+    let send = iceoryx2_send_allocations();
+    eprintln!("one iceoryx2 publish (send_copy of a u64, steady state): {send} allocation(s), inside iceoryx2");
     // The detector: ort's `run` (its Rust side: the output values) and two sends (the batch,
     // its progress), nothing else.
     let detect = detect_allocations(&video, &model);
     eprintln!("one Detector::detect on vtest.avi after warm-up: {detect:?} allocation(s), inside ort");
-    let c = counts(Stage::Detector);
+    let c = &counts[Stage::Detector as usize];
     let steady = &c[..c.len() - 1];
     let most = detect.iter().max().copied().unwrap_or(0);
     assert!(steady.iter().all(|&n| n <= most + 2 * send), "detector items beyond ort and two sends: {steady:?}");
     // The tracker publishes one batch an item, the exporter its progress: one iceoryx2 send
     // each, and nothing else.
     for stage in [Stage::Tracker, Stage::Exporter] {
-        let c = counts(stage);
+        let c = &counts[stage as usize];
         let steady = &c[..c.len() - 1];
         assert!(steady.iter().all(|&n| n == send), "{}: items beyond the one send: {steady:?}", stage.name());
     }
+}
+
+/// With `[appearance]`: the detector stage also embeds every frame's detections (one ort run
+/// for the person family; its output values are ort's Rust-side allocations, as the detector's),
+/// and the tracker stage feeds the embeddings from shared memory to the tracker's appearance
+/// stage. Nothing else allocates per item.
+#[test]
+fn stage_loops_with_appearance_allocate_only_inside_ort() {
+    let test = "stage_loops_with_appearance_allocate_only_inside_ort";
+    let Some(video) = vibe_shared::testdata::require("data/video/vtest.avi", test) else { return };
+    let Some(model) = vibe_shared::testdata::require("models/yolox_nano.onnx", test) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let dim = vibe_edge::pipeline::messages::MAX_EMBEDDING_DIM;
+    let weights: Vec<f32> = (0..3 * dim).map(|i| ((i as f32 + 1.0) * 0.9).sin()).collect();
+    let person = dir.path().join("person.onnx");
+    let family = vibe_shared::formats::crops::CropFamily::Person;
+    std::fs::write(&person, vibe_edge::appearance::test_model(family, dim, &weights).unwrap()).unwrap();
+    let extra = format!("[appearance]\nmodel = {:?}\n", person.display().to_string());
+    let counts = counted_run("appearance", &video, &model, 150, &extra);
+    let send = iceoryx2_send_allocations();
+    let detect = detect_allocations(&video, &model);
+    let embed = embed_allocations(&video, &model, &person);
+    eprintln!("one Embedder::embed of a frame's detections after warm-up: {embed:?} allocation(s), inside ort");
+    let c = &counts[Stage::Detector as usize];
+    let steady = &c[..c.len() - 1];
+    let most = detect.iter().max().copied().unwrap_or(0) + embed.iter().max().copied().unwrap_or(0);
+    assert!(
+        steady.iter().all(|&n| n <= most + 2 * send),
+        "detector items beyond ort's (detector {detect:?}, embedder {embed:?}) and two sends: {steady:?}"
+    );
+    for stage in [Stage::Tracker, Stage::Exporter] {
+        let c = &counts[stage as usize];
+        let steady = &c[..c.len() - 1];
+        assert!(steady.iter().all(|&n| n == send), "{}: items beyond the one send: {steady:?}", stage.name());
+    }
+}
+
+/// Allocations of `Embedder::embed` on the detections of five frames of `video`, after
+/// warm-up.
+fn embed_allocations(video: &std::path::Path, detector: &std::path::Path, person: &std::path::Path) -> Vec<usize> {
+    let config = vibe_edge::detect::DetectorConfig {
+        model: Some(detector.to_path_buf()),
+        ..vibe_edge::detect::DetectorConfig::default()
+    };
+    let mut det = vibe_edge::detect::Detector::new(&config).unwrap();
+    let mut embedder = vibe_edge::appearance::Embedder::load(person, 1, 256).unwrap();
+    let mut source = vibe_edge::source::VideoSource::open(video).unwrap();
+    let mut frames = Vec::new();
+    for _ in 0..8 {
+        let mut f = opencv::core::Mat::default();
+        source.read_into(&mut f).unwrap().unwrap();
+        let d: Vec<Detection> = det
+            .detect(&f)
+            .unwrap()
+            .iter()
+            .map(|b| Detection {
+                frame: 1,
+                bbox: b.bbox,
+                score: f64::from(b.score),
+                class: Some(b.class),
+                ground: None,
+            })
+            .collect();
+        assert!(!d.is_empty(), "vtest.avi has people in every early frame");
+        frames.push((f, d));
+    }
+    for (f, d) in &frames[..3] {
+        embedder.embed(f, d).unwrap();
+    }
+    frames[3..]
+        .iter()
+        .map(|(f, d)| {
+            allocations_in(|| {
+                embedder.embed(f, d).unwrap();
+            })
+        })
+        .collect()
 }
 
 /// Allocations of `Detector::detect` on five frames of `video`, after warm-up.

@@ -1,6 +1,8 @@
 //! `vibe-trainer`: the nightly, offline side of vibe (calibration, data preparation, simulator,
 //! learning, evaluation, policy export). Library first; `vibe-train` is a thin CLI over it.
 //!
+//! - [`appearance`]: `vibe-train appearance`, the per-scene Siamese appearance embedder learnt
+//!   from IOU-tracker tracklets, exported as ONNX for the edge's tracker.
 //! - [`doctor`]: a self-check of the trainer's native stack (libtorch through tch, clarabel).
 //! - [`calibrate`]: the camera calibration command (solve, camera TOML, residual table, map PNG)
 //!   and its benchmark.
@@ -12,6 +14,7 @@
 //! - [`report`]: `vibe-train report`, the HTML report (training curves, traces, metric bars).
 //! - [`score`]: `vibe-train score`, tracking metrics of a tracker's output against ground truth.
 
+pub mod appearance;
 pub mod calibrate;
 pub mod doctor;
 pub mod eval;

@@ -69,6 +69,11 @@ enum Command {
     /// Simulate one recorded window (trajectory CSV) with a policy: every vehicle enters at its
     /// first recorded state and leaves after its last recorded frame, same track ids.
     Rollout(vibe_trainer::eval::cli::RolloutArgs),
+    /// Train per-scene appearance embedders (one per class family) from crops directories
+    /// (`vibe-edge crops`): Siamese CNN on tracklet pairs, contrastive loss; writes
+    /// `<family>.onnx` for the edge's --appearance, appearance.json (held-out AUC, threshold at 1 %
+    /// false matches), report.md, metrics.jsonl and roc.png.
+    Appearance(vibe_trainer::appearance::cli::AppearanceArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -193,6 +198,7 @@ fn main() -> ExitCode {
         Command::Report(a) => one_line(vibe_trainer::report::run(&a)),
         Command::Eval(a) => one_line(vibe_trainer::eval::cli::run_eval(&a)),
         Command::Rollout(a) => one_line(vibe_trainer::eval::cli::run_rollout(&a)),
+        Command::Appearance(a) => one_line(vibe_trainer::appearance::cli::run(&a)),
         Command::Scene(SceneCommand::ImportLanelet2(a)) => {
             one_line(vibe_trainer::prepare::cli::run_import_lanelet2(&a))
         }

@@ -144,9 +144,9 @@ pub struct EmbedTimes {
 
 /// Appearance embeddings of a frame's detections, one ONNX model per class family.
 ///
-/// Every detection gets `dim()` floats. A detection of a family without a model gets the
-/// constant unit vector `e₀` (all such detections then look alike, so appearance neither helps
-/// nor blocks their association; the tracker's class check still keeps them apart from others).
+/// Every detection gets `dim()` floats. A detection of a family without a model gets zeros, which
+/// the trackers read as "no feature": appearance neither matches nor vetoes it, and it is
+/// associated by position and overlap alone.
 pub struct Embedder {
     models: Vec<FamilyModel>,
     cutter: CropCutter,
@@ -248,12 +248,8 @@ impl Embedder {
     ) -> anyhow::Result<&[f32]> {
         let dim = self.dim;
         self.features.clear();
+        // zero: "no feature" for the families without a model
         self.features.resize(detections.len() * dim, 0.0);
-        if dim > 0 {
-            for f in self.features.chunks_exact_mut(dim) {
-                f[0] = 1.0;
-            }
-        }
         for model in &mut self.models {
             let t0 = Instant::now();
             let family = model.info.family;

@@ -3,7 +3,7 @@
 //! Every field has a default except `source.video`; unknown keys are rejected with the file,
 //! the line and the dotted key (through [`vibe_shared::formats::config`]). Relative paths are
 //! taken from the folder of the configuration file. [`EXAMPLE`] is the commented default that
-//! `vibe-edge config --example` prints; a test keeps it parsing to [`EdgeConfig::default`]
+//! `vibe-edge config --example` prints; a test keeps it parsing to the sections' defaults
 //! (apart from the video) so that it never goes stale.
 
 use std::collections::BTreeMap;
@@ -65,6 +65,18 @@ max_missed = 30
 # Report a track's rows from before its confirmation when it is confirmed.
 backfill = true
 
+[appearance]
+# The appearance embedder (issue 10): a model file, or a folder of per-family models (one .onnx
+# per class family, person and vehicle, as `vibe-train appearance` writes them). When set, the
+# detector embeds every frame's detections (one ONNX Runtime batch per family) and the tracker
+# uses the embeddings (its appearance stage 1 and gates). "" = off (the default).
+model = ""
+# ONNX Runtime intra-op threads of each appearance model.
+threads = 1
+# Largest cosine distance of an appearance match (0 to 2). Unset: the model's vibe.max_cosine
+# (its threshold at 1 % false matches; the person model's first), else the tracker's default.
+# max_cosine = 0.2
+
 [export]
 # Output folder (created if missing): hourly trajectory CSV files, the exporter journal.
 dir = "out/edge"
@@ -115,6 +127,8 @@ pub struct EdgeConfig {
     pub detector: DetectorSection,
     #[serde(default)]
     pub tracker: TrackerSection,
+    #[serde(default)]
+    pub appearance: AppearanceSection,
     #[serde(default)]
     pub export: ExportSection,
     #[serde(default)]
@@ -180,6 +194,24 @@ pub struct TrackerSection {
 impl Default for TrackerSection {
     fn default() -> Self {
         Self { camera: String::new(), confirm_after: 5, max_missed: 30, backfill: true }
+    }
+}
+
+/// `[appearance]`: the appearance embedder of the detector stage and the tracker's use of it.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AppearanceSection {
+    /// Model file or folder of per-family models; "" = no appearance.
+    pub model: String,
+    /// ONNX Runtime intra-op threads per model.
+    pub threads: usize,
+    /// Override of the models' `vibe.max_cosine`.
+    pub max_cosine: Option<f32>,
+}
+
+impl Default for AppearanceSection {
+    fn default() -> Self {
+        Self { model: String::new(), threads: 1, max_cosine: None }
     }
 }
 
@@ -284,6 +316,30 @@ impl Validate for EdgeConfig {
         if self.detector.threads == 0 || self.detector.threads > 64 {
             return key("detector.threads", "must be from 1 to 64".into());
         }
+        let a = &self.appearance;
+        if !a.model.trim().is_empty() {
+            let p = Path::new(a.model.trim());
+            let p = if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                std::path::absolute(source)
+                    .ok()
+                    .and_then(|s| s.parent().map(Path::to_path_buf))
+                    .unwrap_or_default()
+                    .join(p)
+            };
+            if !p.exists() {
+                return key("appearance.model", format!("{}: no such file or folder", p.display()));
+            }
+        }
+        if a.threads == 0 || a.threads > 64 {
+            return key("appearance.threads", "must be from 1 to 64".into());
+        }
+        if let Some(c) = a.max_cosine {
+            if !(c.is_finite() && (0.0..=2.0).contains(&c)) {
+                return key("appearance.max_cosine", format!("{c} must be a cosine distance in [0, 2]"));
+            }
+        }
         if !(self.metrics.healthz_stall_s.is_finite() && self.metrics.healthz_stall_s >= 0.0) {
             return key(
                 "metrics.healthz_stall_s",
@@ -372,6 +428,11 @@ impl Loaded {
         self.resolve(&self.config.tracker.camera)
     }
 
+    /// The appearance model (file or folder), if one is configured.
+    pub fn appearance_model(&self) -> Option<PathBuf> {
+        self.resolve(&self.config.appearance.model)
+    }
+
     /// The detector's configuration.
     pub fn detector(&self) -> DetectorConfig {
         let d = &self.config.detector;
@@ -429,6 +490,7 @@ mod tests {
         assert_eq!(c.tracker, TrackerSection::default());
         assert_eq!(c.metrics, MetricsSection::default());
         assert_eq!(c.pipeline, PipelineSection::default());
+        assert_eq!(c.appearance, AppearanceSection::default());
         assert_eq!(c.export, ExportSection { trajectories: false, mot: true, ..ExportSection::default() });
     }
 
@@ -473,6 +535,34 @@ mod tests {
         assert_eq!(e.location.field.as_deref(), Some("pipeline.mode"));
         let e = parse("", p()).unwrap_err();
         assert_eq!(e.location.field.as_deref(), Some("source"));
+    }
+
+    #[test]
+    fn the_appearance_section_is_checked() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = dir.path().join("edge.toml");
+        let base = "[source]\nvideo = \"v\"\n[export]\ntrajectories = false\nmot = true\n";
+        // off by default, and the commented max_cosine of the example is not set
+        let l = parse(base, &cfg).unwrap();
+        assert_eq!(l.appearance_model(), None);
+        assert_eq!(parse(EXAMPLE, &cfg).unwrap().config.appearance.max_cosine, None);
+        // a missing model names the field and the line
+        let e = parse(&format!("{base}[appearance]\nmodel = \"nope.onnx\"\n"), &cfg).unwrap_err();
+        assert_eq!((e.location.line, e.location.field.as_deref()), (Some(7), Some("appearance.model")));
+        assert!(e.to_string().contains("nope.onnx") && e.to_string().contains("edge.toml"), "{e}");
+        // relative to the configuration's folder
+        std::fs::write(dir.path().join("person.onnx"), b"x").unwrap();
+        let l = parse(&format!("{base}[appearance]\nmodel = \"person.onnx\"\nmax_cosine = 0.3\n"), &cfg).unwrap();
+        assert_eq!(l.appearance_model(), Some(dir.path().join("person.onnx")));
+        assert_eq!((l.config.appearance.threads, l.config.appearance.max_cosine), (1, Some(0.3)));
+        for (bad, field) in [
+            ("threads = 0", "appearance.threads"),
+            ("max_cosine = 2.5", "appearance.max_cosine"),
+            ("max_cosin = 0.2", "appearance.max_cosin"),
+        ] {
+            let e = parse(&format!("{base}[appearance]\n{bad}\n"), &cfg).unwrap_err();
+            assert_eq!(e.location.field.as_deref(), Some(field), "{bad}: {e}");
+        }
     }
 
     #[test]

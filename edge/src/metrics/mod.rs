@@ -92,6 +92,13 @@ pub struct Metrics {
     pub pipeline_latency: Family<Labels, Histogram, fn() -> Histogram>,
     /// Detector time per frame (preprocess + inference + NMS).
     pub detector_seconds: Histogram,
+    /// Appearance embedder time per frame with `[appearance]` (cutting the frame's crops and
+    /// one ONNX Runtime batch per class family; part of the detector stage's time, not of
+    /// `detector_seconds`).
+    pub embedder_seconds: Histogram,
+    /// Matches the tracker made, by stage: `appearance` (stage 1, needs embeddings), `iou`,
+    /// `nearest`.
+    pub tracker_matches: Family<Labels, Counter>,
     /// Tracks the tracker reported in the last frame (confirmed).
     pub tracks_confirmed: Gauge,
     /// Tracks rows written in all.
@@ -122,7 +129,13 @@ pub struct Metrics {
     pub latency_log: [LatencyLog; 4],
     /// End-to-end latency (source publish → exporter write) for the summary.
     pub e2e_log: LatencyLog,
+    /// Embedder time per frame for the summary.
+    pub embedder_log: LatencyLog,
 }
+
+/// The tracker's match stages, as `ViBeTracker::stage_counts` orders them (label values of
+/// [`Metrics::tracker_matches`]).
+pub const MATCH_STAGES: [&str; 3] = ["appearance", "iou", "nearest"];
 
 impl Metrics {
     /// A fresh set, registered under the `vibe_` prefix.
@@ -140,6 +153,8 @@ impl Metrics {
             stage_latency: Family::new_with_constructor(latency_histogram as fn() -> Histogram),
             pipeline_latency: Family::new_with_constructor(latency_histogram as fn() -> Histogram),
             detector_seconds: latency_histogram(),
+            embedder_seconds: latency_histogram(),
+            tracker_matches: Family::default(),
             tracks_confirmed: Gauge::default(),
             track_rows: Counter::default(),
             tracker_gap_frames: Counter::default(),
@@ -154,6 +169,7 @@ impl Metrics {
             stall_ms: AtomicU64::new(0),
             latency_log: std::array::from_fn(|_| LatencyLog::new(capacity)),
             e2e_log: LatencyLog::new(capacity),
+            embedder_log: LatencyLog::new(capacity),
             registry: Registry::default(),
         };
         registry.register("frames_in", "Frames the source published", m.frames_in.clone());
@@ -166,6 +182,12 @@ impl Metrics {
             m.pipeline_latency.clone(),
         );
         registry.register("detector_seconds", "Detector time per frame", m.detector_seconds.clone());
+        registry.register(
+            "embedder_seconds",
+            "Appearance embedder time per frame (crops + one batch per family)",
+            m.embedder_seconds.clone(),
+        );
+        registry.register("tracker_matches", "Matches the tracker made, by stage", m.tracker_matches.clone());
         registry.register("tracks_confirmed", "Confirmed tracks in the last frame", m.tracks_confirmed.clone());
         registry.register("track_rows", "Track rows the tracker reported", m.track_rows.clone());
         registry.register(
@@ -291,6 +313,14 @@ impl Metrics {
             if n > 0 {
                 out.push_str(&format!("{name}: {n} items, stage time p50 {p50:.2} ms, p99 {p99:.2} ms\n"));
             }
+        }
+        let (n, p50, p99) = self.embedder_log.summary();
+        if n > 0 {
+            out.push_str(&format!("embedder (in the detector's time): {n} frames, p50 {p50:.2} ms, p99 {p99:.2} ms\n"));
+        }
+        if self.latency_log[2].summary().0 > 0 {
+            let [a, i, nn] = MATCH_STAGES.map(|s| Self::counter(&self.tracker_matches, "stage", s).get());
+            out.push_str(&format!("tracker matches by stage: appearance {a}, IOU {i}, nearest {nn}\n"));
         }
         let mut drops = Vec::new();
         for reason in ["queue_full", "rate", "no_consumer"] {
@@ -432,6 +462,24 @@ mod tests {
         m.set_stall_timeout(Duration::ZERO);
         std::thread::sleep(Duration::from_millis(20));
         assert!(m.health().0);
+    }
+
+    #[test]
+    fn the_summary_reports_the_embedder_and_the_trackers_matches() {
+        let m = Metrics::with_log_capacity(16);
+        assert!(!m.summary().contains("embedder") && !m.summary().contains("tracker matches"), "nothing ran");
+        m.latency_log[2].record(0.001);
+        for (stage, n) in MATCH_STAGES.iter().zip([7, 2, 1]) {
+            Metrics::counter(&m.tracker_matches, "stage", stage).inc_by(n);
+        }
+        m.embedder_log.record(0.004);
+        m.embedder_seconds.observe(0.004);
+        let s = m.summary();
+        assert!(s.contains("tracker matches by stage: appearance 7, IOU 2, nearest 1"), "{s}");
+        assert!(s.contains("embedder (in the detector's time): 1 frames, p50 4.00 ms"), "{s}");
+        let text = m.encode();
+        assert!(text.contains("vibe_tracker_matches_total{stage=\"appearance\"} 7"), "{text}");
+        assert!(text.contains("vibe_embedder_seconds_count 1"), "{text}");
     }
 
     #[test]

@@ -8,6 +8,13 @@ use vibe_shared::{BBox, RoadUserClass};
 pub const MAX_DETECTIONS: usize = 256;
 /// Most tracks one frame can carry.
 pub const MAX_TRACKS: usize = 256;
+/// Longest appearance embedding a [`DetectionBatch`] carries (floats per detection); a model
+/// with longer embeddings is rejected at start. With [`MAX_DETECTIONS`] the block is
+/// 256 × 128 × 4 B = 128 KiB a batch: at the default `batch_buffer` of 64 and four subscriber
+/// slots the detector's iceoryx2 data segment is about 37 MB of `/dev/shm`.
+pub const MAX_EMBEDDING_DIM: usize = 128;
+/// Floats in a batch's embedding block.
+pub const EMBEDDING_BLOCK: usize = MAX_DETECTIONS * MAX_EMBEDDING_DIM;
 
 /// Class code for "unknown" in message layouts.
 pub const NO_CLASS: u8 = u8::MAX;
@@ -79,13 +86,17 @@ pub struct DetectionBatch {
     /// numbers count the source's frames, so a gap in `frame` is frames that never arrived
     /// (dropped, or skipped by pacing) and lasted `gap / rate`.
     pub frame_rate_mhz: u32,
-    pub _reserved: u32,
+    /// Floats per embedding in `embeddings` (0: this batch carries none).
+    pub embedding_dim: u32,
     /// Identity of the source stream (a hash of the file, or the start time of a live run).
     pub stream: u64,
     /// Wall-clock time (ns since the Unix epoch) at which the source published the frame: the
     /// start of the end-to-end latency.
     pub sent_ns: u64,
     pub items: [DetectionMsg; MAX_DETECTIONS],
+    /// The appearance embeddings: embedding `k` is `embeddings[k × dim .. (k + 1) × dim]`
+    /// (`dim` = `embedding_dim`), and a detection names its own in [`DetectionMsg::embedding`].
+    pub embeddings: [f32; EMBEDDING_BLOCK],
 }
 
 impl Default for DetectionBatch {
@@ -98,10 +109,11 @@ impl Default for DetectionBatch {
             flags: 0,
             seq: 0,
             frame_rate_mhz: 0,
-            _reserved: 0,
+            embedding_dim: 0,
             stream: 0,
             sent_ns: 0,
             items: [DetectionMsg::default(); MAX_DETECTIONS],
+            embeddings: [0.0; EMBEDDING_BLOCK],
         }
     }
 }
@@ -118,6 +130,58 @@ impl DetectionBatch {
         self.timestamp_ns = timestamp_ns;
         self.len = 0;
         self.overflow = 0;
+        self.embedding_dim = 0;
+    }
+
+    /// Initialises a batch in place (a sample loaned from shared memory) to the all-zero
+    /// batch, which is [`DetectionBatch::default`], without building the 140 KB value on the
+    /// stack first.
+    pub fn init_zeroed(slot: &mut std::mem::MaybeUninit<Self>) -> &mut Self {
+        // SAFETY: every field is an integer, a float or an array of them (`DetectionMsg`
+        // likewise), for which all-zero bytes are a valid value; `write_bytes` initialises the
+        // whole struct, padding included.
+        unsafe {
+            std::ptr::write_bytes(slot.as_mut_ptr(), 0, 1);
+            slot.assume_init_mut()
+        }
+    }
+
+    /// Stores the embeddings of the valid detections, `dim` floats each in detection order
+    /// (`features.len()` = `len × dim`), and points each detection at its own. False (and
+    /// nothing stored) when `dim` is 0 or above [`MAX_EMBEDDING_DIM`] or the length does not fit.
+    pub fn set_embeddings(&mut self, dim: usize, features: &[f32]) -> bool {
+        let n = self.as_slice().len();
+        if dim == 0 || dim > MAX_EMBEDDING_DIM || features.len() != n * dim {
+            return false;
+        }
+        self.embeddings[..n * dim].copy_from_slice(features);
+        for (k, d) in self.items[..n].iter_mut().enumerate() {
+            d.embedding = k as u32;
+        }
+        self.embedding_dim = dim as u32;
+        true
+    }
+
+    /// The embedding of detection `i`, if it has one.
+    pub fn embedding(&self, i: usize) -> Option<&[f32]> {
+        let dim = self.embedding_dim as usize;
+        let k = self.as_slice().get(i)?.embedding as usize;
+        if dim == 0 || dim > MAX_EMBEDDING_DIM {
+            return None;
+        }
+        self.embeddings.get(k * dim..(k + 1) * dim)
+    }
+
+    /// Every valid detection's embedding, row after row in detection order (what
+    /// `ViBeTracker::update_with_features` takes), when each detection has its own in order;
+    /// `None` when the batch carries no embeddings (or not one per detection).
+    pub fn features(&self) -> Option<&[f32]> {
+        let dim = self.embedding_dim as usize;
+        let items = self.as_slice();
+        if dim == 0 || dim > MAX_EMBEDDING_DIM || items.is_empty() {
+            return None;
+        }
+        items.iter().enumerate().all(|(k, d)| d.embedding as usize == k).then(|| &self.embeddings[..items.len() * dim])
     }
 
     /// Appends a detection; returns false (and counts it) when the batch is full.
@@ -275,6 +339,34 @@ mod tests {
         assert_eq!(b.overflow, 3);
         assert_eq!(b.as_slice()[5].bbox().x, 5.0);
         assert_eq!(b.as_slice()[0].class(), Some(RoadUserClass::Car));
+    }
+
+    #[test]
+    fn embeddings_travel_in_the_batch() {
+        let mut slot = std::mem::MaybeUninit::<DetectionBatch>::uninit();
+        let b = DetectionBatch::init_zeroed(&mut slot);
+        assert_eq!(b.len, 0);
+        assert_eq!(b.items[3], DetectionMsg::default());
+        assert!(b.features().is_none(), "an empty batch has none");
+        b.clear(3, 0);
+        for i in 0..3 {
+            b.push(DetectionMsg::new(BBox::new(f64::from(i), 0.0, 1.0, 1.0), 0.5, Some(RoadUserClass::Pedestrian)));
+        }
+        assert!(b.features().is_none() && b.embedding(0).is_none(), "pushed without embeddings");
+        let f: Vec<f32> = (0..6).map(|x| x as f32).collect();
+        assert!(!b.set_embeddings(2, &f[..4]), "one row short");
+        assert!(!b.set_embeddings(MAX_EMBEDDING_DIM + 1, &vec![0.0; 3 * (MAX_EMBEDDING_DIM + 1)]));
+        assert!(b.features().is_none());
+        assert!(b.set_embeddings(2, &f));
+        assert_eq!(b.features(), Some(&f[..]));
+        assert_eq!(b.embedding(2), Some(&[4.0, 5.0][..]));
+        assert_eq!(b.as_slice()[1].embedding, 1);
+        // a detection without its own embedding: no per-detection block for the tracker
+        b.items[1].embedding = u32::MAX;
+        assert!(b.features().is_none() && b.embedding(1).is_none());
+        // a new frame forgets them
+        b.clear(4, 0);
+        assert_eq!(b.embedding_dim, 0);
     }
 
     #[test]

@@ -4,10 +4,16 @@
 //! | service | payload |
 //! |---|---|
 //! | `<prefix>/frames` | [`messages::FrameHeader`] + BGR pixel slice, loaned from shared memory |
-//! | `<prefix>/detections` | one [`messages::DetectionBatch`] per frame |
+//! | `<prefix>/detections` | one [`messages::DetectionBatch`] per frame, with the frame's appearance embeddings when `[appearance]` is set |
 //! | `<prefix>/tracks` | one [`messages::TrackBatch`] per frame |
 //! | `<prefix>/progress` | the detector's last finished frame (`u64`): batch-mode flow control |
 //! | `<prefix>/exported` | the exporter's last written frame (`u64`): batch-mode flow control |
+//!
+//! With `[appearance]` the detector stage embeds each frame's detections right after detection
+//! (crops cut from the frame in shared memory, one ONNX Runtime batch per class family, timed as
+//! `vibe_embedder_seconds`) into the batch's embedding block, and the tracker stage passes the
+//! block, read in place, to `ViBeTracker::update_with_features` with the `feature_dim` and
+//! `max_cosine` of [`appearance_setup`]; its matches by stage are `vibe_tracker_matches_total`.
 //!
 //! [`stages`] holds the stage loops; [`run_threads`] runs all four as threads of this process;
 //! `crate::supervisor` runs them as processes.
@@ -16,6 +22,7 @@ pub mod bench;
 pub mod messages;
 pub mod stages;
 
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -42,11 +49,65 @@ pub struct RunReport {
     pub summary: String,
 }
 
+/// What the `[appearance]` section comes to, read from the model files: the tracker's
+/// `feature_dim` and `max_cosine`, and where the threshold came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AppearanceSetup {
+    /// The model file or folder.
+    pub model: PathBuf,
+    /// Floats per embedding (at most [`messages::MAX_EMBEDDING_DIM`]).
+    pub dim: usize,
+    /// The tracker's largest cosine distance of an appearance match.
+    pub max_cosine: f32,
+    /// Where `max_cosine` came from, for the log: the configuration key, a model's
+    /// `vibe.max_cosine`, or the tracker's default.
+    pub max_cosine_from: String,
+    /// The class families that have a model (`person`, `vehicle`).
+    pub families: Vec<&'static str>,
+}
+
+/// Loads the configured appearance models once to check them (metadata, embedding length
+/// against the batch's block) and to read the tracker's settings; `None` without
+/// `[appearance]`. Errors name the configuration file and the key.
+pub fn appearance_setup(config: &Loaded) -> anyhow::Result<Option<AppearanceSetup>> {
+    let Some(model) = config.appearance_model() else { return Ok(None) };
+    // the key's line, when the file can be read again
+    let text = std::fs::read_to_string(&config.path).unwrap_or_default();
+    let bad = |key: &str, m: String| {
+        vibe_shared::formats::config::add_line(vibe_shared::FormatError::key(&config.path, key, m), &text)
+    };
+    let embedder =
+        crate::appearance::Embedder::load(&model, 1, 1).map_err(|e| bad("appearance.model", format!("{e:#}")))?;
+    let dim = embedder.dim();
+    if dim > messages::MAX_EMBEDDING_DIM {
+        return Err(bad(
+            "appearance.model",
+            format!(
+                "{} gives {dim}-float embeddings; a detection batch carries at most {} (MAX_EMBEDDING_DIM)",
+                model.display(),
+                messages::MAX_EMBEDDING_DIM
+            ),
+        )
+        .into());
+    }
+    let (max_cosine, max_cosine_from) = match (config.config.appearance.max_cosine, embedder.max_cosine()) {
+        (Some(c), _) => (c, format!("appearance.max_cosine of {}", config.path.display())),
+        (None, Some((c, info))) => (c, format!("vibe.max_cosine of {}", info.path.display())),
+        (None, None) => (
+            crate::track::ViBeConfig::default().max_cosine,
+            "the tracker's default (the model carries no vibe.max_cosine)".into(),
+        ),
+    };
+    let families = embedder.models().map(|m| m.family.name()).collect();
+    Ok(Some(AppearanceSetup { model, dim, max_cosine, max_cosine_from, families }))
+}
+
 /// Checks what a run needs before any stage starts, so a missing model or camera is one clear
 /// line and not a stage failing later.
 pub fn preflight(config: &Loaded) -> anyhow::Result<()> {
     let d = config.detector();
     crate::detect::resolve_model(d.kind, d.model.as_deref())?;
+    appearance_setup(config)?;
     if let Some(cam) = config.camera_path() {
         vibe_shared::formats::camera::read_camera(&cam)?;
     }

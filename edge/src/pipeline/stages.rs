@@ -541,6 +541,29 @@ fn detector(ctx: &StageContext) -> anyhow::Result<()> {
     let cfg = &ctx.config;
     let mut det = crate::detect::Detector::new(&cfg.detector())?;
     let camera = load_camera(cfg)?;
+    // the appearance embedder: crops of the frame in shared memory, one batch per family
+    let mut embedder = match cfg.appearance_model() {
+        Some(path) => {
+            let threads = cfg.config.appearance.threads.max(1);
+            let e = crate::appearance::Embedder::load(&path, threads, super::messages::MAX_DETECTIONS)
+                .map_err(|e| vibe_shared::FormatError::key(&cfg.path, "appearance.model", format!("{e:#}")))?;
+            if e.dim() > super::messages::MAX_EMBEDDING_DIM {
+                anyhow::bail!(
+                    "{}: appearance.model gives {}-float embeddings, a batch carries at most {}",
+                    cfg.path.display(),
+                    e.dim(),
+                    super::messages::MAX_EMBEDDING_DIM
+                );
+            }
+            let families: Vec<&str> = e.models().map(|m| m.family.name()).collect();
+            tracing::info!(model = %path.display(), dim = e.dim(), threads, ?families, "appearance embedder loaded");
+            Some(e)
+        }
+        None => None,
+    };
+    let mut to_embed: Vec<vibe_shared::Detection> = Vec::with_capacity(super::messages::MAX_DETECTIONS);
+    let mut embed_times = crate::appearance::EmbedTimes::default();
+    let mut embed_failed = false;
     let node = node("detector")?;
     let frames = frames_service(&node, cfg)?;
     let dets = batch_service::<DetectionBatch>(&node, cfg, "detections")?;
@@ -601,10 +624,10 @@ fn detector(ctx: &StageContext) -> anyhow::Result<()> {
             let spent = (times.preprocess + times.inference + times.postprocess)
                 - (before.preprocess + before.inference + before.postprocess);
             m.detector_seconds.observe(spent.as_secs_f64());
-            let mut out = publisher
-                .loan_uninit()
-                .map_err(ice("loan a detection batch"))?
-                .write_payload(DetectionBatch::default());
+            let mut out = publisher.loan_uninit().map_err(ice("loan a detection batch"))?;
+            DetectionBatch::init_zeroed(out.payload_mut());
+            // SAFETY: initialised (to the default batch) just above.
+            let mut out = unsafe { out.assume_init() };
             let batch = out.payload_mut();
             batch.clear(header.frame, header.timestamp_ns);
             batch.flags = header.flags;
@@ -618,6 +641,33 @@ fn detector(ctx: &StageContext) -> anyhow::Result<()> {
                     msg.ground = ground_point(camera, &b.bbox, Some(b.class));
                 }
                 batch.push(msg);
+            }
+            if let Some(e) = embedder.as_mut() {
+                let t = Instant::now();
+                to_embed.clear();
+                to_embed.extend(batch.as_slice().iter().map(|d| vibe_shared::Detection {
+                    frame: 0,
+                    bbox: d.bbox(),
+                    score: f64::from(d.score),
+                    class: d.class(),
+                    ground: None,
+                }));
+                let dim = e.dim();
+                match e.embed_timed(&mat, &to_embed, &mut embed_times) {
+                    Ok(features) => {
+                        batch.set_embeddings(dim, features);
+                    }
+                    // this frame goes on without appearance (the tracker then uses IOU and
+                    // distance only); said once, not every frame
+                    Err(err) if !embed_failed => {
+                        tracing::warn!(frame = header.frame, "appearance embedder failed: {err:#}");
+                        embed_failed = true;
+                    }
+                    Err(_) => {}
+                }
+                let dt = t.elapsed().as_secs_f64();
+                m.embedder_seconds.observe(dt);
+                m.embedder_log.record(dt);
             }
             drop(mat);
             drop(sample);
@@ -637,7 +687,20 @@ fn detector(ctx: &StageContext) -> anyhow::Result<()> {
         }
     }
     drop(subscriber);
-    let mut out = publisher.loan_uninit().map_err(ice("loan the end marker"))?.write_payload(DetectionBatch::default());
+    if embedder.is_some() {
+        let (n, _, _) = m.embedder_log.summary();
+        let per = |d: Duration| if n == 0 { 0.0 } else { d.as_secs_f64() * 1e3 / n as f64 };
+        tracing::info!(
+            frames = n,
+            cut_ms = per(embed_times.cut),
+            run_ms = per(embed_times.run),
+            "appearance embedder per frame: cutting the crops, ONNX Runtime"
+        );
+    }
+    let mut out = publisher.loan_uninit().map_err(ice("loan the end marker"))?;
+    DetectionBatch::init_zeroed(out.payload_mut());
+    // SAFETY: initialised just above.
+    let mut out = unsafe { out.assume_init() };
     let end = out.payload_mut();
     end.flags = last.flags | FLAG_END;
     end.stream = last.stream;
@@ -661,12 +724,23 @@ fn fallback_rate(cfg: &Loaded) -> f64 {
 fn tracker(ctx: &StageContext) -> anyhow::Result<()> {
     let cfg = &ctx.config;
     let t = &cfg.config.tracker;
-    let vibe = ViBeConfig {
+    let mut vibe = ViBeConfig {
         confirm_after: t.confirm_after,
         max_missed: t.max_missed,
         backfill: t.backfill,
         ..ViBeConfig::default()
     };
+    if let Some(a) = super::appearance_setup(cfg)? {
+        vibe.feature_dim = a.dim;
+        vibe.max_cosine = a.max_cosine;
+        tracing::info!(
+            model = %a.model.display(),
+            feature_dim = a.dim,
+            max_cosine = a.max_cosine,
+            from = %a.max_cosine_from,
+            "tracker uses appearance"
+        );
+    }
     // one tracker per stream, at the stream's tracker rate
     let at = |rate: f64| ViBeConfig { frame_rate: rate, ..vibe };
     match load_camera(cfg)? {
@@ -714,6 +788,9 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) -> ViBeTracke
     // past this many empty frames every track is deleted: more steps change nothing
     let max_gap_steps = u64::from(cfg.config.tracker.max_missed) + 1;
     let mut gaps = Gaps::default();
+    let matches = crate::metrics::MATCH_STAGES.map(|s| Metrics::counter(&m.tracker_matches, "stage", s));
+    let mut counted = [0u64; 3];
+    let mut told_mismatch = false;
     let mut detections: Vec<vibe_shared::Detection> = Vec::with_capacity(super::messages::MAX_DETECTIONS);
     // capture times of recent frames, for the rows a track had before its confirmation
     let mut times = [(u64::MAX, 0u64); 128];
@@ -752,6 +829,7 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) -> ViBeTracke
                 let (rate, t) = tracker_clock(fps, cfg.config.source.rate_hz);
                 tick = t;
                 tracker = make(rate);
+                counted = [0; 3];
                 stream = batch.stream;
                 last_frame = None;
             }
@@ -774,7 +852,20 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) -> ViBeTracke
                 class: d.class(),
                 ground: None,
             }));
-            let rows = tracker.update(mot_frame, &detections);
+            let dim = tracker.config().feature_dim;
+            let features = batch.features().filter(|_| dim > 0);
+            if features.is_some() && batch.embedding_dim as usize != dim && !told_mismatch {
+                tracing::warn!(
+                    batch = batch.embedding_dim,
+                    tracker = dim,
+                    "the detector's embeddings have another length than the tracker's: tracking without them"
+                );
+                told_mismatch = true;
+            }
+            let rows = match features {
+                Some(f) => tracker.update_with_features(mot_frame, &detections, f),
+                None => tracker.update(mot_frame, &detections),
+            };
             let mut out =
                 publisher.loan_uninit().map_err(ice("loan a track batch"))?.write_payload(TrackBatch::default());
             let tb = out.payload_mut();
@@ -804,6 +895,11 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) -> ViBeTracke
             }
             m.tracks_confirmed.set(confirmed);
             m.track_rows.inc_by(u64::from(tb.len));
+            let now = tracker.stage_counts();
+            for ((c, n), was) in matches.iter().zip(now).zip(&mut counted) {
+                c.inc_by(n.saturating_sub(*was));
+                *was = n;
+            }
             drop(sample);
             out.send().map_err(ice("send tracks"))?;
             m.handed_on(Stage::Tracker as usize);

@@ -221,6 +221,17 @@ pub fn config(args: &ConfigArgs) -> anyhow::Result<()> {
             "camera: {}",
             l.camera_path().map_or_else(|| "none (image space)".into(), |p| p.display().to_string())
         );
+        match crate::pipeline::appearance_setup(&l)? {
+            Some(a) => println!(
+                "appearance: {} ({}; {} floats; max cosine {} from {})",
+                a.model.display(),
+                a.families.join(", "),
+                a.dim,
+                a.max_cosine,
+                a.max_cosine_from
+            ),
+            None => println!("appearance: off"),
+        }
     }
     Ok(())
 }

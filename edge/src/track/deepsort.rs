@@ -49,7 +49,7 @@
 //! (and grows once if a frame exceeds it).
 
 use super::assign::{Assigner, CostMatrix};
-use super::gallery::{mark, Gallery, Ring};
+use super::gallery::{frame_features, mark, Gallery, Ring};
 use super::kalman::{AxisNoise, ConstantVelocity};
 use super::{remember, FrameTracker, History, HISTORY};
 use vibe_shared::{BBox, Detection, RoadUserClass, Track};
@@ -232,9 +232,7 @@ impl DeepSortTracker {
     /// Features of another length (or none) make this frame skip the appearance cascade and run
     /// the IOU step over all tracks.
     pub fn update_with_features(&mut self, frame: u32, detections: &[Detection], features: &[f32]) -> &[Track] {
-        let dim = self.config.feature_dim;
-        let with_features = dim > 0 && !detections.is_empty() && features.len() == detections.len() * dim;
-        self.step(frame, detections, if with_features { features } else { &[] })
+        self.step(frame, detections, frame_features(features, self.config.feature_dim, detections.len()))
     }
 
     fn step(&mut self, frame: u32, detections: &[Detection], features: &[f32]) -> &[Track] {
@@ -321,7 +319,11 @@ impl DeepSortTracker {
                 let Some(z) = measured[d] else { return clip(GATED_COST, max_cosine) };
                 let gated = t.class != detections[d].class
                     || t.kf.mahalanobis_sq(&z, &noise(&c, t.kf.position()[3])) > c.gating_threshold;
-                let cost = if gated { GATED_COST } else { f64::from(gallery.distance(&t.ring, features, d)) };
+                // nothing to compare (no feature on either side): no appearance match
+                let cost = match gallery.distance(&t.ring, features, d) {
+                    Some(cos) if !gated => f64::from(cos),
+                    _ => GATED_COST,
+                };
                 clip(cost, max_cosine)
             });
             let pairs = self.assigner.hungarian(&self.cost, max_cosine + CLIP_MARGIN);

@@ -62,20 +62,21 @@ impl Gallery {
     }
 
     /// The smallest cosine distance between detection `d`'s feature in `features` (this frame's,
-    /// as given to [`Gallery::set_frame`]) and the features in `ring`; 1 when the ring is empty
-    /// or the feature is zero or not finite.
-    pub(crate) fn distance(&self, ring: &Ring, features: &[f32], d: usize) -> f32 {
+    /// as given to [`Gallery::set_frame`]) and the features in `ring`; `None` when there is
+    /// nothing to compare: the ring is empty, or the feature is missing, zero (the embedder's
+    /// "no feature") or not finite.
+    pub(crate) fn distance(&self, ring: &Ring, features: &[f32], d: usize) -> Option<f32> {
         let dim = self.dim;
         let norm = self.det_norm.get(d).copied().unwrap_or(0.0);
-        let Some(feature) = features.get(d * dim..(d + 1) * dim) else { return 1.0 };
-        if !(norm > 0.0 && norm.is_finite()) || dim == 0 {
-            return 1.0;
+        let feature = features.get(d * dim..(d + 1) * dim)?;
+        if !(norm > 0.0 && norm.is_finite()) || dim == 0 || ring.count == 0 {
+            return None;
         }
         let start = ring.slot * self.budget * dim;
         (0..ring.count)
             .filter_map(|k| self.data.get(start + k * dim..start + (k + 1) * dim))
             .map(|g| 1.0 - g.iter().zip(feature).map(|(a, b)| a * b).sum::<f32>() / norm)
-            .fold(1.0, f32::min)
+            .reduce(f32::min)
     }
 
     /// Store detection `index`'s feature (normalised) in `ring`, over its oldest when full
@@ -97,6 +98,16 @@ impl Gallery {
             ring.next = (ring.next + 1) % self.budget;
             ring.count = (ring.count + 1).min(self.budget);
         }
+    }
+}
+
+/// `features` when it holds `dim` numbers for each of `detections` detections, else none (the
+/// frame then runs without appearance).
+pub(crate) fn frame_features(features: &[f32], dim: usize, detections: usize) -> &[f32] {
+    if dim > 0 && detections > 0 && features.len() == detections * dim {
+        features
+    } else {
+        &[]
     }
 }
 
@@ -127,18 +138,18 @@ mod tests {
         let mut r = g.open(0);
         let frame = [1.0, 0.0, 0.0, 3.0, -2.0, 0.0];
         g.set_frame(&frame);
-        assert_eq!(g.distance(&r, &frame, 0), 1.0, "an empty ring is as far as can be");
+        assert_eq!(g.distance(&r, &frame, 0), None, "an empty ring has nothing to compare");
         g.store(&mut r, &frame, 0); // (1, 0)
         g.store(&mut r, &frame, 1); // (0, 1) after normalising (0, 3)
-        assert!(g.distance(&r, &frame, 1).abs() < 1e-6);
-        assert!((g.distance(&r, &frame, 2) - 1.0).abs() < 1e-6, "(-1, 0) is 1 from (0, 1), 2 from (1, 0)");
+        assert!(g.distance(&r, &frame, 1).unwrap().abs() < 1e-6);
+        assert!((g.distance(&r, &frame, 2).unwrap() - 1.0).abs() < 1e-6, "(-1, 0) is 1 from (0, 1), 2 from (1, 0)");
         g.store(&mut r, &frame, 2); // replaces (1, 0), the oldest
-        assert!(g.distance(&r, &frame, 0) > 0.99, "(1, 0) was overwritten: nearest is (0, 1)");
-        // a zero feature is never stored and is 1 from everything
+        assert!(g.distance(&r, &frame, 0).unwrap() > 0.99, "(1, 0) was overwritten: nearest is (0, 1)");
+        // a zero feature ("no feature") is never stored and compares with nothing
         let zero = [0.0, 0.0];
         g.set_frame(&zero);
         g.store(&mut r, &zero, 0);
-        assert_eq!(g.distance(&r, &zero, 0), 1.0);
+        assert_eq!(g.distance(&r, &zero, 0), None);
     }
 
     #[test]
@@ -153,6 +164,6 @@ mod tests {
         assert!(c.slot != a.slot && c.slot != b.slot);
         g.set_frame(&[2.0]);
         g.store(&mut c, &[2.0], 0);
-        assert!(g.distance(&c, &[2.0], 0).abs() < 1e-6);
+        assert!(g.distance(&c, &[2.0], 0).unwrap().abs() < 1e-6);
     }
 }

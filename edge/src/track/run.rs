@@ -207,19 +207,33 @@ pub fn run_sequence(
     detections: &[Detection],
     mut progress: impl FnMut(u32, u32),
 ) -> Vec<Track> {
-    let last = detections.iter().map(|d| d.frame).max().unwrap_or(0);
     let mut out = Vec::with_capacity(detections.len());
-    let mut start = 0;
-    for frame in 1..=last {
-        // frame 0 does not exist (MOTChallenge frames are 1-based): such rows are skipped
-        start += detections[start..].iter().take_while(|d| d.frame < frame).count();
-        let len = detections[start..].iter().take_while(|d| d.frame == frame).count();
-        out.extend_from_slice(tracker.update(frame, &detections[start..start + len]));
-        start += len;
+    let done: anyhow::Result<()> = each_frame(detections, |frame, dets, last| {
+        out.extend_from_slice(tracker.update(frame, dets));
         progress(frame, last);
-    }
+        Ok(())
+    });
+    debug_assert!(done.is_ok(), "the step cannot fail");
     sort_rows(&mut out);
     out
+}
+
+/// Call `step(frame, its detections, last frame)` for every frame from 1 to the last one of
+/// `detections` (ordered by frame), empty frames included; stops at the first error. Frame 0
+/// does not exist (MOTChallenge frames are 1-based): such rows are skipped.
+fn each_frame(
+    detections: &[Detection],
+    mut step: impl FnMut(u32, &[Detection], u32) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let last = detections.iter().map(|d| d.frame).max().unwrap_or(0);
+    let mut start = 0;
+    for frame in 1..=last {
+        start += detections[start..].iter().take_while(|d| d.frame < frame).count();
+        let len = detections[start..].iter().take_while(|d| d.frame == frame).count();
+        step(frame, &detections[start..start + len], last)?;
+        start += len;
+    }
+    Ok(())
 }
 
 /// Appearance features for a frame's detections, frame after frame (an embedder reading the
@@ -253,18 +267,13 @@ pub fn run_sequence_with_features(
     features: &mut impl FeatureSource,
     mut progress: impl FnMut(u32, u32),
 ) -> anyhow::Result<Vec<Track>> {
-    let last = detections.iter().map(|d| d.frame).max().unwrap_or(0);
     let mut out = Vec::with_capacity(detections.len());
-    let mut start = 0;
-    for frame in 1..=last {
-        start += detections[start..].iter().take_while(|d| d.frame < frame).count();
-        let len = detections[start..].iter().take_while(|d| d.frame == frame).count();
-        let dets = &detections[start..start + len];
+    each_frame(detections, |frame, dets, last| {
         let f = if dets.is_empty() { &[][..] } else { features.features(frame, dets)? };
         out.extend_from_slice(tracker.update_with_features(frame, dets, f));
-        start += len;
         progress(frame, last);
-    }
+        Ok(())
+    })?;
     sort_rows(&mut out);
     Ok(out)
 }

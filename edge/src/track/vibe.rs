@@ -24,7 +24,7 @@
 
 use super::assign::{Assigner, CostMatrix};
 use super::boxes::centred_at;
-use super::gallery::{mark, Gallery, Ring};
+use super::gallery::{frame_features, mark, Gallery, Ring};
 use super::kalman::{AxisNoise, ConstantVelocity};
 use super::{remember, FrameTracker, History};
 use vibe_shared::{BBox, Detection, GroundPoint, ImagePoint, RoadUserClass, Track};
@@ -293,9 +293,7 @@ impl<P: Projector> ViBeTracker<P> {
     /// `feature_dim` numbers per detection, row after row. Features of another length (or
     /// none) make this frame skip stage 1 and the appearance gates.
     pub fn update_with_features(&mut self, frame: u32, detections: &[Detection], features: &[f32]) -> &[Track] {
-        let dim = self.config.feature_dim;
-        let with_features = dim > 0 && !detections.is_empty() && features.len() == detections.len() * dim;
-        self.step(frame, detections, if with_features { features } else { &[] })
+        self.step(frame, detections, frame_features(features, self.config.feature_dim, detections.len()))
     }
 
     fn step(&mut self, frame: u32, detections: &[Detection], features: &[f32]) -> &[Track] {
@@ -329,11 +327,9 @@ impl<P: Projector> ViBeTracker<P> {
                 if t.class != dets[d].class || far {
                     return f64::INFINITY;
                 }
-                let cos = gallery.distance(&t.ring, features, d);
-                if cos <= c.max_cosine {
-                    f64::from(cos)
-                } else {
-                    f64::INFINITY
+                match gallery.distance(&t.ring, features, d) {
+                    Some(cos) if cos <= c.max_cosine => f64::from(cos),
+                    _ => f64::INFINITY,
                 }
             });
             let pairs = self.assigner.hungarian(&self.cost, f64::INFINITY);
@@ -358,7 +354,8 @@ impl<P: Projector> ViBeTracker<P> {
                 if t.class != dets[d].class || iou < c.min_iou {
                     return f64::INFINITY;
                 }
-                if with_features && gallery.distance(&t.ring, features, d) > c.max_cosine {
+                // a veto needs both features: a detection without one is judged by overlap alone
+                if with_features && gallery.distance(&t.ring, features, d).is_some_and(|cos| cos > c.max_cosine) {
                     return f64::INFINITY;
                 }
                 1.0 - iou
@@ -640,6 +637,39 @@ mod tests {
         }
         skipped.skip_frame(16);
         assert!(skipped.tracks.is_empty());
+    }
+
+    #[test]
+    fn a_detection_without_a_feature_is_matched_by_overlap_not_vetoed() {
+        let config = ViBeConfig { feature_dim: 2, max_cosine: 0.1, ..ViBeConfig::default() };
+        let mut t = ViBeTracker::new(config, ImageSpace);
+        let det = |f: u32| {
+            [Detection {
+                frame: f,
+                bbox: BBox::new(100.0 + 2.0 * f64::from(f), 50.0, 20.0, 40.0),
+                score: 0.9,
+                class: None,
+                ground: None,
+            }]
+        };
+        let mut ids = Vec::new();
+        for f in 1..=20 {
+            // frames 10..=14 come without a feature (zeros: a family without a model)
+            let feature = if (10..=14).contains(&f) { [0.0, 0.0] } else { [1.0, 0.0] };
+            ids.extend(t.update_with_features(f, &det(f), &feature).iter().map(|r| r.id));
+        }
+        assert_eq!(ids.len(), 20, "every frame reported: {ids:?}");
+        assert!(ids.iter().all(|&id| id == ids[0]), "{ids:?}");
+        // frames 10..=14 by overlap (stage 2), the others by appearance
+        assert_eq!(t.stage_counts(), [14, 5, 0]);
+        // a feature that disagrees instead: stages 1 and 2 refuse frame 10 (stage 3 takes it, and
+        // its feature joins the gallery, so 11..=14 match it by appearance)
+        let mut t = ViBeTracker::new(config, ImageSpace);
+        for f in 1..=20 {
+            let feature = if (10..=14).contains(&f) { [0.0, 1.0] } else { [1.0, 0.0] };
+            t.update_with_features(f, &det(f), &feature);
+        }
+        assert_eq!(t.stage_counts(), [18, 0, 1]);
     }
 
     #[test]
