@@ -16,8 +16,12 @@ use std::time::{Duration, Instant};
 use vibe_edge::export::{read_watermark, PARTIAL};
 use vibe_shared::formats::trajectory::read_trajectories;
 
+#[path = "common/run.rs"]
+#[allow(dead_code)]
+mod run_common;
+use run_common::CAMERA;
+
 const BIN: &str = env!("CARGO_BIN_EXE_vibe-edge");
-const CAMERA: &str = "[image]\nwidth = 768\nheight = 576\n[intrinsics]\nfx = 800.0\nfy = 800.0\ncx = 384.0\ncy = 288.0\n[pose]\nrotation = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]\ntranslation = [0.0, 0.0, 20.0]\n";
 const FRAMES: u64 = 300;
 
 fn inputs() -> Option<(PathBuf, PathBuf)> {

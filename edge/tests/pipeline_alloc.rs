@@ -40,6 +40,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use vibe_edge::pipeline::stages::{run_stage, ItemProbe, Stage, StageContext};
 
+#[path = "common/run.rs"]
+#[allow(dead_code)]
+mod run_common;
+use run_common::CAMERA;
+
 mod common;
 
 /// The counting allocator counts on a thread inside `allocations_in`, but into one global
@@ -166,9 +171,6 @@ fn per_item_stage_work_allocates_nothing() {
     assert!(sink.is_finite());
     assert_eq!(n, 0, "{n} allocations in 50 tracker-stage items");
 }
-
-/// A camera 20 m above the ground looking straight down, for vtest.avi's 768×576 frames.
-const CAMERA: &str = "[image]\nwidth = 768\nheight = 576\n[intrinsics]\nfx = 800.0\nfy = 800.0\ncx = 384.0\ncy = 288.0\n[pose]\nrotation = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]\ntranslation = [0.0, 0.0, 20.0]\n";
 
 /// Items of each stage before counting starts.
 const WARM_UP: usize = 30;

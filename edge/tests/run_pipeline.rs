@@ -11,42 +11,12 @@ use vibe_edge::export::{read_watermark, PARTIAL};
 use vibe_shared::formats::mot::{read_mot, MotKind};
 use vibe_shared::formats::trajectory::read_trajectories;
 
-const BIN: &str = env!("CARGO_BIN_EXE_vibe-edge");
-
-/// A camera 20 m above the ground looking straight down, for vtest.avi's 768×576 frames.
-pub const CAMERA: &str = "[image]\nwidth = 768\nheight = 576\n[intrinsics]\nfx = 800.0\nfy = 800.0\ncx = 384.0\ncy = 288.0\n[pose]\nrotation = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]\ntranslation = [0.0, 0.0, 20.0]\n";
-
-fn video() -> Option<PathBuf> {
-    let p = vibe_shared::testdata::shared_dir().join("data/video/vtest.avi");
-    let model = vibe_shared::testdata::shared_dir().join("models/yolox_nano.onnx");
-    if p.is_file() && model.is_file() {
-        Some(p)
-    } else {
-        assert!(!vibe_shared::testdata::in_ci(), "{} or the model is missing", p.display());
-        eprintln!("skipped: {} or the model is missing", p.display());
-        None
-    }
-}
-
-/// Writes a camera and a configuration into `dir`; returns the configuration's path.
-fn write_config(dir: &Path, tag: &str, video: &Path, max_frames: u64, extra: &str) -> PathBuf {
-    std::fs::write(dir.join("cam.toml"), CAMERA).unwrap();
-    let model = vibe_shared::testdata::shared_dir().join("models/yolox_nano.onnx");
-    let text = format!(
-        "[source]\nvideo = {:?}\nmax_frames = {max_frames}\n[detector]\nmodel = {:?}\n[tracker]\ncamera = \"cam.toml\"\n\
-         [export]\ndir = \"out\"\nmot = true\nfsync_interval_ms = 100\n[metrics]\nport = 0\n\
-         [pipeline]\nservice_prefix = \"vibe/test/{tag}-{}\"\nstall_timeout_ms = 1000\n{extra}",
-        video.display().to_string(),
-        model.display().to_string(),
-        std::process::id()
-    );
-    let path = dir.join("edge.toml");
-    std::fs::write(&path, text).unwrap();
-    path
-}
+#[path = "common/run.rs"]
+mod run_common;
+use run_common::{run_with, video, write_config, BIN};
 
 fn run(config: &Path, args: &[&str]) -> Output {
-    Command::new(BIN).arg("run").arg("--config").arg(config).args(args).output().expect("run vibe-edge")
+    run_with(config, args, &[])
 }
 
 fn files(dir: &Path, ext: &str) -> Vec<PathBuf> {

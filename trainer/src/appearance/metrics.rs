@@ -49,14 +49,13 @@ pub fn auc(positives: &[f32], negatives: &[f32]) -> Option<f64> {
     Some((rank_sum - np * (np + 1.0) / 2.0) / (np * nn))
 }
 
-/// The ROC curve as (false-match rate, true-match rate) at every distinct threshold, from (0, 0)
-/// to (1, 1).
-pub fn roc(positives: &[f32], negatives: &[f32]) -> Vec<(f64, f64)> {
+/// Every distinct distance `d` in increasing order with the counts of positive and negative
+/// pairs at a distance ≤ `d` (what a threshold of `d` accepts).
+fn sweep(positives: &[f32], negatives: &[f32]) -> Vec<(f32, usize, usize)> {
     let mut all: Vec<(f32, bool)> =
         positives.iter().map(|&d| (d, true)).chain(negatives.iter().map(|&d| (d, false))).collect();
     all.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let (np, nn) = (positives.len().max(1) as f64, negatives.len().max(1) as f64);
-    let mut out = vec![(0.0, 0.0)];
+    let mut out = Vec::new();
     let (mut tp, mut fp) = (0usize, 0usize);
     let mut i = 0;
     while i < all.len() {
@@ -69,9 +68,18 @@ pub fn roc(positives: &[f32], negatives: &[f32]) -> Vec<(f64, f64)> {
             }
             i += 1;
         }
-        out.push((fp as f64 / nn, tp as f64 / np));
+        out.push((d, tp, fp));
     }
     out
+}
+
+/// The ROC curve as (false-match rate, true-match rate) at every distinct threshold, from (0, 0)
+/// to (1, 1).
+pub fn roc(positives: &[f32], negatives: &[f32]) -> Vec<(f64, f64)> {
+    let (np, nn) = (positives.len().max(1) as f64, negatives.len().max(1) as f64);
+    std::iter::once((0.0, 0.0))
+        .chain(sweep(positives, negatives).into_iter().map(|(_, tp, fp)| (fp as f64 / nn, tp as f64 / np)))
+        .collect()
 }
 
 /// The largest observed distance `t` with at most `target_fmr` of the negatives at `d ≤ t`,
@@ -81,23 +89,10 @@ pub fn threshold_at(positives: &[f32], negatives: &[f32], target_fmr: f64) -> Op
     if positives.is_empty() || negatives.is_empty() {
         return None;
     }
-    let mut all: Vec<(f32, bool)> =
-        positives.iter().map(|&d| (d, true)).chain(negatives.iter().map(|&d| (d, false))).collect();
-    all.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (np, nn) = (positives.len() as f64, negatives.len() as f64);
-    let mut best = (f64::from(all[0].0) - 1e-6, 0.0, 0.0);
-    let (mut tp, mut fp) = (0usize, 0usize);
-    let mut i = 0;
-    while i < all.len() {
-        let d = all[i].0;
-        while i < all.len() && all[i].0 == d {
-            if all[i].1 {
-                tp += 1;
-            } else {
-                fp += 1;
-            }
-            i += 1;
-        }
+    let steps = sweep(positives, negatives);
+    let mut best = (f64::from(steps[0].0) - 1e-6, 0.0, 0.0);
+    for (d, tp, fp) in steps {
         let fmr = fp as f64 / nn;
         if fmr > target_fmr {
             break;
