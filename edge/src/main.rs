@@ -200,8 +200,9 @@ struct TrackArgs {
     #[arg(long, value_name = "HZ", default_value_t = 15.0)]
     fps: f64,
     /// Appearance model (a file, or a directory with one model per class family as
-    /// `vibe-train appearance` writes it): every frame's detections are embedded and the ViBe
-    /// tracker uses the embeddings (stage 1 and the appearance gates). Needs --video.
+    /// `vibe-train appearance` writes it): every frame's detections are embedded and the tracker
+    /// uses the embeddings (ViBe: stage 1 and the appearance gates; Deep SORT: its appearance
+    /// cascade). Needs --video.
     #[arg(long, value_name = "PATH", requires = "video")]
     appearance: Option<PathBuf>,
     /// The video the detections were made on (video frame n = MOT frame n + 1), for
