@@ -32,6 +32,12 @@ fn features(video: &Path, model: &Path) -> VideoEmbeddings<VideoSource> {
     VideoEmbeddings::new(VideoSource::open(video).unwrap(), video.display().to_string(), embedder)
 }
 
+/// TUD-Campus's video and detection file (or a printed skip naming `test`).
+fn tud_campus(test: &str) -> Option<(std::path::PathBuf, std::path::PathBuf)> {
+    let seq = "data/mot15/train/TUD-Campus";
+    Some((require(&format!("{seq}/TUD-Campus.mp4"), test)?, require(&format!("{seq}/det/det.txt"), test)?))
+}
+
 fn detections(det: &Path, last_frame: u32) -> Vec<Detection> {
     let mut d = detections_by_frame(&read_mot(det, MotKind::Detections).unwrap());
     d.retain(|d| d.frame <= last_frame);
@@ -44,12 +50,7 @@ fn detections(det: &Path, last_frame: u32) -> Vec<Detection> {
 #[test]
 fn tud_campus_in_image_space() {
     let name = "tud_campus_in_image_space";
-    let seq = "data/mot15/train/TUD-Campus";
-    let (Some(video), Some(det)) =
-        (require(&format!("{seq}/TUD-Campus.mp4"), name), require(&format!("{seq}/det/det.txt"), name))
-    else {
-        return;
-    };
+    let Some((video, det)) = tud_campus(name) else { return };
     let dir = tempfile::tempdir().unwrap();
     let model = model(dir.path());
     let dets = detections(&det, u32::MAX);
@@ -119,12 +120,7 @@ fn deep_sort_runs_on_the_same_features() {
     use vibe_edge::track::deepsort::{DeepSortConfig, DeepSortTracker};
     use vibe_edge::track::run::run_sequence_with_features;
     let name = "deep_sort_runs_on_the_same_features";
-    let seq = "data/mot15/train/TUD-Campus";
-    let (Some(video), Some(det)) =
-        (require(&format!("{seq}/TUD-Campus.mp4"), name), require(&format!("{seq}/det/det.txt"), name))
-    else {
-        return;
-    };
+    let Some((video, det)) = tud_campus(name) else { return };
     let dir = tempfile::tempdir().unwrap();
     let model = model(dir.path());
     let dets = detections(&det, u32::MAX);
@@ -140,12 +136,7 @@ fn deep_sort_runs_on_the_same_features() {
 #[test]
 fn the_track_command_takes_an_appearance_model() {
     let name = "the_track_command_takes_an_appearance_model";
-    let seq = "data/mot15/train/TUD-Campus";
-    let (Some(video), Some(det)) =
-        (require(&format!("{seq}/TUD-Campus.mp4"), name), require(&format!("{seq}/det/det.txt"), name))
-    else {
-        return;
-    };
+    let Some((video, det)) = tud_campus(name) else { return };
     let dir = tempfile::tempdir().unwrap();
     model(dir.path());
     let out = dir.path().join("tracks.txt");

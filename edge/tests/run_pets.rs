@@ -123,21 +123,14 @@ fn run_on_pets_scores_beside_sort_on_the_same_detections() {
     let offline_rows = track_detections(&dets, &vibe, vibe_edge::track::run::camera_ground(&camera), |_, _| {});
     let offline = score(&gt, &offline_rows.iter().map(MotRow::from_track).collect::<Vec<_>>());
 
-    println!("| PETS09-S2L1 (vtest.avi, YOLOX-nano) | IDF1 | MOTA | ID sw. | NT |");
-    println!("|---|---:|---:|---:|---:|");
-    for (name, m) in [
-        ("`vibe-edge run` (ViBe, ground plane)", &run),
-        ("ViBe offline on the exported detections", &offline),
-        ("SORT on the exported detections", &sort),
-    ] {
-        println!(
-            "| {name} | {:.1} | {:.1} | {} | {} |",
-            100.0 * m.idf1,
-            100.0 * m.mota,
-            m.num_switches,
-            m.num_unique_tracks
-        );
-    }
+    print_table(
+        "PETS09-S2L1 (vtest.avi, YOLOX-nano)",
+        &[
+            ("`vibe-edge run` (ViBe, ground plane)", &run),
+            ("ViBe offline on the exported detections", &offline),
+            ("SORT on the exported detections", &sort),
+        ],
+    );
     println!("({} detections, {} track rows)", det_rows.len(), tracks.len());
 
     // Paced to half the rate (source.rate_hz = 5 of 10 fps): every other frame skipped on
@@ -151,17 +144,10 @@ fn run_on_pets_scores_beside_sort_on_the_same_detections() {
     let gt_seen = odd_frames(&gt);
     let full_seen = score(&gt_seen, &odd_frames(&tracks));
     let paced = score(&gt_seen, &paced_tracks);
-    println!("| paced to 5 Hz, on the frames it saw | IDF1 | MOTA | ID sw. | NT |");
-    println!("|---|---:|---:|---:|---:|");
-    for (name, m) in [("`vibe-edge run`, every frame", &full_seen), ("`vibe-edge run`, `rate_hz = 5`", &paced)] {
-        println!(
-            "| {name} | {:.1} | {:.1} | {} | {} |",
-            100.0 * m.idf1,
-            100.0 * m.mota,
-            m.num_switches,
-            m.num_unique_tracks
-        );
-    }
+    print_table(
+        "paced to 5 Hz, on the frames it saw",
+        &[("`vibe-edge run`, every frame", &full_seen), ("`vibe-edge run`, `rate_hz = 5`", &paced)],
+    );
     assert!(100.0 * run.idf1 > MIN_RUN_IDF1, "run IDF1 {:.2} ≤ {MIN_RUN_IDF1}", 100.0 * run.idf1);
     assert!(100.0 * run.mota > MIN_RUN_MOTA, "run MOTA {:.2} ≤ {MIN_RUN_MOTA}", 100.0 * run.mota);
     assert!(
@@ -193,4 +179,19 @@ fn run_on_pets_scores_beside_sort_on_the_same_detections() {
         100.0 * run.idf1,
         100.0 * offline.idf1
     );
+}
+
+/// One Markdown table of IDF1, MOTA, ID switches and track count, a row per run.
+fn print_table(title: &str, rows: &[(&str, &Metrics)]) {
+    println!("| {title} | IDF1 | MOTA | ID sw. | NT |");
+    println!("|---|---:|---:|---:|---:|");
+    for (name, m) in rows {
+        println!(
+            "| {name} | {:.1} | {:.1} | {} | {} |",
+            100.0 * m.idf1,
+            100.0 * m.mota,
+            m.num_switches,
+            m.num_unique_tracks
+        );
+    }
 }

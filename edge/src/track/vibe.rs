@@ -599,18 +599,21 @@ mod tests {
         }
     }
 
+    /// One box walking right 2 px a frame: frame `f`'s only detection.
+    fn walker(f: u32) -> [Detection; 1] {
+        [Detection {
+            frame: f,
+            bbox: BBox::new(100.0 + 2.0 * f64::from(f), 50.0, 20.0, 40.0),
+            score: 0.9,
+            class: None,
+            ground: None,
+        }]
+    }
+
     #[test]
     fn a_skipped_frame_keeps_tentative_tracks_and_counts_a_miss_for_confirmed_ones() {
         let config = ViBeConfig { max_missed: 3, ..ViBeConfig::default() };
-        let det = |f: u32| {
-            [Detection {
-                frame: f,
-                bbox: BBox::new(100.0 + 2.0 * f64::from(f), 50.0, 20.0, 40.0),
-                score: 0.9,
-                class: None,
-                ground: None,
-            }]
-        };
+        let det = walker;
         // tentative after 3 frames; a skipped frame keeps it, an empty update deletes it
         let (mut skipped, mut emptied) = (ViBeTracker::new(config, ImageSpace), ViBeTracker::new(config, ImageSpace));
         for f in 1..=3 {
@@ -643,15 +646,7 @@ mod tests {
     fn a_detection_without_a_feature_is_matched_by_overlap_not_vetoed() {
         let config = ViBeConfig { feature_dim: 2, max_cosine: 0.1, ..ViBeConfig::default() };
         let mut t = ViBeTracker::new(config, ImageSpace);
-        let det = |f: u32| {
-            [Detection {
-                frame: f,
-                bbox: BBox::new(100.0 + 2.0 * f64::from(f), 50.0, 20.0, 40.0),
-                score: 0.9,
-                class: None,
-                ground: None,
-            }]
-        };
+        let det = walker;
         let mut ids = Vec::new();
         for f in 1..=20 {
             // frames 10..=14 come without a feature (zeros: a family without a model)
