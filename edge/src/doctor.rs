@@ -49,10 +49,13 @@ fn onnx_runtime() -> Result<String> {
         y.len() == 3 && y.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-5),
         "reference model gave {y:?}, want {want:?}"
     );
+    let cpu = runtime::CpuInt8::detect();
     Ok(format!(
-        "{} ran a writer-made model, output {y:?} as computed by hand ({:.2} ms)",
+        "{} ran a writer-made model, output {y:?} as computed by hand ({:.2} ms); int8 kernels: {} ({})",
         path.display(),
-        took.as_secs_f64() * 1e3
+        took.as_secs_f64() * 1e3,
+        cpu.describe(),
+        if cpu.needs_reduce_range() { "7-bit weights needed" } else { "full 8-bit weights" }
     ))
 }
 

@@ -12,7 +12,7 @@ use vibe_edge::track::run::{
 };
 use vibe_edge::track::{ImageSpace, ViBeConfig};
 use vibe_shared::formats::camera::read_camera;
-use vibe_shared::formats::mot::{read_mot, write_mot, MotKind, MotRow};
+use vibe_shared::formats::mot::{read_mot_or_empty, write_mot, MotKind, MotRow};
 
 /// vibe edge: runs on the camera host. Reads frames, detects road users with an ONNX model,
 /// tracks them on the ground plane and writes trajectory files safely to disk.
@@ -196,8 +196,9 @@ struct TrackArgs {
     /// needs --camera.
     #[arg(long, value_name = "trajectories.csv", requires = "camera")]
     trajectories: Option<PathBuf>,
-    /// Frame rate of the detections, for the trajectories' timestamps and velocities.
-    #[arg(long, value_name = "HZ", default_value_t = 15.0)]
+    /// Frame rate of the detections, for the trajectories' timestamps and velocities (0.1 to
+    /// 1000 frames per second).
+    #[arg(long, value_name = "HZ", default_value_t = 15.0, value_parser = parse_fps)]
     fps: f64,
     /// Appearance model (a file, or a directory with one model per class family as
     /// `vibe-train appearance` writes it): every frame's detections are embedded and the tracker
@@ -234,6 +235,15 @@ enum TrackerArg {
     DeepSort,
 }
 
+/// A frame rate: a finite number of frames per second in [0.1, 1000].
+fn parse_fps(text: &str) -> Result<f64, String> {
+    let fps: f64 = text.trim().parse().map_err(|_| format!("not a number: {text:?}"))?;
+    if !(0.1..=1000.0).contains(&fps) {
+        return Err(format!("{text} is not a frame rate between 0.1 and 1000 frames per second"));
+    }
+    Ok(fps)
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
@@ -243,41 +253,15 @@ fn main() -> ExitCode {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
     match cli.command {
-        Command::Doctor => {
-            if vibe_shared::doctor::print_report(&vibe_edge::doctor::run_checks()) {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::FAILURE
-            }
-        }
-        Command::Track(args) => match track(&args) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::FAILURE
-            }
+        Command::Doctor => match vibe_shared::doctor::print_report(&vibe_edge::doctor::run_checks()) {
+            Ok(true) => ExitCode::SUCCESS,
+            Ok(false) => ExitCode::FAILURE,
+            Err(e) => exit(Err(e.into())),
         },
-        Command::Detect(args) => match detect(&args) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::FAILURE
-            }
-        },
-        Command::Quantize(args) => match vibe_edge::detect::cli::quantize(&args) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::FAILURE
-            }
-        },
-        Command::Agree(args) => match vibe_edge::detect::cli::agree(&args) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::FAILURE
-            }
-        },
+        Command::Track(args) => exit(track(&args)),
+        Command::Detect(args) => exit(detect(&args)),
+        Command::Quantize(args) => exit(vibe_edge::detect::cli::quantize(&args)),
+        Command::Agree(args) => exit(vibe_edge::detect::cli::agree(&args)),
         Command::Run(args) => exit(vibe_edge::supervisor::cli::run(&args)),
         Command::Stage(args) => exit(vibe_edge::supervisor::cli::stage(&args)),
         Command::Config(args) => exit(vibe_edge::supervisor::cli::config(&args)),
@@ -286,10 +270,12 @@ fn main() -> ExitCode {
     }
 }
 
-/// The exit code of a runtime command, with its error as one line.
+/// The exit code of a command, with its error as one line. A closed standard output (`| head`)
+/// ends the command quietly, as a pipe's reader expects.
 fn exit(result: anyhow::Result<()>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if matches!(e.downcast_ref(), Some(vibe_shared::output::StdoutError::Closed)) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
@@ -347,7 +333,27 @@ fn progress_bar(terminal: bool) -> indicatif::ProgressBar {
 /// `vibe-edge track`: read, track (with a progress line on a terminal), write, summarise.
 fn track(args: &TrackArgs) -> anyhow::Result<()> {
     let started = Instant::now();
-    let rows = read_mot(&args.detections, MotKind::Detections)?;
+    let inputs: Vec<&std::path::Path> =
+        [Some(args.detections.as_path()), args.camera.as_deref(), args.video.as_deref()]
+            .into_iter()
+            .flatten()
+            .collect();
+    vibe_shared::output::check_output(&args.out, &inputs)?;
+    if let Some(path) = &args.trajectories {
+        vibe_shared::output::check_output(path, &inputs)?;
+        vibe_shared::output::refuse_inputs(path, &[&args.out])?;
+    }
+    let mut rows = read_mot_or_empty(&args.detections, MotKind::Detections)?;
+    let repeated = vibe_edge::track::run::drop_repeated_rows(&mut rows);
+    if repeated > 0 {
+        eprintln!(
+            "warning: {}: {repeated} rows repeat an earlier row exactly; tracked once",
+            args.detections.display()
+        );
+    }
+    if rows.is_empty() {
+        eprintln!("warning: {} holds no detection", args.detections.display());
+    }
     let detections = detections_by_frame(&rows);
     let kind = match args.tracker {
         TrackerArg::Vibe => TrackerKind::ViBe,
@@ -436,7 +442,7 @@ fn track(args: &TrackArgs) -> anyhow::Result<()> {
     }
     let out: Vec<MotRow> = tracks.iter().map(MotRow::from_track).collect();
     if out.is_empty() {
-        return Err(vibe_shared::FormatError::file(&args.out, "no confirmed track to write (nothing written)").into());
+        eprintln!("warning: no confirmed track; {} is empty", args.out.display());
     }
     write_mot(&args.out, &out)?;
     if let Some(path) = &args.trajectories {
@@ -499,6 +505,11 @@ fn detect(args: &DetectArgs) -> anyhow::Result<()> {
         resample: args.resample.map(Into::into),
         ..DetectorConfig::default()
     };
+    if let Some(out) = &args.out {
+        let video = std::path::Path::new(&args.video);
+        let inputs: Vec<&std::path::Path> = [Some(video), args.model.as_deref()].into_iter().flatten().collect();
+        vibe_shared::output::check_output(out, &inputs)?;
+    }
     let spec = vibe_edge::source::SourceSpec::parse(&args.video);
     let mut source = vibe_edge::source::VideoSource::open_spec(&spec)?;
     let size = args.resize.unwrap_or_else(|| source.size());
@@ -539,8 +550,8 @@ fn detect(args: &DetectArgs) -> anyhow::Result<()> {
     if terminal {
         eprintln!();
     }
-    let nothing = args.out.is_some() && report.rows.is_empty();
-    if let Some(out) = args.out.as_ref().filter(|_| !nothing) {
+    if let Some(out) = &args.out {
+        // No rows is a valid, empty file (a quiet street), announced below.
         write_mot(out, &report.rows)?;
     }
     let per = |d: std::time::Duration, n: u64| if n == 0 { 0.0 } else { d.as_secs_f64() * 1e3 / n as f64 };
@@ -550,13 +561,13 @@ fn detect(args: &DetectArgs) -> anyhow::Result<()> {
     let total = dec + pre + inf + post;
     if args.bench {
         let (w, h) = size;
-        println!(
+        vibe_shared::outln!(
             "| {} | {} | {w}×{h} | {} | {n} | {dec:.2} | {pre:.2} | {inf:.2} | {post:.2} | {total:.2} | {:.0} |",
             detector.model_path().file_name().map_or_else(String::new, |f| f.to_string_lossy().into_owned()),
             config.kind.name(),
             config.threads,
             if total > 0.0 { 1e3 / total } else { 0.0 }
-        );
+        )?;
     }
     eprintln!(
         "detected {} of {} frames{} ({}): {} boxes{}; per frame: decode {dec:.2} ms, preprocess {pre:.2} ms, inference {inf:.2} ms, decode+NMS {post:.2} ms ({:.0} ms in all)",
@@ -565,16 +576,17 @@ fn detect(args: &DetectArgs) -> anyhow::Result<()> {
         dropped.map_or_else(String::new, |d| format!(" ({d} more dropped while the detector was busy)")),
         detector.model_path().display(),
         report.rows.len(),
-        args.out.as_ref().filter(|_| !nothing).map_or_else(String::new, |o| format!(" written to {}", o.display())),
+        args.out.as_ref().map_or_else(String::new, |o| format!(" written to {}", o.display())),
         started.elapsed().as_secs_f64() * 1e3
     );
-    match (report.stopped.take(), args.out.as_ref().filter(|_| nothing)) {
-        (Some(e), _) => Err(e.into()),
-        // The MOTChallenge writer (and reader) refuse a file without rows.
-        (None, Some(out)) => Err(anyhow::anyhow!(
-            "no road user detected in {n} frames at these thresholds; nothing written to {}",
-            out.display()
-        )),
-        (None, None) => Ok(()),
+    if report.rows.is_empty() {
+        eprintln!(
+            "warning: no road user detected in {n} frames at these thresholds{}",
+            args.out.as_ref().map_or_else(String::new, |o| format!("; {} is empty", o.display()))
+        );
+    }
+    match report.stopped.take() {
+        Some(e) => Err(e.into()),
+        None => Ok(()),
     }
 }

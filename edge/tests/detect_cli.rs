@@ -187,11 +187,12 @@ fn a_wrong_or_missing_model_is_one_line() {
     assert_eq!(out.status.code(), Some(1));
     assert!(err.starts_with("error: no yolox model given and yolox_nano.onnx not found in"), "{err}");
     assert!(!det.exists());
-    // Nothing detected: one line, no file.
+    // Nothing detected (a quiet street): a valid, empty file and a warning, exit 0.
     let (code, err) = run(&["detect", "--video", s(&video), "--out", s(&det), "--score", "1", "--max-frames", "2"]);
-    assert_eq!(code, Some(1));
-    assert!(err.lines().last().unwrap().starts_with("error: no road user detected in 2 frames"), "{err}");
-    assert!(!det.exists());
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.lines().last().unwrap().starts_with("warning: no road user detected in 2 frames"), "{err}");
+    assert_eq!(std::fs::read(&det).unwrap(), b"", "{err}");
+    std::fs::remove_file(&det).unwrap();
     let (code, err) = run(&["detect", "--video", s(&video), "--out", s(&det), "--nms-iou", "3"]);
     assert_eq!((code, err.trim()), (Some(1), "error: --nms-iou and --merge-vehicles must be in [0, 1]"));
 }

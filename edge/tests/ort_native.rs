@@ -1,12 +1,14 @@
 //! ONNX Runtime through ort (load-dynamic, the 1.31.1 library from scripts/setup): models written
 //! by vibe's own ONNX writer run and match hand-computed outputs; an int8 model made by
-//! `onnxruntime.quantization` runs from Rust with the same output as ONNX Runtime in Python and
-//! close to the fp32 model.
+//! `onnxruntime.quantization` runs from Rust with the same output as ONNX Runtime in Python, its
+//! int8 kernels compute the quantised model on this CPU, and it stays within two output
+//! quantisation steps of the fp32 model (bounds that hold on AVX2, AVX-512 and VNNI alike).
 
 use std::path::PathBuf;
 use std::process::Command;
 
-use vibe_edge::runtime::{run_single_f32, session_from_bytes, session_from_file};
+use vibe_edge::detect::{session_with, OptLevel, SessionOptions};
+use vibe_edge::runtime::{int8_cpu_warning, run_single_f32, session_from_bytes, session_from_file, CpuInt8};
 use vibe_shared::onnx::{Dim, ElemType, GraphBuilder, Model};
 
 #[test]
@@ -91,6 +93,33 @@ fn venv_python() -> Option<PathBuf> {
     None
 }
 
+/// The quantisation step of the int8 model's output `y`: the scale of the DequantizeLinear that
+/// produces it (QDQ format), read from the model file.
+fn output_step(model: &Model, output: &str) -> f32 {
+    let graph = model.proto().graph.as_ref().expect("a graph");
+    let dq = graph
+        .node
+        .iter()
+        .find(|n| n.op_type == "DequantizeLinear" && n.output.first().map(String::as_str) == Some(output))
+        .expect("a DequantizeLinear producing the output");
+    let scale = graph.initializer.iter().find(|t| t.name == dq.input[1]).expect("the output scale initializer");
+    match scale.float_data.first() {
+        Some(v) => *v,
+        None => f32::from_le_bytes(scale.raw_data[..4].try_into().expect("4 raw bytes")),
+    }
+}
+
+fn metadata<'a>(model: &'a Model, key: &str) -> Option<&'a str> {
+    model.proto().metadata_props.iter().find(|p| p.key == key).map(|p| p.value.as_str())
+}
+
+/// The int8 kernels must compute the quantised model, on every x86-64 CPU: ONNX Runtime's fused
+/// int8 kernels (full optimisation) agree with the same QDQ model evaluated operator by operator
+/// in fp32 (optimisation disabled: dequantise, float op, quantise) to within one step of the
+/// output's quantisation, and both with the fp32 network to within two steps. On a CPU without
+/// VNNI, 8-bit weights make the u8 × s8 kernels saturate (measured on AMD EPYC, AVX2: 2.2 steps
+/// from the QDQ reference, 13 % of the output); `quantize.py --reduce-range auto` quantises the
+/// weights to 7 bits there and says so in the model's metadata.
 #[test]
 fn int8_model_from_onnxruntime_quantization_runs_like_python() {
     let Some(python) = venv_python() else { return };
@@ -120,22 +149,63 @@ fn int8_model_from_onnxruntime_quantization_runs_like_python() {
         .map(|(vals, _)| vals.split(',').map(|v| v.trim().parse::<f32>().expect("a number")).collect())
         .expect("JSON output");
 
-    // The int8 file really is quantised: it holds QuantizeLinear / DequantizeLinear nodes.
+    // The int8 file really is quantised: it holds QuantizeLinear / DequantizeLinear nodes, and its
+    // metadata says whether the weights were cut to 7 bits, as this CPU needs.
     let q = Model::from_bytes(&std::fs::read(&int8).unwrap()).unwrap();
     let quant_nodes = q.proto().graph.as_ref().unwrap().node.iter().filter(|n| n.op_type == "QuantizeLinear").count();
     assert!(quant_nodes >= 2, "expected QDQ nodes, found {quant_nodes}");
+    let cpu = CpuInt8::detect();
+    let want_reduce = if cpu.needs_reduce_range() { "1" } else { "0" };
+    assert_eq!(metadata(&q, "vibe.quant.reduce_range"), Some(want_reduce), "CPU {}", cpu.describe());
+    assert_eq!(metadata(&q, "vibe.quant.activations"), Some("u8"));
 
+    // Rust and Python run the same library on the same machine: the same numbers.
     let mut session = session_from_file(&int8, 1).expect("int8 session");
     let (_, rust_out) = run_single_f32(&mut session, &[1, 2, 8, 1], &x).expect("run int8");
     assert_eq!(rust_out.len(), 3);
     for (r, p) in rust_out.iter().zip(&python_out) {
         assert!((r - p).abs() < 1e-5, "Rust ort {rust_out:?} vs Python ort {python_out:?}");
     }
-    let fp = conv_head_by_hand(&x, &wc, &bc, &wg, &bg);
-    let scale = fp.iter().fold(0f32, |m, v| m.max(v.abs()));
-    for (r, f) in rust_out.iter().zip(&fp) {
-        assert!((r - f).abs() < 0.05 * scale, "int8 {rust_out:?} too far from fp32 {fp:?}");
+
+    let step = output_step(&q, "y");
+    assert!(step > 0.0 && step.is_finite(), "output step {step}");
+    let plain = SessionOptions { opt_level: OptLevel::Disable, config: vec![] };
+    let mut reference = session_with(&int8, 1, &plain).expect("unoptimised int8 session");
+    let (_, qdq_out) = run_single_f32(&mut reference, &[1, 2, 8, 1], &x).expect("run unoptimised int8");
+    for (r, q) in rust_out.iter().zip(&qdq_out) {
+        assert!(
+            (r - q).abs() <= 1.01 * step,
+            "int8 kernels {rust_out:?} vs the QDQ model computed in fp32 {qdq_out:?}: more than one output step \
+             ({step}) apart on CPU {}",
+            cpu.describe()
+        );
     }
+    let fp = conv_head_by_hand(&x, &wc, &bc, &wg, &bg);
+    for (r, f) in rust_out.iter().zip(&fp) {
+        assert!((r - f).abs() <= 2.0 * step, "int8 {rust_out:?} more than two output steps ({step}) from fp32 {fp:?}");
+    }
+}
+
+/// An int8 model made for a VNNI CPU (full 8-bit weights) is flagged on a CPU without VNNI, and
+/// only there; fp32 models and 7-bit models never are.
+#[test]
+fn int8_model_for_vnni_is_flagged_on_cpus_without_it() {
+    let meta = |reduce: &'static str| {
+        move |key: &str| match key {
+            "vibe.quant.reduce_range" => Some(reduce.to_string()),
+            "vibe.quant.activations" => Some("u8".to_string()),
+            "vibe.quant.cpu_flags" => Some("avx2,avx512f,avx512_vnni".to_string()),
+            _ => None,
+        }
+    };
+    let avx2 = CpuInt8 { avx2: true, avx512: false, vnni: false };
+    let vnni = CpuInt8 { avx2: true, avx512: true, vnni: true };
+    let full = meta("0");
+    let warning = int8_cpu_warning(&full, avx2).expect("flagged on AVX2");
+    assert!(warning.contains("avx512_vnni") && warning.contains("quantise it again"), "{warning}");
+    assert_eq!(int8_cpu_warning(&full, vnni), None);
+    assert_eq!(int8_cpu_warning(&meta("1"), avx2), None);
+    assert_eq!(int8_cpu_warning(&|_: &str| None, avx2), None, "fp32 model");
 }
 
 #[test]

@@ -226,6 +226,7 @@ fn counted_run(
         progress: indicatif::ProgressBar::hidden(),
         upstream_done: false,
         item_probe: Some(probe),
+        ended_early: Default::default(),
     };
     // consumers first, as run_threads starts them
     let handles: Vec<_> = Stage::ALL

@@ -141,6 +141,7 @@ fn config_check_reports_where_the_threshold_comes_from() {
     let dir = tempfile::tempdir().unwrap();
     let model = person_model(dir.path(), DIM);
     let video = dir.path().join("v.avi");
+    std::fs::write(&video, b"").unwrap(); // `config --check` wants the video file to exist
     let check = |extra: &str| {
         let config = write_config(dir.path(), "app-check", &video, 10, &format!("{}{extra}", appearance(&model)));
         let out = Command::new(BIN).args(["config", "--check"]).arg(&config).output().unwrap();

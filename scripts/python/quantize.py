@@ -12,6 +12,14 @@ the concats/reshapes/transpose after them: the output tensor mixes box offsets a
 probabilities, which one int8 scale cannot hold), `headfull` (the whole head: also the cls/reg branches and the head stems), `dw` (depthwise
 convs), `dwact` (depthwise convs with their SiLU), `spp` (the SPP block).
 
+The CPU decides one setting (`--reduce-range auto`, the default): ONNX Runtime's x86 int8 kernels
+multiply u8 activations by s8 weights with `vpmaddubsw`, which sums pairs into int16 and
+saturates, unless the CPU has VNNI (AVX512-VNNI, AVX-VNNI or AMX), whose instructions accumulate
+in int32. Without VNNI the weights are therefore quantised to 7 bits (`reduce_range`), which
+cannot saturate; with VNNI the full 8 bits are kept. What was chosen and on which CPU is written
+into the int8 model's metadata (`vibe.quant.*`), so that the runtime can warn when a model made
+for a VNNI CPU is run on one without it.
+
 Optionally runs the int8 model on one input (`--run-input FILE.json` with {"shape": [...],
 "values": [...]}) and prints its first output as JSON, so a caller can compare ONNX Runtime in
 Python with ONNX Runtime from Rust.
@@ -29,7 +37,8 @@ from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, 
                                       QuantType, quantize_dynamic, quantize_static)
 
 # name -> settings. fmt: qdq | qoperator | dynamic; act: u8 | s8; exclude: parts left in fp32.
-BASE = dict(fmt="qdq", act="u8", act_sym=False, per_channel=True, reduce_range=False,
+# reduce_range None = decided by the CPU (see cpu_int8_features).
+BASE = dict(fmt="qdq", act="u8", act_sym=False, per_channel=True, reduce_range=None,
             method="minmax", exclude=(), op_types=None, percentile=99.999)
 RECIPES = {
     # Everything int8 (the "fast" end of the frontier).
@@ -84,6 +93,50 @@ RECIPES = {
                                                        "convs:Conv_119+Conv_165+Conv_73+Conv_113+Conv_159")),
     "dynamic": dict(fmt="dynamic"),
 }
+
+
+# CPU flags (as /proc/cpuinfo spells them) that give ONNX Runtime's int8 kernels int32
+# accumulation, so u8 x s8 products cannot saturate.
+VNNI_FLAGS = ("avx512_vnni", "avx_vnni", "amx_int8")
+# Flags recorded in the model's metadata: the x86 vector extensions that choose the int8 kernel.
+RECORDED_FLAGS = ("avx2", "avx512f", "avx512bw") + VNNI_FLAGS
+
+
+def cpu_int8_features(cpuinfo="/proc/cpuinfo"):
+    """The recorded CPU flags of this machine (a sorted list; empty when unknown)."""
+    try:
+        with open(cpuinfo) as f:
+            for line in f:
+                if line.startswith("flags"):
+                    flags = set(line.split(":", 1)[1].split())
+                    return sorted(flag for flag in RECORDED_FLAGS if flag in flags)
+    except OSError:
+        pass
+    return []
+
+
+def decide_reduce_range(choice, features):
+    """`on` / `off` as asked; `auto`: 7-bit weights unless the CPU has VNNI (unknown CPU: on)."""
+    if choice == "on":
+        return True, "asked (--reduce-range on)"
+    if choice == "off":
+        return False, "asked (--reduce-range off)"
+    vnni = [flag for flag in features if flag in VNNI_FLAGS]
+    if vnni:
+        return False, f"this CPU has {'+'.join(vnni)}: int32 accumulation, full 8-bit weights"
+    return True, "this CPU has no VNNI: u8 x s8 pairs could saturate int16, 7-bit weights"
+
+
+def record_metadata(path, props):
+    """Adds `props` (str -> str) to the model's metadata_props, replacing same-named entries."""
+    model = onnx.load(path)
+    keep = [p for p in model.metadata_props if p.key not in props]
+    del model.metadata_props[:]
+    model.metadata_props.extend(keep)
+    for key, value in props.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.save(model, path)
 
 
 class ArrayReader(CalibrationDataReader):
@@ -265,6 +318,9 @@ def main():
     p.add_argument("--hi", type=float, default=1.0)
     p.add_argument("--per-channel", action="store_true")
     p.add_argument("--method", choices=["minmax", "entropy", "percentile"], default="minmax")
+    p.add_argument("--reduce-range", choices=["auto", "on", "off"], default="auto",
+                   help="7-bit weights: auto = on unless this CPU has VNNI (a recipe that names it wins)")
+    p.add_argument("--cpuinfo", default="/proc/cpuinfo", help=argparse.SUPPRESS)  # tests
     p.add_argument("--run-input", help="JSON file {shape, values}: run the int8 model on it")
     a = p.parse_args()
 
@@ -273,7 +329,7 @@ def main():
             s = {**BASE, **r}
             print(f"{name}: {s['fmt']}, activations {s['act']}{' symmetric' if s['act_sym'] else ''}, "
                   f"{'per-channel' if s['per_channel'] else 'per-tensor'} int8 weights, {s['method']}"
-                  f"{', reduce_range' if s['reduce_range'] else ''}"
+                  f"{', reduce_range' if s['reduce_range'] else ', reduce_range by CPU' if s['reduce_range'] is None else ''}"
                   f"{', fp32: ' + '+'.join(s['exclude']) if s['exclude'] else ''}"
                   f"{', ops: ' + '+'.join(s['op_types']) if s['op_types'] else ''}")
         return
@@ -289,10 +345,18 @@ def main():
         s = {**BASE, "fmt": {"static-qdq": "qdq", "static-qoperator": "qoperator", "dynamic": "dynamic"}[a.mode],
              "per_channel": a.per_channel, "method": a.method}
 
+    features = cpu_int8_features(a.cpuinfo)
+    if s["reduce_range"] is None:
+        s["reduce_range"], why = decide_reduce_range(a.reduce_range, features)
+    else:
+        why = f"recipe {a.recipe} sets it"
+    print(f"reduce_range {'on' if s['reduce_range'] else 'off'}: {why}")
+
     model = onnx.load(a.fp32)
     name, shape = input_shape(model)
     if s["fmt"] == "dynamic":
-        quantize_dynamic(a.fp32, a.int8, weight_type=QuantType.QInt8, per_channel=s["per_channel"])
+        quantize_dynamic(a.fp32, a.int8, weight_type=QuantType.QInt8, per_channel=s["per_channel"],
+                         reduce_range=s["reduce_range"])
     else:
         if a.calib_npy:
             data = np.load(a.calib_npy).astype(np.float32)
@@ -324,6 +388,12 @@ def main():
             quantize_static(src, a.int8, ArrayReader(name, batches), **kwargs)
         if a.recipe:
             print(f"recipe {a.recipe}: {len(batches)} calibration inputs, {len(exclude)} nodes left in fp32")
+    record_metadata(a.int8, {
+        "vibe.quant.reduce_range": "1" if s["reduce_range"] else "0",
+        "vibe.quant.activations": "dynamic" if s["fmt"] == "dynamic" else s["act"],
+        "vibe.quant.cpu_flags": ",".join(features) or "unknown",
+        "vibe.quant.recipe": a.recipe or a.mode,
+    })
 
     if a.run_input:
         with open(a.run_input) as f:

@@ -36,10 +36,11 @@ impl Check {
     }
 }
 
-/// Prints every line to stdout and says whether all checks passed.
-pub fn print_report(checks: &[Check]) -> bool {
+/// Prints every line to stdout and says whether all checks passed (an error when stdout cannot
+/// be written).
+pub fn print_report(checks: &[Check]) -> Result<bool, crate::output::StdoutError> {
     for c in checks {
-        println!("{}", c.line());
+        crate::outln!("{}", c.line())?;
     }
-    checks.iter().all(|c| c.ok)
+    Ok(checks.iter().all(|c| c.ok))
 }

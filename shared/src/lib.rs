@@ -8,6 +8,8 @@
 //! - [`metrics`]: multi-object tracking metrics (CLEAR-MOT, IDF1, HOTA) as py-motmetrics and
 //!   TrackEval compute them.
 //! - [`onnx`]: a small writer of ONNX models (the trainer exports policies with it).
+//! - [`output`]: safe output files (temporary file, fsync, rename; devices and inputs refused)
+//!   and a standard output that never panics.
 //!
 //! Nothing here knows of ort, opencv, tch or iceoryx2.
 
@@ -19,6 +21,7 @@ pub mod formats;
 pub mod geom;
 pub mod metrics;
 pub mod onnx;
+pub mod output;
 pub mod testdata;
 pub mod types;
 

@@ -41,15 +41,75 @@ pub struct CalibrateOutcome {
     pub table: String,
 }
 
-/// Parses `WxH` (e.g. `1920x1080`).
+/// The largest image side `calibrate` accepts, pixels (beyond any camera's sensor).
+pub const MAX_IMAGE_SIDE: u32 = 16_384;
+
+/// How far outside the image a landmark may be clicked, as a fraction of the image's side.
+pub const LANDMARK_MARGIN: f64 = 0.02;
+
+/// Parses `WxH` (e.g. `1920x1080`), each side 16 to [`MAX_IMAGE_SIDE`] pixels.
 pub fn parse_image_size(s: &str) -> Result<ImageSize> {
     let (w, h) = s.split_once(['x', 'X']).with_context(|| format!("image size {s:?}: expected WxH, e.g. 1920x1080"))?;
     let width: u32 = w.trim().parse().with_context(|| format!("image size {s:?}: bad width"))?;
     let height: u32 = h.trim().parse().with_context(|| format!("image size {s:?}: bad height"))?;
-    if width == 0 || height == 0 {
-        bail!("image size {s:?}: width and height must be > 0");
+    if !(16..=MAX_IMAGE_SIDE).contains(&width) || !(16..=MAX_IMAGE_SIDE).contains(&height) {
+        bail!("image size {s:?}: width and height must be between 16 and {MAX_IMAGE_SIDE} pixels");
     }
     Ok(ImageSize { width, height })
+}
+
+/// Refuses landmarks whose pixel lies outside the image (beyond [`LANDMARK_MARGIN`]): the image
+/// size is wrong, or the landmark was clicked on another image.
+pub fn check_landmarks_in_image(path: &Path, lms: &[Landmark], image: ImageSize) -> Result<()> {
+    let (w, h) = (f64::from(image.width), f64::from(image.height));
+    let (mu, mv) = (LANDMARK_MARGIN * w, LANDMARK_MARGIN * h);
+    for (i, l) in lms.iter().enumerate() {
+        let (u, v) = (l.image.u, l.image.v);
+        if !(-mu..=w + mu).contains(&u) || !(-mv..=h + mv).contains(&v) {
+            bail!(
+                "{}: landmark `{}` (row {}): pixel ({u}, {v}) is outside the {}x{} image (margin {:.0} %): is --image-size right, or was it clicked on another image?",
+                path.display(),
+                l.name,
+                i + 1,
+                image.width,
+                image.height,
+                LANDMARK_MARGIN * 100.0
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a solved camera that no real installation has: below 0.3 m or above 1 km over the
+/// ground, more than 5 km from its landmarks, or a focal length outside 0.05–50 image widths.
+pub fn check_plausible(path: &Path, lms: &[Landmark], cal: &Calibration) -> Result<()> {
+    let c = &cal.camera;
+    let centre = c.centre();
+    let width = f64::from(c.image.width);
+    let fx = c.intrinsics.fx;
+    let n = lms.len().max(1) as f64;
+    let (mx, my) = lms.iter().fold((0.0, 0.0), |(x, y), l| (x + l.ground.x / n, y + l.ground.y / n));
+    let distance = ((centre.x - mx).powi(2) + (centre.y - my).powi(2)).sqrt();
+    let why = if !(centre.iter().all(|v| v.is_finite()) && fx.is_finite()) {
+        Some("the solve did not converge to finite numbers".to_string())
+    } else if !(0.3..=1000.0).contains(&centre.z) {
+        Some(format!("the camera would be {:.2} m above the ground (plausible: 0.3 to 1000 m)", centre.z))
+    } else if distance > 5000.0 {
+        Some(format!("the camera would be {:.0} m from its landmarks (plausible: within 5 km)", distance))
+    } else if !(0.05 * width..=50.0 * width).contains(&fx) {
+        Some(format!(
+            "the focal length would be {fx:.1} px for a {width}-px-wide image (plausible: 0.05 to 50 image widths)"
+        ))
+    } else {
+        None
+    };
+    match why {
+        Some(why) => bail!(
+            "{}: no plausible camera from these landmarks: {why}; check --image-size and the landmarks' pixels and metres",
+            path.display()
+        ),
+        None => Ok(()),
+    }
 }
 
 /// Reads the landmarks of a request (either form).
@@ -62,9 +122,15 @@ pub fn load_landmarks(path: &Path, satellite: Option<&SatelliteFrame>) -> Result
 
 /// Runs the command: solve, write, draw; returns the outcome (the caller prints the table).
 pub fn run(req: &CalibrateRequest) -> Result<CalibrateOutcome> {
+    vibe_shared::output::check_output(&req.out, &[&req.landmarks])?;
+    if let Some(png) = &req.report_png {
+        vibe_shared::output::check_output(png, &[&req.landmarks, &req.out])?;
+    }
     let lms = load_landmarks(&req.landmarks, req.satellite.as_ref())?;
+    check_landmarks_in_image(&req.landmarks, &lms, req.image)?;
     let cal = solve(&lms, req.image, &req.options)
         .with_context(|| format!("calibrating from {}", req.landmarks.display()))?;
+    check_plausible(&req.landmarks, &lms, &cal)?;
     let loo = leave_one_out(&lms, &cal, &req.options);
     let mut file = cal.camera.to_file();
     let mut report = cal.report();
@@ -75,7 +141,7 @@ pub fn run(req: &CalibrateRequest) -> Result<CalibrateOutcome> {
     file.report = Some(report);
     write_camera(&req.out, &file)?;
     if let Some(png) = &req.report_png {
-        map::draw(png, &lms, &cal).with_context(|| format!("drawing {}", png.display()))?;
+        vibe_shared::output::write_via_path(png, |tmp| map::draw(tmp, &lms, &cal))?;
     }
     let table = table(&lms, &cal, &loo);
     Ok(CalibrateOutcome { calibration: cal, leave_one_out: loo, table })
@@ -160,6 +226,99 @@ mod tests {
         assert!(parse_image_size("1920").is_err());
         assert!(parse_image_size("0x10").is_err());
         assert!(parse_image_size("ax10").is_err());
+    }
+
+    fn synthetic(dir: &Path) -> (PathBuf, ImageSize) {
+        let s = scene(&SceneSpec {
+            height_m: 9.0,
+            tilt_deg: 30.0,
+            focal_px: 1100.0,
+            k1: 0.0,
+            image: ImageSize { width: 1280, height: 720 },
+            landmarks: 12,
+            noise_px: 0.5,
+            wrong_fraction: 0.0,
+            seed: 4,
+        });
+        let lm = dir.join("l.csv");
+        write_landmarks(&lm, &s.landmarks).unwrap();
+        (lm, s.truth.image)
+    }
+
+    fn request(lm: &Path, image: ImageSize, out: PathBuf) -> CalibrateRequest {
+        CalibrateRequest {
+            landmarks: lm.to_path_buf(),
+            satellite: None,
+            image,
+            out,
+            report_png: None,
+            options: SolveOptions::default(),
+        }
+    }
+
+    #[test]
+    fn image_sizes_no_camera_has_are_refused() {
+        for bad in ["1x1", "4294967295x4294967295", "16385x720", "1280x15"] {
+            let e = parse_image_size(bad).unwrap_err().to_string();
+            assert!(e.contains("between 16 and 16384 pixels"), "{bad}: {e}");
+        }
+        assert!(parse_image_size("16384x16").is_ok());
+    }
+
+    #[test]
+    fn landmarks_outside_the_image_are_named_and_nothing_is_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let (lm, _) = synthetic(dir.path());
+        let out = dir.path().join("camera.toml");
+        // the probe's case: 1280×720 landmarks with --image-size 64x64 (1x1 is refused earlier)
+        let e = run(&request(&lm, ImageSize { width: 64, height: 64 }, out.clone())).unwrap_err().to_string();
+        assert!(e.contains("l.csv: landmark") && e.contains("is outside the 64x64 image"), "{e}");
+        assert!(!out.exists());
+        // every landmark 3000 px outside a right-sized image
+        let mut far = vibe_shared::formats::landmarks::read_landmarks(&lm).unwrap();
+        for l in &mut far {
+            l.image.u += 3000.0;
+        }
+        write_landmarks(&lm, &far).unwrap();
+        let e = run(&request(&lm, ImageSize { width: 1280, height: 720 }, out.clone())).unwrap_err().to_string();
+        assert!(e.contains("is outside the 1280x720 image"), "{e}");
+        assert!(!out.exists());
+    }
+
+    #[test]
+    fn an_implausible_camera_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let (lm, image) = synthetic(dir.path());
+        let ok = run(&request(&lm, image, dir.path().join("camera.toml"))).unwrap();
+        assert!(check_plausible(&lm, &vibe_shared::formats::landmarks::read_landmarks(&lm).unwrap(), &ok.calibration)
+            .is_ok());
+        let mut low = ok.calibration.clone();
+        low.camera.translation = -(low.camera.rotation * nalgebra::Vector3::new(0.0, 0.0, 0.03));
+        let lms = vibe_shared::formats::landmarks::read_landmarks(&lm).unwrap();
+        let e = check_plausible(&lm, &lms, &low).unwrap_err().to_string();
+        assert!(e.contains("0.03 m above the ground"), "{e}");
+        let mut far = ok.calibration.clone();
+        far.camera.translation = -(far.camera.rotation * nalgebra::Vector3::new(2.5e7, 0.0, 10.0));
+        let e = check_plausible(&lm, &lms, &far).unwrap_err().to_string();
+        assert!(e.contains("m from its landmarks"), "{e}");
+    }
+
+    #[test]
+    fn devices_fifos_and_inputs_are_never_replaced() {
+        let dir = tempfile::tempdir().unwrap();
+        let (lm, image) = synthetic(dir.path());
+        // --out /dev/null is refused before the solve (the check writes nothing)
+        let e = run(&request(&lm, image, PathBuf::from("/dev/null"))).unwrap_err().to_string();
+        assert!(e.contains("/dev/null: is a character device, not a regular file"), "{e}");
+        use std::os::unix::fs::FileTypeExt as _;
+        assert!(std::fs::metadata("/dev/null").unwrap().file_type().is_char_device());
+        let e = run(&request(&lm, image, lm.clone())).unwrap_err().to_string();
+        assert!(e.contains("is also an input"), "{e}");
+        let sub = dir.path().join("sub");
+        std::fs::create_dir(&sub).unwrap();
+        let e = run(&request(&lm, image, sub.clone())).unwrap_err().to_string();
+        assert!(e.contains("is a directory"), "{e}");
+        assert!(sub.is_dir());
     }
 
     #[test]

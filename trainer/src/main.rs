@@ -183,13 +183,11 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     match cli.command {
-        Command::Doctor => {
-            if vibe_shared::doctor::print_report(&vibe_trainer::doctor::run_checks()) {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::FAILURE
-            }
-        }
+        Command::Doctor => match vibe_shared::doctor::print_report(&vibe_trainer::doctor::run_checks()) {
+            Ok(true) => ExitCode::SUCCESS,
+            Ok(false) => ExitCode::FAILURE,
+            Err(e) => one_line(Err(e.into())),
+        },
         Command::Calibrate(a) => one_line(calibrate(a)),
         Command::Prepare(a) => one_line(vibe_trainer::prepare::cli::run_prepare(&a)),
         Command::Vcam(a) => one_line(vibe_trainer::sim::vcam::run_cli(&a)),
@@ -220,12 +218,13 @@ fn main() -> ExitCode {
             };
             one_line(scene_builtin(&out, traffic, plot.as_deref(), landmark_noise_px))
         }
-        Command::Bench(BenchCommand::Calib { scenes, seed, pets_gt }) => {
-            one_line(vibe_trainer::calibrate::bench::run(scenes, seed, pets_gt.as_deref()).map(|t| print!("{t}")))
-        }
+        Command::Bench(BenchCommand::Calib { scenes, seed, pets_gt }) => one_line(
+            vibe_trainer::calibrate::bench::run(scenes, seed, pets_gt.as_deref())
+                .and_then(|t| Ok(vibe_shared::out!("{t}")?)),
+        ),
         Command::Bench(BenchCommand::Sim { agents, threads, envs, steps, seed }) => one_line(
             vibe_trainer::sim::bench::run(&agents, &threads, envs, steps, seed)
-                .map(|rows| print!("{}", vibe_trainer::sim::bench::markdown(&rows))),
+                .and_then(|rows| Ok(vibe_shared::out!("{}", vibe_trainer::sim::bench::markdown(&rows))?)),
         ),
     }
 }
@@ -257,10 +256,10 @@ fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
         options: vibe_calib::SolveOptions { seed: a.seed, ..vibe_calib::SolveOptions::default() },
     };
     let out = run(&req)?;
-    print!("{}", out.table);
-    println!("wrote {}", req.out.display());
+    vibe_shared::out!("{}", out.table)?;
+    vibe_shared::outln!("wrote {}", req.out.display())?;
     if let Some(p) = &req.report_png {
-        println!("wrote {}", p.display());
+        vibe_shared::outln!("wrote {}", p.display())?;
     }
     Ok(())
 }
@@ -292,31 +291,33 @@ fn scene_builtin(
             })
             .collect();
         vibe_shared::formats::landmarks::write_landmarks(&path, &noisy)?;
-        println!("landmarks given {landmark_noise_px} px of noise");
+        vibe_shared::outln!("landmarks given {landmark_noise_px} px of noise")?;
     }
     for p in &w.paths {
-        println!("wrote {}", p.display());
+        vibe_shared::outln!("wrote {}", p.display())?;
     }
     let tracks: std::collections::BTreeSet<u32> = w.points.iter().map(|p| p.track_id).collect();
-    println!(
+    vibe_shared::outln!(
         "{} landmarks; {minutes} min of traffic: {} tracks, {} rows, in {:.2} s",
         w.landmarks,
         tracks.len(),
         w.points.len(),
         started.elapsed().as_secs_f64()
-    );
-    print!("{}", files::realism_table(&w.points));
+    )?;
+    vibe_shared::out!("{}", files::realism_table(&w.points))?;
     if let Some(p) = plot {
-        files::realism_png(p, &w.points)?;
-        println!("wrote {}", p.display());
+        vibe_shared::output::write_via_path(p, |tmp| files::realism_png(tmp, &w.points))?;
+        vibe_shared::outln!("wrote {}", p.display())?;
     }
     Ok(())
 }
 
-/// Prints an error as one line (with its causes) and exits 1.
+/// Prints an error as one line (with its causes) and exits 1. A closed standard output
+/// (`| head`) ends the command quietly.
 fn one_line(r: anyhow::Result<()>) -> ExitCode {
     match r {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if matches!(e.downcast_ref(), Some(vibe_shared::output::StdoutError::Closed)) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

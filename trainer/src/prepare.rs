@@ -519,7 +519,7 @@ pub fn run(inputs: &[PathBuf], scene: Option<&Path>, out: &Path, cfg: &PrepareCo
 }
 
 fn write(path: &Path, text: &str) -> Result<()> {
-    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+    Ok(vibe_shared::output::write_atomic(path, text.as_bytes())?)
 }
 
 /// The human-readable report.

@@ -4,8 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use vibe_shared::formats::mot::{read_mot, MotKind};
-use vibe_shared::formats::trajectory::read_trajectories;
+use vibe_shared::formats::mot::{read_mot, read_mot_or_empty, MotKind};
+use vibe_shared::formats::trajectory::{read_trajectories, read_trajectories_or_empty};
 use vibe_shared::metrics::{self, Counts, GroundMatcher, IouMatcher, Metrics, Observation};
 use vibe_shared::GroundPoint;
 
@@ -46,7 +46,7 @@ pub struct ScoreArgs {
 
 /// Scores every `--gt`/`--tracks` pair and prints the table (or JSON).
 pub fn run(args: &ScoreArgs) -> Result<()> {
-    print!("{}", render(args)?);
+    vibe_shared::out!("{}", render(args)?)?;
     Ok(())
 }
 
@@ -89,10 +89,10 @@ fn settings(args: &ScoreArgs) -> String {
 fn score_pair(args: &ScoreArgs, gt: &Path, tracks: &Path) -> Result<Counts> {
     if args.ground {
         let matcher = GroundMatcher::new(args.max_dist)?;
-        Ok(metrics::evaluate(&matcher, &ground_points(gt, args.min_conf)?, &ground_points(tracks, None)?)?)
+        Ok(metrics::evaluate(&matcher, &ground_points(gt, args.min_conf, false)?, &ground_points(tracks, None, true)?)?)
     } else {
         let matcher = IouMatcher::new(args.iou)?;
-        Ok(metrics::evaluate(&matcher, &boxes(gt, args.min_conf)?, &boxes(tracks, None)?)?)
+        Ok(metrics::evaluate(&matcher, &boxes(gt, args.min_conf, false)?, &boxes(tracks, None, true)?)?)
     }
 }
 
@@ -100,19 +100,26 @@ fn is_csv(path: &Path) -> bool {
     path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"))
 }
 
-fn boxes(path: &Path, min_conf: Option<f64>) -> Result<Vec<Observation<vibe_shared::BBox>>> {
+/// MOTChallenge rows of `path`; a tracker's output may be empty (a quiet street: every ground
+/// truth object is then missed), the ground truth may not.
+fn mot_rows(path: &Path, may_be_empty: bool) -> Result<Vec<vibe_shared::formats::mot::MotRow>> {
+    Ok(if may_be_empty { read_mot_or_empty(path, MotKind::Tracks)? } else { read_mot(path, MotKind::Tracks)? })
+}
+
+fn boxes(path: &Path, min_conf: Option<f64>, may_be_empty: bool) -> Result<Vec<Observation<vibe_shared::BBox>>> {
     if is_csv(path) {
         bail!("{}: a trajectory CSV holds ground positions, not boxes: score it with --ground", path.display());
     }
-    Ok(metrics::boxes(&read_mot(path, MotKind::Tracks)?, min_conf))
+    Ok(metrics::boxes(&mot_rows(path, may_be_empty)?, min_conf))
 }
 
-fn ground_points(path: &Path, min_conf: Option<f64>) -> Result<Vec<Observation<GroundPoint>>> {
+fn ground_points(path: &Path, min_conf: Option<f64>, may_be_empty: bool) -> Result<Vec<Observation<GroundPoint>>> {
     if is_csv(path) {
         // trajectories carry no confidence: every row counts
-        Ok(metrics::trajectory_points(&read_trajectories(path)?))
+        let table = if may_be_empty { read_trajectories_or_empty(path)? } else { read_trajectories(path)? };
+        Ok(metrics::trajectory_points(&table))
     } else {
-        Ok(metrics::ground_points(&read_mot(path, MotKind::Tracks)?, min_conf))
+        Ok(metrics::ground_points(&mot_rows(path, may_be_empty)?, min_conf))
     }
 }
 
@@ -179,6 +186,19 @@ mod tests {
             json.contains("\"name\": \"seq-a\"") && json.contains("\"num_misses\": 2") && json.contains("\"overall\""),
             "{json}"
         );
+    }
+
+    #[test]
+    fn a_quiet_tracker_output_scores_every_object_missed_but_an_empty_gt_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let (gt, tracks) = (dir.path().join("gt.txt"), dir.path().join("tracks.txt"));
+        std::fs::write(&gt, GT).unwrap();
+        std::fs::write(&tracks, "").unwrap();
+        let (g, t) = (gt.to_str().unwrap(), tracks.to_str().unwrap());
+        let json = render(&parse(&["--gt", g, "--tracks", t, "--json"])).unwrap();
+        assert!(json.contains("\"num_misses\": 3") && json.contains("\"num_false_positives\": 0"), "{json}");
+        let e = render(&parse(&["--gt", t, "--tracks", g])).unwrap_err();
+        assert!(format!("{e:#}").contains("empty file"), "{e:#}");
     }
 
     #[test]

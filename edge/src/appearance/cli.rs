@@ -307,8 +307,10 @@ pub fn bench_embed(args: &EmbedBenchArgs) -> anyhow::Result<()> {
         (state >> 11) as f64 / (1u64 << 53) as f64
     };
     let vehicles = embedder.has(CropFamily::Vehicle) && !embedder.has(CropFamily::Person);
-    println!("| model | detections/frame | frames | cut p50 ms | run p50 ms | total p50 ms | total p99 ms |");
-    println!("|---|---|---|---|---|---|---|");
+    vibe_shared::outln!(
+        "| model | detections/frame | frames | cut p50 ms | run p50 ms | total p50 ms | total p99 ms |"
+    )?;
+    vibe_shared::outln!("|---|---|---|---|---|---|---|")?;
     for &n in &counts {
         let mut totals = Vec::with_capacity(args.frames);
         let mut cuts = Vec::with_capacity(args.frames);
@@ -339,14 +341,14 @@ pub fn bench_embed(args: &EmbedBenchArgs) -> anyhow::Result<()> {
             }
         }
         let name = args.model.file_name().map_or_else(String::new, |f| f.to_string_lossy().into_owned());
-        println!(
+        vibe_shared::outln!(
             "| {name} | {n} | {} | {:.2} | {:.2} | {:.2} | {:.2} |",
             totals.len(),
             quantile(&mut cuts, 0.5),
             quantile(&mut runs, 0.5),
             quantile(&mut totals.clone(), 0.5),
             quantile(&mut totals, 0.99)
-        );
+        )?;
     }
     Ok(())
 }

@@ -147,6 +147,10 @@ pub struct QuantizeArgs {
     /// Quantisation recipe (`.deps/venv/bin/python scripts/python/quantize.py --list-recipes`).
     #[arg(long, value_name = "NAME", default_value = quantize::DEFAULT_RECIPE)]
     pub recipe: String,
+    /// 7-bit weights: `auto` = on unless this CPU has VNNI (without it ONNX Runtime's u8 × s8
+    /// kernels can saturate 8-bit weights), `on`, `off` (a recipe that names it wins).
+    #[arg(long, value_name = "MODE", default_value = "auto", value_parser = ["auto", "on", "off"])]
+    pub reduce_range: String,
     /// Calibration frames.
     #[arg(long, value_name = "N", default_value_t = 64)]
     pub frames: usize,
@@ -228,7 +232,7 @@ fn check(
         a.speed_ratio()
     );
     if c.markdown {
-        println!(
+        vibe_shared::outln!(
             "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.3} | {:.3} | {:.3} |",
             candidate.file_name().map_or_else(String::new, |f| f.to_string_lossy().into_owned()),
             c.threads.max(1),
@@ -239,7 +243,7 @@ fn check(
             m.f1(),
             m.precision(),
             m.recall()
-        );
+        )?;
     }
     Ok(a)
 }
@@ -292,7 +296,7 @@ pub fn quantize(args: &QuantizeArgs) -> anyhow::Result<()> {
         t0.elapsed().as_secs_f64()
     );
     let t1 = std::time::Instant::now();
-    let result = quantize::run_script(&fp32, &args.out, &args.recipe, &npy);
+    let result = quantize::run_script(&fp32, &args.out, &args.recipe, &args.reduce_range, &npy);
     if args.keep_calib.is_none() {
         let _ = std::fs::remove_file(&npy);
     }

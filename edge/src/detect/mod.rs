@@ -134,9 +134,11 @@ pub fn session_with(model: &Path, threads: usize, options: &SessionOptions) -> a
         builder =
             builder.with_config_entry(k, v).map_err(|err| anyhow::anyhow!("ONNX Runtime option {k}={v}: {err}"))?;
     }
-    builder
+    let session = builder
         .commit_from_file(model)
-        .map_err(|err| anyhow::anyhow!("ONNX Runtime could not load model {}: {err}", model.display()))
+        .map_err(|err| anyhow::anyhow!("ONNX Runtime could not load model {}: {err}", model.display()))?;
+    crate::runtime::warn_if_int8_saturates(&session, model);
+    Ok(session)
 }
 
 /// Everything that configures a detector.

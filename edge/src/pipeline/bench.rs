@@ -130,23 +130,36 @@ pub fn ipc(args: &IpcArgs) -> anyhow::Result<()> {
     let zc = stats(zero_copy_times(args.frames, bytes, false)?);
     let zt = stats(zero_copy_times(args.frames, bytes, true)?);
     let us = stats(socket_times(args.frames, bytes)?);
-    println!("frame {}×{}×3 = {:.2} MB, {} frames each", args.width, args.height, bytes as f64 / 1e6, args.frames);
-    println!();
-    println!("| hand-off | mean µs | p50 µs | p99 µs |");
-    println!("|---|---:|---:|---:|");
-    println!("| iceoryx2 zero-copy: loan, header, send, receive | {:.1} | {:.1} | {:.1} |", zc.0, zc.1, zc.2);
-    println!(
+    vibe_shared::outln!(
+        "frame {}×{}×3 = {:.2} MB, {} frames each",
+        args.width,
+        args.height,
+        bytes as f64 / 1e6,
+        args.frames
+    )?;
+    vibe_shared::outln!()?;
+    vibe_shared::outln!("| hand-off | mean µs | p50 µs | p99 µs |")?;
+    vibe_shared::outln!("|---|---:|---:|---:|")?;
+    vibe_shared::outln!(
+        "| iceoryx2 zero-copy: loan, header, send, receive | {:.1} | {:.1} | {:.1} |",
+        zc.0,
+        zc.1,
+        zc.2
+    )?;
+    vibe_shared::outln!(
         "| iceoryx2 zero-copy + 1 byte per 4 KiB page written and read | {:.1} | {:.1} | {:.1} |",
-        zt.0, zt.1, zt.2
-    );
-    println!("| Unix socket copy (write_all, read_exact) | {:.1} | {:.1} | {:.1} |", us.0, us.1, us.2);
-    println!();
-    println!(
+        zt.0,
+        zt.1,
+        zt.2
+    )?;
+    vibe_shared::outln!("| Unix socket copy (write_all, read_exact) | {:.1} | {:.1} | {:.1} |", us.0, us.1, us.2)?;
+    vibe_shared::outln!()?;
+    vibe_shared::outln!(
         "zero-copy hand-off is {:.0}× faster than the socket (p50), {:.0}× (mean); with the page touches {:.0}× (p50), {:.0}× (mean)",
         us.1 / zc.1.max(1e-9),
         us.0 / zc.0.max(1e-9),
         us.1 / zt.1.max(1e-9),
         us.0 / zt.0.max(1e-9)
-    );
+    )?;
     Ok(())
 }

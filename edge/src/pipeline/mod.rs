@@ -47,6 +47,9 @@ pub struct RunReport {
     pub elapsed: Duration,
     /// Per-stage summary lines.
     pub summary: String,
+    /// Why the video file ended before its declared frame count, if it did (every good frame
+    /// was processed and exported first).
+    pub ended_early: Option<String>,
 }
 
 /// What the `[appearance]` section comes to, read from the model files: the tracker's
@@ -138,6 +141,7 @@ pub fn run_threads(
         progress,
         upstream_done: false,
         item_probe: None,
+        ended_early: Default::default(),
     };
     // consumers first, so each producer finds its consumer connected
     let handles: Vec<_> = Stage::ALL
@@ -171,5 +175,11 @@ pub fn run_threads(
     if let Some(e) = first_error {
         return Err(e);
     }
-    Ok(RunReport { frames: metrics.frames_in.get(), elapsed: started.elapsed(), summary: metrics.summary() })
+    let ended_early = ctx.ended_early.lock().ok().and_then(|slot| slot.clone());
+    Ok(RunReport {
+        frames: metrics.frames_in.get(),
+        elapsed: started.elapsed(),
+        summary: metrics.summary(),
+        ended_early,
+    })
 }

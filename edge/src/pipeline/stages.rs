@@ -100,6 +100,9 @@ pub struct StageContext {
     /// A hook around each item of the detector, tracker and exporter loops (tests); `None` in
     /// the runtime.
     pub item_probe: Option<ItemProbe>,
+    /// Set by the source stage when a file ended before the frame count it declares (truncated
+    /// or corrupt): the run delivers every good frame, then reports this as `detect` does.
+    pub ended_early: Arc<std::sync::Mutex<Option<String>>>,
 }
 
 impl StageContext {
@@ -431,7 +434,10 @@ fn source(ctx: &StageContext) -> anyhow::Result<()> {
             }
             Ok(None) => break,
             Err(e @ SourceError::Truncated { .. }) => {
-                tracing::warn!("{e}");
+                eprintln!("warning: {e}");
+                if let Ok(mut slot) = ctx.ended_early.lock() {
+                    *slot = Some(e.to_string());
+                }
                 break;
             }
             Err(e) => return Err(e.into()),

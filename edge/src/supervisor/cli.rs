@@ -105,6 +105,8 @@ fn progress_bar(terminal: bool) -> indicatif::ProgressBar {
 /// `vibe-edge run`.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let loaded = Arc::new(config::load(&args.config)?);
+    // One run per export folder: a second one would interleave and duplicate rows.
+    let _lock = crate::export::ExportLock::acquire(&loaded.export_dir())?;
     let metrics = Metrics::new();
     let port = loaded.config.metrics.port;
     let _endpoint = if port != 0 { Some(Endpoint::start(port, Arc::clone(&metrics))?) } else { None };
@@ -154,7 +156,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         loaded.export_dir().display()
     );
     eprint!("{}", report.summary);
-    Ok(())
+    match report.ended_early {
+        // As `detect` does: every good frame was processed and its rows exported; exit 1.
+        Some(why) => Err(anyhow::anyhow!("{why}")),
+        None => Ok(()),
+    }
 }
 
 extern "C" fn on_upstream_finished(_: libc::c_int) {
@@ -197,6 +203,7 @@ pub fn stage(args: &StageArgs) -> anyhow::Result<()> {
         progress: indicatif::ProgressBar::hidden(),
         upstream_done: args.upstream_done,
         item_probe: None,
+        ended_early: Default::default(),
     };
     run_stage(stage, &ctx)?;
     let s = metrics.summary();
@@ -209,28 +216,41 @@ pub fn stage(args: &StageArgs) -> anyhow::Result<()> {
 /// `vibe-edge config`.
 pub fn config(args: &ConfigArgs) -> anyhow::Result<()> {
     if args.example {
-        print!("{}", config::EXAMPLE);
+        vibe_shared::out!("{}", config::EXAMPLE)?;
         return Ok(());
     }
     if let Some(path) = &args.check {
         let l = config::load(path)?;
-        println!("{}: ok", path.display());
-        println!("source: {}", l.source_spec().name().display());
-        println!("export folder: {}", l.export_dir().display());
-        println!(
+        // The files the pipeline will open must be there now, not at 3 a.m. on the pole.
+        if let crate::source::SourceSpec::File(video) = l.source_spec() {
+            anyhow::ensure!(
+                video.is_file(),
+                "{}: key `source.video`: video file {} not found",
+                path.display(),
+                video.display()
+            );
+        }
+        if let Some(camera) = l.camera_path() {
+            vibe_shared::formats::camera::read_camera(&camera)
+                .map_err(|e| anyhow::anyhow!("{}: key `tracker.camera`: {e}", path.display()))?;
+        }
+        vibe_shared::outln!("{}: ok", path.display())?;
+        vibe_shared::outln!("source: {}", l.source_spec().name().display())?;
+        vibe_shared::outln!("export folder: {}", l.export_dir().display())?;
+        vibe_shared::outln!(
             "camera: {}",
             l.camera_path().map_or_else(|| "none (image space)".into(), |p| p.display().to_string())
-        );
+        )?;
         match crate::pipeline::appearance_setup(&l)? {
-            Some(a) => println!(
+            Some(a) => vibe_shared::outln!(
                 "appearance: {} ({}; {} floats; max cosine {} from {})",
                 a.model.display(),
                 a.families.join(", "),
                 a.dim,
                 a.max_cosine,
                 a.max_cosine_from
-            ),
-            None => println!("appearance: off"),
+            )?,
+            None => vibe_shared::outln!("appearance: off")?,
         }
     }
     Ok(())

@@ -176,7 +176,7 @@ pub fn run_processes(
     for s in &slots {
         restarts[s.stage as usize] = s.restarts;
     }
-    let report = RunReport { frames: 0, elapsed: started.elapsed(), summary: String::new() };
+    let report = RunReport { frames: 0, elapsed: started.elapsed(), summary: String::new(), ended_early: None };
     Ok((report, restarts))
 }
 

@@ -435,6 +435,10 @@ impl FrameTracker for DeepSortTracker {
     fn update(&mut self, frame: u32, detections: &[Detection]) -> &[Track] {
         self.step(frame, detections, &[])
     }
+
+    fn idle(&self) -> bool {
+        self.tracks.is_empty()
+    }
 }
 
 #[cfg(test)]

@@ -69,6 +69,10 @@ impl IouTracker {
 }
 
 impl FrameTracker for IouTracker {
+    fn idle(&self) -> bool {
+        self.active.is_empty()
+    }
+
     fn update(&mut self, frame: u32, detections: &[Detection]) -> &[Track] {
         self.out.clear();
         let c = self.config;

@@ -44,6 +44,14 @@ pub trait FrameTracker {
     fn skip(&mut self, frame: u32) {
         let _ = self.update(frame, &[]);
     }
+
+    /// True when an empty frame would change nothing: the tracker holds no track of any kind
+    /// (and is past any start-up rule that counts frames). A run over a file then jumps to the
+    /// next frame with detections instead of feeding every empty frame (a detection at frame
+    /// 4 294 967 295 must not cost four billion updates). False by default: every frame is fed.
+    fn idle(&self) -> bool {
+        false
+    }
 }
 
 /// A tracker fed one frame at a time with an appearance feature per detection (the ViBe tracker,
@@ -56,6 +64,11 @@ pub trait FeatureTracker {
 
     /// The length of a feature this tracker was configured for (0: it uses none).
     fn feature_dim(&self) -> usize;
+
+    /// As [`FrameTracker::idle`].
+    fn idle(&self) -> bool {
+        false
+    }
 }
 
 impl<P: Projector> FeatureTracker for ViBeTracker<P> {
@@ -66,6 +79,10 @@ impl<P: Projector> FeatureTracker for ViBeTracker<P> {
     fn feature_dim(&self) -> usize {
         self.config().feature_dim
     }
+
+    fn idle(&self) -> bool {
+        FrameTracker::idle(self)
+    }
 }
 
 impl FeatureTracker for deepsort::DeepSortTracker {
@@ -75,6 +92,10 @@ impl FeatureTracker for deepsort::DeepSortTracker {
 
     fn feature_dim(&self) -> usize {
         self.config().feature_dim
+    }
+
+    fn idle(&self) -> bool {
+        FrameTracker::idle(self)
     }
 }
 

@@ -192,6 +192,21 @@ pub fn tracks_to_trajectories(tracks: &[Track], fps: f64) -> Vec<vibe_shared::Tr
     out
 }
 
+/// Drops exact repeats of a detection row (same frame, id, box, score and columns 8–10: a file
+/// concatenated twice, a writer that flushed twice), which would otherwise become two tracks of
+/// one object; keeps the first of each and the file order. Returns how many were dropped.
+pub fn drop_repeated_rows(rows: &mut Vec<MotRow>) -> usize {
+    let key = |r: &MotRow| {
+        let b = &r.bbox;
+        let [c8, c9, c10] = r.extra;
+        (r.frame, r.id, [b.x, b.y, b.w, b.h, r.score, c8, c9, c10].map(f64::to_bits))
+    };
+    let before = rows.len();
+    let mut seen = std::collections::HashSet::with_capacity(rows.len());
+    rows.retain(|r| seen.insert(key(r)));
+    before - rows.len()
+}
+
 /// The detections of MOTChallenge rows, ordered by frame (stable: a frame keeps its file order).
 pub fn detections_by_frame(rows: &[MotRow]) -> Vec<Detection> {
     let mut dets: Vec<Detection> = rows.iter().map(MotRow::to_detection).collect();
@@ -211,7 +226,7 @@ pub fn run_sequence(
     let done: anyhow::Result<()> = each_frame(detections, |frame, dets, last| {
         out.extend_from_slice(tracker.update(frame, dets));
         progress(frame, last);
-        Ok(())
+        Ok(tracker.idle())
     });
     debug_assert!(done.is_ok(), "the step cannot fail");
     sort_rows(&mut out);
@@ -219,19 +234,27 @@ pub fn run_sequence(
 }
 
 /// Call `step(frame, its detections, last frame)` for every frame from 1 to the last one of
-/// `detections` (ordered by frame), empty frames included; stops at the first error. Frame 0
-/// does not exist (MOTChallenge frames are 1-based): such rows are skipped.
+/// `detections` (ordered by frame), empty frames included, except that when `step` answers
+/// `true` (the tracker is idle: an empty frame changes nothing) the empty frames up to the next
+/// detection are passed over; stops at the first error. Frame 0 does not exist (MOTChallenge
+/// frames are 1-based): such rows are skipped.
 fn each_frame(
     detections: &[Detection],
-    mut step: impl FnMut(u32, &[Detection], u32) -> anyhow::Result<()>,
+    mut step: impl FnMut(u32, &[Detection], u32) -> anyhow::Result<bool>,
 ) -> anyhow::Result<()> {
     let last = detections.iter().map(|d| d.frame).max().unwrap_or(0);
     let mut start = 0;
-    for frame in 1..=last {
+    let mut frame = 1u32;
+    while frame <= last {
         start += detections[start..].iter().take_while(|d| d.frame < frame).count();
         let len = detections[start..].iter().take_while(|d| d.frame == frame).count();
-        step(frame, &detections[start..start + len], last)?;
+        let idle = step(frame, &detections[start..start + len], last)?;
         start += len;
+        frame = match detections.get(start) {
+            Some(next) if idle => next.frame.max(frame.saturating_add(1)),
+            _ if frame == u32::MAX => break,
+            _ => frame + 1,
+        };
     }
     Ok(())
 }
@@ -272,7 +295,7 @@ pub fn run_sequence_with_features(
         let f = if dets.is_empty() { &[][..] } else { features.features(frame, dets)? };
         out.extend_from_slice(tracker.update_with_features(frame, dets, f));
         progress(frame, last);
-        Ok(())
+        Ok(tracker.idle())
     })?;
     sort_rows(&mut out);
     Ok(out)

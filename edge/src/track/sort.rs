@@ -84,6 +84,12 @@ impl SortTracker {
 }
 
 impl FrameTracker for SortTracker {
+    /// No tracker left, and past sort.py's first `min_hits` frames (in which every track is
+    /// reported at once): the frame count matters no more.
+    fn idle(&self) -> bool {
+        self.tracks.is_empty() && self.frame_count > self.config.min_hits
+    }
+
     fn update(&mut self, frame: u32, detections: &[Detection]) -> &[Track] {
         self.frame_count = self.frame_count.saturating_add(1);
         self.out.clear();

@@ -535,6 +535,10 @@ impl<P: Projector> FrameTracker for ViBeTracker<P> {
     fn skip(&mut self, frame: u32) {
         self.skip_frame(frame);
     }
+
+    fn idle(&self) -> bool {
+        self.tracks.is_empty()
+    }
 }
 
 #[cfg(test)]

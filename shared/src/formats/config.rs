@@ -36,8 +36,7 @@
 use crate::error::{FormatError, Result};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use toml::de::{DeTable, DeValue};
 use toml::Spanned;
 
@@ -163,23 +162,10 @@ pub(crate) fn read_text(path: &Path) -> Result<String> {
     })
 }
 
-/// Write `text` to `path` via a temporary sibling file renamed into place, so that a reader never
-/// sees a half-written file.
+/// Write `text` to `path` safely ([`crate::output::write_atomic`]): a reader never sees a
+/// half-written file, and a device, directory or FIFO at `path` is refused, not replaced.
 pub(crate) fn write_text_atomic(path: &Path, text: &str) -> Result<()> {
-    let write_err = |e: std::io::Error| FormatError::file(path, format!("cannot write: {e}"));
-    let mut tmp_name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    tmp_name.push(".tmp");
-    let tmp: PathBuf = path.with_file_name(tmp_name);
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(text.as_bytes())?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(write_err)
+    crate::output::write_atomic(path, text.as_bytes())
 }
 
 /// Text without a leading UTF-8 byte-order mark (some Windows editors write one).

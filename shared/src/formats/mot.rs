@@ -11,7 +11,9 @@
 //! as `1.000`, blank lines and `#` comment lines. It rejects, naming the line and the field:
 //! another number of columns, a frame below 1, an id below -1 (below 0 in tracks), a non-numeric,
 //! NaN or infinite number, a box with `w` or `h` zero or negative, and in tracks (and ground
-//! truth) a second row for the same `(id, frame)`. A file without rows is an error.
+//! truth) a second row for the same `(id, frame)`. A file without rows is an error for
+//! [`read_mot`] and valid for [`read_mot_or_empty`] (what a tracker writes for a quiet street, and
+//! what [`write_mot`] writes for no rows).
 
 use super::trajectory::{parse_size, parse_u32, push_display, read_text, write_text, FirstSeen};
 use crate::error::{parse_finite, parse_int, FormatError, Result};
@@ -84,13 +86,28 @@ fn class_columns(class: Option<RoadUserClass>) -> [f64; 3] {
     [class.map_or(NONE, |c| f64::from(c.code())), NONE, NONE]
 }
 
-/// Read and validate a MOTChallenge file.
+/// Read and validate a MOTChallenge file; a file without rows is an error.
 pub fn read_mot(path: &Path, kind: MotKind) -> Result<Vec<MotRow>> {
     parse_mot(&read_text(path)?, path, kind)
 }
 
-/// Parse and validate MOTChallenge text; `source` is the name used in errors.
+/// Read and validate a MOTChallenge file that may hold no rows (a quiet street's detections or
+/// tracks).
+pub fn read_mot_or_empty(path: &Path, kind: MotKind) -> Result<Vec<MotRow>> {
+    parse_mot_rows(&read_text(path)?, path, kind)
+}
+
+/// Parse and validate MOTChallenge text; `source` is the name used in errors. No rows is an error.
 pub fn parse_mot(text: &str, source: &Path, kind: MotKind) -> Result<Vec<MotRow>> {
+    let rows = parse_mot_rows(text, source, kind)?;
+    if rows.is_empty() {
+        return Err(FormatError::file(source, "empty file (no rows)"));
+    }
+    Ok(rows)
+}
+
+/// As [`parse_mot`], but text without rows is valid (no rows).
+pub fn parse_mot_rows(text: &str, source: &Path, kind: MotKind) -> Result<Vec<MotRow>> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut rows = Vec::new();
     let mut seen = FirstSeen::new();
@@ -111,9 +128,6 @@ pub fn parse_mot(text: &str, source: &Path, kind: MotKind) -> Result<Vec<MotRow>
             }
         }
         rows.push(row);
-    }
-    if rows.is_empty() {
-        return Err(FormatError::file(source, "empty file (no rows)"));
     }
     Ok(rows)
 }
@@ -165,11 +179,12 @@ fn parse_line(source: &Path, line: usize, content: &str, kind: MotKind) -> Resul
 }
 
 /// Validate and write a MOTChallenge file (always ten columns). Nothing is written when the rows
-/// would not read back as detections (frame 0, a size ≤ 0, a non-finite number, an id below -1,
-/// no rows); the error names the line the bad row would have had.
+/// would not read back as detections (frame 0, a size ≤ 0, a non-finite number, an id below -1);
+/// the error names the line the bad row would have had. No rows write an empty file, which
+/// [`read_mot_or_empty`] reads back. Written safely ([`crate::output`]).
 pub fn write_mot(path: &Path, rows: &[MotRow]) -> Result<()> {
     let text = format_mot(rows);
-    parse_mot(&text, path, MotKind::Detections)?;
+    parse_mot_rows(&text, path, MotKind::Detections)?;
     write_text(path, &text)
 }
 
@@ -334,7 +349,11 @@ mod tests {
         let e = write_mot(&path, &[good, bad]).unwrap_err();
         assert_eq!((e.location.line, e.location.field.as_deref()), (Some(2), Some("w")));
         assert!(!path.exists());
-        assert!(write_mot(&path, &[]).is_err());
+        // no rows: an empty file, which only the lenient reader takes
+        write_mot(&path, &[]).unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"");
+        assert!(read_mot(&path, MotKind::Detections).unwrap_err().message.contains("empty"));
+        assert_eq!(read_mot_or_empty(&path, MotKind::Detections).unwrap(), []);
         write_mot(&path, &[good, good]).unwrap();
         assert_eq!(read_mot(&path, MotKind::Detections).unwrap(), [good, good]);
     }

@@ -59,13 +59,29 @@ impl TrajectoryTable {
     }
 }
 
-/// Read and validate a trajectory file.
+/// Read and validate a trajectory file; a header without rows is an error.
 pub fn read_trajectories(path: &Path) -> Result<TrajectoryTable> {
     parse_trajectories(&read_text(path)?, path)
 }
 
-/// Parse and validate trajectory CSV text; `source` is the name used in errors.
+/// Read and validate a trajectory file that may hold a header and no rows (what the tracker
+/// writes for a quiet street).
+pub fn read_trajectories_or_empty(path: &Path) -> Result<TrajectoryTable> {
+    parse_trajectory_rows(&read_text(path)?, path)
+}
+
+/// Parse and validate trajectory CSV text; `source` is the name used in errors. A header without
+/// rows is an error.
 pub fn parse_trajectories(text: &str, source: &Path) -> Result<TrajectoryTable> {
+    let table = parse_trajectory_rows(text, source)?;
+    if table.rows.is_empty() {
+        return Err(FormatError::file(source, "no rows (a header alone is not a trajectory file)"));
+    }
+    Ok(table)
+}
+
+/// As [`parse_trajectories`], but a header without rows is valid (no rows).
+pub fn parse_trajectory_rows(text: &str, source: &Path) -> Result<TrajectoryTable> {
     let mut input = CsvInput::new(text, source);
     let header = input.header()?;
     check_header(source, &header, &COLUMNS)?;
@@ -86,18 +102,16 @@ pub fn parse_trajectories(text: &str, source: &Path) -> Result<TrajectoryTable> 
         rows.push(row);
         Ok(())
     })?;
-    if rows.is_empty() {
-        return Err(FormatError::file(source, "no rows (a header alone is not a trajectory file)"));
-    }
     Ok(TrajectoryTable { extra_columns, rows })
 }
 
 /// Validate and write a trajectory file. Nothing is written when the table would not read back
 /// (a non-finite number, a negative size, a duplicate key, a row whose `extra` does not match
-/// `extra_columns`, no rows); the error names the line the bad row would have had.
+/// `extra_columns`); the error names the line the bad row would have had. No rows write the header
+/// alone, which [`read_trajectories_or_empty`] reads back. Written safely ([`crate::output`]).
 pub fn write_trajectories(path: &Path, table: &TrajectoryTable) -> Result<()> {
     let text = format_trajectories(table);
-    parse_trajectories(&text, path)?;
+    parse_trajectory_rows(&text, path)?;
     write_text(path, &text)
 }
 
@@ -160,9 +174,9 @@ pub(crate) fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).map_err(|e| FormatError::io(path, &e))
 }
 
-/// Write a whole text file, with an error naming it.
+/// Write a whole text file safely ([`crate::output::write_atomic`]), with an error naming it.
 pub(crate) fn write_text(path: &Path, text: &str) -> Result<()> {
-    std::fs::write(path, text).map_err(|e| FormatError::file(path, format!("cannot write: {e}")))
+    crate::output::write_atomic(path, text.as_bytes())
 }
 
 /// Remembers the line on which each key was first seen, so that a duplicate names both lines.
@@ -578,7 +592,10 @@ mod tests {
         t.rows[0].extra.clear();
         write_trajectories(&path, &t).unwrap();
         assert_eq!(read_trajectories(&path).unwrap(), t);
-        assert!(write_trajectories(&path, &TrajectoryTable::default()).is_err());
+        // no rows: the header alone, which only the lenient reader takes
+        write_trajectories(&path, &TrajectoryTable::default()).unwrap();
+        assert!(read_trajectories(&path).unwrap_err().message.contains("no rows"));
+        assert_eq!(read_trajectories_or_empty(&path).unwrap(), TrajectoryTable::default());
     }
 
     #[test]

@@ -199,9 +199,10 @@ impl Model {
         Ok(Self { proto: ModelProto::decode(bytes)? })
     }
 
-    /// Writes the model to `path`.
+    /// Writes the model to `path` safely ([`crate::output::write_atomic`]: whole or not at all; a
+    /// device or directory there is refused).
     pub fn write(&self, path: impl AsRef<Path>) -> io::Result<()> {
-        std::fs::write(path, self.to_bytes())
+        crate::output::write_atomic(path.as_ref(), &self.to_bytes()).map_err(|e| io::Error::other(e.to_string()))
     }
 
     /// Runs the builder's checks (graph structure, tensor sizes, metadata keys) on this model.

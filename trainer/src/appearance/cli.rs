@@ -245,12 +245,12 @@ pub fn run(a: &AppearanceArgs) -> Result<()> {
         "true-match rate",
         &bands,
     )?;
-    print!("{report}");
+    vibe_shared::out!("{report}")?;
     Ok(())
 }
 
 fn write(path: &Path, text: &str) -> Result<()> {
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+    Ok(vibe_shared::output::write_atomic(path, text.as_bytes())?)
 }
 
 fn progress_bar(quiet: bool, steps: usize, prefix: &str) -> indicatif::ProgressBar {

@@ -27,6 +27,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use vibe_shared::formats::scene::{read_scene, Scene};
 use vibe_shared::formats::trajectory::read_trajectories;
+use vibe_shared::output::write_atomic;
 
 /// Evaluate trained policies on held-out windows against the data.
 #[derive(clap::Args, Debug)]
@@ -489,10 +490,9 @@ pub fn evaluate(a: &EvalArgs) -> Result<EvalReport> {
         algorithms,
     };
     let json_path = a.out.join("eval.json");
-    std::fs::write(&json_path, serde_json::to_string_pretty(&report)?)
-        .with_context(|| format!("writing {}", json_path.display()))?;
+    write_atomic(&json_path, serde_json::to_string_pretty(&report)?.as_bytes())?;
     let md_path = a.out.join("eval.md");
-    std::fs::write(&md_path, markdown(&report)).with_context(|| format!("writing {}", md_path.display()))?;
+    write_atomic(&md_path, markdown(&report).as_bytes())?;
     Ok(report)
 }
 
@@ -558,8 +558,8 @@ pub fn markdown(r: &EvalReport) -> String {
 /// Run `vibe-train eval`.
 pub fn run_eval(a: &EvalArgs) -> Result<()> {
     let report = evaluate(a)?;
-    print!("{}", markdown(&report));
-    println!("wrote {} and {}", a.out.join("eval.json").display(), a.out.join("eval.md").display());
+    vibe_shared::out!("{}", markdown(&report))?;
+    vibe_shared::outln!("wrote {} and {}", a.out.join("eval.json").display(), a.out.join("eval.md").display())?;
     Ok(())
 }
 
@@ -584,7 +584,7 @@ pub fn run_rollout(a: &RolloutArgs) -> Result<()> {
     let sim = samples(&rolled.points, &scene, rec.dt);
     let m = compare(&data, &sim, &super::metrics::Grids::of(&scene));
     let f = |k: &str| m.get(k).copied().flatten().unwrap_or(f64::NAN);
-    println!(
+    vibe_shared::outln!(
         "{label}: {} frames from {}, {} vehicles driven; JSD speed {:.4}, occupancy {:.4}, vel-occ {:.4}; \
          collision rate {:.3}, off-road rate {:.3}, goal failures {} of {}",
         rec.frames(),
@@ -597,7 +597,7 @@ pub fn run_rollout(a: &RolloutArgs) -> Result<()> {
         f("offroad_rate"),
         rolled.failed,
         rolled.finished
-    );
-    println!("wrote {}", a.out.display());
+    )?;
+    vibe_shared::outln!("wrote {}", a.out.display())?;
     Ok(())
 }

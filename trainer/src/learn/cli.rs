@@ -61,7 +61,7 @@ fn recording(path: &Path, scene: &SceneIndex) -> Result<Recording> {
 /// Run the command.
 pub fn run_train(a: &TrainArgs) -> Result<()> {
     if a.example_config {
-        print!("{EXAMPLE}");
+        vibe_shared::out!("{EXAMPLE}")?;
         return Ok(());
     }
     let (Some(scene_path), Some(train_path), Some(out)) = (&a.scene, &a.train, &a.out) else {
@@ -109,21 +109,22 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         "closed_loop": check,
     });
     let path = out.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
-        .with_context(|| format!("writing {}", path.display()))?;
-    println!(
+    vibe_shared::output::write_atomic(&path, serde_json::to_string_pretty(&summary)?.as_bytes())?;
+    vibe_shared::outln!(
         "{}: {} epochs, {} interactions in {:.1} s ({:.0}/s)",
         a.algo.name(),
         done.epochs,
         done.interactions,
         done.seconds,
         done.interactions as f64 / done.seconds.max(1e-9)
-    );
+    )?;
     for (t, (n, mean, median)) in TIMES_S.iter().zip(&check.at) {
-        println!("closed loop after {t:>4.0} s: mean {mean:.2} m, median {median:.2} m from the expert ({n} tracks)");
+        vibe_shared::outln!(
+            "closed loop after {t:>4.0} s: mean {mean:.2} m, median {median:.2} m from the expert ({n} tracks)"
+        )?;
     }
-    println!("collisions {} / goals {} of {} tracks", check.collisions, check.goals, check.tracks);
-    println!("outputs in {}: metrics.jsonl, policy.ot, checkpoint/, summary.json", out.display());
+    vibe_shared::outln!("collisions {} / goals {} of {} tracks", check.collisions, check.goals, check.tracks)?;
+    vibe_shared::outln!("outputs in {}: metrics.jsonl, policy.ot, checkpoint/, summary.json", out.display())?;
     Ok(())
 }
 
@@ -159,6 +160,6 @@ pub fn run_export(a: &ExportArgs) -> Result<()> {
     let seed = summary["seed"].as_u64().unwrap_or(0);
     let epochs = summary["epochs"].as_u64().unwrap_or(0) as usize;
     super::export::write(&policy, &layout, &a.out, alg, seed, epochs)?;
-    println!("wrote {} and {}", a.out.display(), a.out.with_extension("json").display());
+    vibe_shared::outln!("wrote {} and {}", a.out.display(), a.out.with_extension("json").display())?;
     Ok(())
 }

@@ -110,9 +110,9 @@ pub fn write(
 ) -> Result<()> {
     let dt = format!("{}", layout.dt);
     let model = policy_onnx(policy, layout, &[("vibe.algorithm", algorithm), ("vibe.dt_s", &dt)])?;
-    std::fs::write(path, model.to_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    vibe_shared::output::write_atomic(path, &model.to_bytes())?;
     let side = path.with_extension("json");
     let text = serde_json::to_string_pretty(&sidecar(layout, algorithm, seed, epochs))?;
-    std::fs::write(&side, text).with_context(|| format!("writing {}", side.display()))?;
+    vibe_shared::output::write_atomic(&side, text.as_bytes())?;
     Ok(())
 }

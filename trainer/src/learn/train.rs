@@ -205,10 +205,7 @@ pub fn episodes_at(cfg: &TrainConfig, alg: Algorithm, epoch: usize) -> Episodes 
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
-    Ok(())
+    Ok(vibe_shared::output::write_atomic(path, bytes)?)
 }
 
 /// Train one run. Resuming reads `out/checkpoint` and continues the metrics file.
@@ -273,8 +270,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
         nets.policy.norm.update(&expert_x);
         let _ = std::fs::remove_file(&metrics_path);
     }
-    std::fs::write(req.out.join("config.toml"), toml::to_string(cfg).unwrap_or_default())
-        .with_context(|| format!("writing {}", req.out.join("config.toml").display()))?;
+    write_atomic(&req.out.join("config.toml"), toml::to_string(cfg).unwrap_or_default().as_bytes())?;
     write_atomic(&req.out.join("layout.json"), serde_json::to_string_pretty(&layout)?.as_bytes())?;
 
     let mut env = match alg {

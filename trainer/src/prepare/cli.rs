@@ -94,23 +94,32 @@ impl PrepareArgs {
 /// Run `vibe-train prepare` and print its summary lines.
 pub fn run_prepare(args: &PrepareArgs) -> Result<()> {
     let cfg = args.config()?;
+    let inputs: Vec<&std::path::Path> = args.tracks.iter().map(PathBuf::as_path).collect();
+    vibe_shared::output::refuse_duplicate_inputs(&inputs)?;
     let s = super::run(&args.tracks, args.scene.as_deref(), &args.out, &cfg)?;
-    println!(
+    vibe_shared::outln!(
         "dropped {} of {} tracks ({:.2} %), {:.2} % of the rows; {} tracks cut at split boundaries",
         s.tracks_dropped,
         s.tracks_in,
         100.0 * s.fraction_dropped,
         100.0 * s.fraction_rows_dropped,
         s.tracks_cut
-    );
+    )?;
     for (reason, n) in &s.by_reason {
-        println!("  {reason}: {n}");
+        vibe_shared::outln!("  {reason}: {n}")?;
     }
     for sp in &s.splits {
-        println!("wrote {} ({} tracks, {} rows, frames {}–{})", sp.file, sp.tracks, sp.rows, sp.frames.0, sp.frames.1);
+        vibe_shared::outln!(
+            "wrote {} ({} tracks, {} rows, frames {}–{})",
+            sp.file,
+            sp.tracks,
+            sp.rows,
+            sp.frames.0,
+            sp.frames.1
+        )?;
     }
-    println!("wrote {}", args.out.join("prepare_report.md").display());
-    println!("wrote {}", args.out.join("prepare_summary.json").display());
+    vibe_shared::outln!("wrote {}", args.out.join("prepare_report.md").display())?;
+    vibe_shared::outln!("wrote {}", args.out.join("prepare_summary.json").display())?;
     Ok(())
 }
 
@@ -173,7 +182,7 @@ impl ImportLanelet2Args {
 pub fn run_import_lanelet2(args: &ImportLanelet2Args) -> Result<()> {
     let imported = lanelet2::read_lanelet2(&args.map, &args.options()?)?;
     vibe_shared::formats::scene::write_scene(&args.out, &imported.scene)?;
-    print!("{}", imported.report.summary());
-    println!("wrote {}", args.out.display());
+    vibe_shared::out!("{}", imported.report.summary())?;
+    vibe_shared::outln!("wrote {}", args.out.display())?;
     Ok(())
 }

@@ -347,8 +347,7 @@ pub fn build(req: &ReportRequest) -> Result<ReportOutput> {
         body.push_str("</ul>\n");
     }
     let html_path = out.join("report.html");
-    std::fs::write(&html_path, html::page("vibe report", &body))
-        .with_context(|| format!("writing {}", html_path.display()))?;
+    vibe_shared::output::write_atomic(&html_path, html::page("vibe report", &body).as_bytes())?;
     Ok(ReportOutput { html: html_path, images, notes })
 }
 
@@ -678,7 +677,7 @@ pub fn run(a: &ReportArgs) -> Result<()> {
     for n in &done.notes {
         eprintln!("note: {n}");
     }
-    println!("wrote {} ({} figures beside it)", done.html.display(), done.images.len());
+    vibe_shared::outln!("wrote {} ({} figures beside it)", done.html.display(), done.images.len())?;
     Ok(())
 }
 

@@ -761,12 +761,12 @@ pub fn run_files(args: &VcamArgs) -> Result<VcamOutput> {
 pub fn run_cli(args: &VcamArgs) -> Result<()> {
     let started = std::time::Instant::now();
     let out = run_files(args)?;
-    println!("wrote {}", args.out.display());
+    vibe_shared::outln!("wrote {}", args.out.display())?;
     for p in args.gt.iter().chain(&args.seen) {
-        println!("wrote {}", p.display());
+        vibe_shared::outln!("wrote {}", p.display())?;
     }
-    print!("{}", summary(&out.stats));
-    println!("({:.2} s)", started.elapsed().as_secs_f64());
+    vibe_shared::out!("{}", summary(&out.stats))?;
+    vibe_shared::outln!("({:.2} s)", started.elapsed().as_secs_f64())?;
     Ok(())
 }
 
