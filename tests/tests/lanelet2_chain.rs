@@ -83,7 +83,9 @@ fn a_lanelet2_map_and_interaction_csv_go_through_prepare_train_and_eval() {
     let scene = std::sync::Arc::new(SceneIndex::new(imported.scene.clone(), LidarConfig::default()).unwrap());
     let table = vibe_shared::formats::trajectory::read_trajectories(&prep.join("train.csv")).unwrap();
     let points: Vec<_> = table.points().copied().collect();
-    let rec = std::sync::Arc::new(Recording::with_checks(&points, Default::default(), Some(&scene.grid)).unwrap());
+    let rec = std::sync::Arc::new(
+        Recording::with_checks(&points, Default::default(), Some((&scene.grid, scene.offroad_tolerance_m))).unwrap(),
+    );
     assert!((rec.dt - 0.1).abs() < 1e-9, "dt {}", rec.dt);
     let mut cfg = TrainConfig::default();
     cfg.run.epochs = 2;

@@ -31,6 +31,8 @@ pub mod checks;
 pub mod cli;
 pub mod filter;
 
+use crate::sim::grid::EdgeGrid;
+use crate::sim::record::{track_refusal, RecordingLimits};
 use anyhow::{bail, Context as _, Result};
 pub use checks::{ClassLimits, CollisionScope, KinematicChecks, Reason};
 pub use filter::Smoothing;
@@ -59,8 +61,11 @@ pub struct PrepareConfig {
     pub collisions: CollisionScope,
     /// Boxes are shrunk by this much on every side before the overlap test, metres.
     pub collision_shrink_m: f64,
-    /// A vehicle may be off the road (with a scene) this long before it is dropped, seconds.
+    /// A vehicle may be off-road (with a scene) this long before it is dropped, seconds.
     pub off_road_s: f64,
+    /// A vehicle's centre is off-road only this far beyond the drivable surface, metres (the
+    /// simulator's default tolerance).
+    pub offroad_tolerance_m: f64,
     /// Smoothing of the kept tracks.
     pub smoothing: Smoothing,
     /// Resample the kept tracks to this rate, Hz.
@@ -77,6 +82,7 @@ impl Default for PrepareConfig {
             collisions: CollisionScope::Vehicles,
             collision_shrink_m: 0.0,
             off_road_s: 1.0,
+            offroad_tolerance_m: crate::sim::world::DEFAULT_OFFROAD_TOLERANCE_M,
             smoothing: Smoothing::None,
             resample_hz: None,
             fractions: [0.7, 0.15, 0.15],
@@ -109,12 +115,18 @@ impl PrepareConfig {
         if !(self.off_road_s.is_finite() && self.off_road_s >= 0.0) {
             bail!("off_road_s = {}: must be ≥ 0", self.off_road_s);
         }
+        if !(self.offroad_tolerance_m.is_finite() && self.offroad_tolerance_m >= 0.0) {
+            bail!("offroad_tolerance_m = {}: must be ≥ 0", self.offroad_tolerance_m);
+        }
         if !(self.collision_shrink_m.is_finite() && self.collision_shrink_m >= 0.0) {
             bail!("collision_shrink_m = {}: must be ≥ 0", self.collision_shrink_m);
         }
         let f = self.fractions;
-        if f.iter().any(|v| !v.is_finite() || *v <= 0.0) || (f.iter().sum::<f64>() - 1.0).abs() > 1e-6 {
-            bail!("fractions = {f:?}: each must be > 0 and they must sum to 1");
+        if f.iter().any(|v| !v.is_finite() || *v < 0.0) || f[0] <= 0.0 || (f.iter().sum::<f64>() - 1.0).abs() > 1e-6 {
+            bail!(
+                "fractions = {f:?}: each must be ≥ 0 (a zero fraction writes no file for that split), the training \
+                 fraction > 0, and they must sum to 1"
+            );
         }
         Ok(())
     }
@@ -266,6 +278,8 @@ pub struct PrepareSummary {
     pub fraction_rows_dropped: f64,
     /// Dropped tracks per reason.
     pub by_reason: BTreeMap<String, usize>,
+    /// Dropped tracks per input file and reason.
+    pub by_file: BTreeMap<String, BTreeMap<String, usize>>,
     /// Dropped tracks per class (over tracks of that class read).
     pub by_class: BTreeMap<String, (usize, usize)>,
     /// Per class, the largest speed (m/s), acceleration (m/s²) and jerk (m/s³) of the kept tracks,
@@ -293,12 +307,13 @@ pub fn check_recording(
     scene: Option<&Scene>,
     cfg: &PrepareConfig,
 ) -> (Vec<Track>, Vec<(Track, Reason)>) {
-    let road = scene.map(checks::RoadIndex::new);
+    let road = scene.and_then(|s| EdgeGrid::new(s, 2.0));
     let mut dropped: Vec<(Track, Reason)> = Vec::new();
     let mut kept: Vec<Track> = Vec::new();
     for t in &rec.tracks {
-        let problem = checks::kinematic_problem(&t.rows, rec.fps, &cfg.kinematics)
-            .or_else(|| road.as_ref().and_then(|r| checks::off_road(&t.rows, r, cfg.off_road_s)));
+        let problem = checks::kinematic_problem(&t.rows, rec.fps, &cfg.kinematics).or_else(|| {
+            road.as_ref().and_then(|r| checks::off_road(&t.rows, r, cfg.offroad_tolerance_m, cfg.off_road_s))
+        });
         match problem {
             Some(reason) => dropped.push((t.clone(), reason)),
             None => kept.push(t.clone()),
@@ -343,6 +358,17 @@ pub fn run(inputs: &[PathBuf], scene: Option<&Path>, out: &Path, cfg: &PrepareCo
         recordings.push(read_recording(p, cfg.fps)?);
     }
     let multi = recordings.len() > 1;
+    if multi && cfg.resample_hz.is_none() {
+        if let Some(r) = recordings.iter().find(|r| (r.fps - recordings[0].fps).abs() > 1e-9) {
+            bail!(
+                "{} is {} Hz but {} is {} Hz: a split file needs one frame rate (give --resample-hz)",
+                r.path.display(),
+                r.fps,
+                recordings[0].path.display(),
+                recordings[0].fps
+            );
+        }
+    }
     let mut all_dropped: Vec<Dropped> = Vec::new();
     let mut splits = Splits {
         rows: Default::default(),
@@ -444,6 +470,20 @@ pub fn run(inputs: &[PathBuf], scene: Option<&Path>, out: &Path, cfg: &PrepareCo
                 if t.rows.len() < 2 {
                     continue;
                 }
+                // the simulator's own rule, on the rows as written: train, eval and rollout
+                // accept every track kept here
+                let dt = 1.0 / cfg.resample_hz.unwrap_or(rec.fps);
+                if let Some((frame, what)) = track_refusal(&t.rows, dt, &RecordingLimits::default()) {
+                    rows_dropped += t.rows.len();
+                    all_dropped.push(Dropped {
+                        file: file_name(&rec.path),
+                        track_id: t.key,
+                        class: t.rows[0].agent_type,
+                        rows: t.rows.len(),
+                        reason: Reason::Unplayable { frame, what },
+                    });
+                    continue;
+                }
                 let new_id = if multi { next_id[s] } else { t.key };
                 next_id[s] += 1;
                 for p in &t.rows {
@@ -464,6 +504,9 @@ pub fn run(inputs: &[PathBuf], scene: Option<&Path>, out: &Path, cfg: &PrepareCo
     let mut split_summaries = Vec::new();
     for (s, name) in SPLITS.iter().enumerate() {
         let mut rows = std::mem::take(&mut splits.rows[s]);
+        if cfg.fractions[s] == 0.0 {
+            continue;
+        }
         if rows.is_empty() {
             bail!("the {name} split is empty: the input is too short or every track was dropped (see the fractions)");
         }
@@ -491,8 +534,10 @@ pub fn run(inputs: &[PathBuf], scene: Option<&Path>, out: &Path, cfg: &PrepareCo
     let check_drops: Vec<&Dropped> =
         all_dropped.iter().filter(|d| !matches!(d.reason, Reason::ShortAfterCut { .. })).collect();
     let mut by_reason = BTreeMap::new();
+    let mut by_file: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
     for d in &all_dropped {
         *by_reason.entry(d.reason.name().to_string()).or_insert(0) += 1;
+        *by_file.entry(d.file.clone()).or_default().entry(d.reason.name().to_string()).or_insert(0) += 1;
     }
     let summary = PrepareSummary {
         inputs: recordings
@@ -506,6 +551,7 @@ pub fn run(inputs: &[PathBuf], scene: Option<&Path>, out: &Path, cfg: &PrepareCo
         fraction_dropped: check_drops.len() as f64 / tracks_in.max(1) as f64,
         fraction_rows_dropped: rows_dropped as f64 / rows_in.max(1) as f64,
         by_reason,
+        by_file,
         by_class,
         extremes_kept: extremes,
         tracks_cut: splits.cut,
@@ -544,6 +590,12 @@ pub fn report_markdown(s: &PrepareSummary) -> String {
     let _ = writeln!(t, "| reason | tracks |\n|---|---|");
     for (r, n) in &s.by_reason {
         let _ = writeln!(t, "| {r} | {n} |");
+    }
+    let _ = writeln!(t, "\n| file | reason | tracks |\n|---|---|---|");
+    for (f, reasons) in &s.by_file {
+        for (r, n) in reasons {
+            let _ = writeln!(t, "| `{f}` | {r} | {n} |");
+        }
     }
     let _ = writeln!(t, "\n| class | dropped | read |\n|---|---|---|");
     for (c, (d, n)) in &s.by_class {

@@ -11,7 +11,9 @@ use vibe_trainer::sim::world::{SceneIndex, SimConfig};
 fn split(window: usize, seconds: f64) -> Split {
     let pts = simulate(ExpertConfig { seed: 3, duration_s: seconds, ..Default::default() }).unwrap();
     let scene = Arc::new(SceneIndex::new(vibe_trainer::sim::builtin::scene(), Default::default()).unwrap());
-    let rec = Arc::new(Recording::with_checks(&pts, Default::default(), Some(&scene.grid)).unwrap());
+    let rec = Arc::new(
+        Recording::with_checks(&pts, Default::default(), Some((&scene.grid, scene.offroad_tolerance_m))).unwrap(),
+    );
     Split::new(scene, rec, window)
 }
 

@@ -22,10 +22,13 @@ fn import_lanelet2_writes_a_scene_the_simulator_reads() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}\n{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("UTM zone 31"), "{text}");
-    assert!(text.contains("4 road polygons, 2 crosswalks, 2 obstacles, 2 exits"), "{text}");
+    assert!(
+        text.contains("1 road polygon(s) (the union of 4 road lanelets and areas), 2 crosswalks, 2 obstacles, 2 exits"),
+        "{text}"
+    );
     assert!(text.contains("exit 1: lanelets 2002"), "{text}");
     let s = vibe_shared::formats::scene::read_scene(&scene).unwrap();
-    assert_eq!((s.road.len(), s.crosswalks.len(), s.obstacles.len(), s.exits.len()), (4, 2, 2, 2));
+    assert_eq!((s.road.len(), s.crosswalks.len(), s.obstacles.len(), s.exits.len()), (1, 2, 2, 2));
     // the simulator's spatial index takes it
     let grid = vibe_trainer::sim::grid::EdgeGrid::new(&s, 2.0).unwrap();
     assert!(!grid.edges().is_empty());

@@ -30,7 +30,9 @@ fn small() -> TrainConfig {
 fn request(alg: Algorithm, out: &Path) -> TrainRequest {
     let points = simulate(ExpertConfig { seed: 2, duration_s: 90.0, ..ExpertConfig::default() }).unwrap();
     let scene = Arc::new(SceneIndex::new(builtin::scene(), LidarConfig::default()).unwrap());
-    let train = Arc::new(Recording::with_checks(&points, Default::default(), Some(&scene.grid)).unwrap());
+    let train = Arc::new(
+        Recording::with_checks(&points, Default::default(), Some((&scene.grid, scene.offroad_tolerance_m))).unwrap(),
+    );
     TrainRequest {
         algorithm: alg,
         seed: 5,

@@ -14,7 +14,9 @@ fn setup(seconds: f64) -> (Arc<SceneIndex>, Arc<Recording>) {
     let points = simulate(ExpertConfig { seed: 3, duration_s: seconds, ..ExpertConfig::default() }).unwrap();
     let scene = builtin::scene();
     let index = SceneIndex::new(scene, LidarConfig::default()).unwrap();
-    let rec = Recording::with_checks(&points, Default::default(), Some(&index.grid)).unwrap();
+    let rec =
+        Recording::with_checks(&points, Default::default(), Some((&index.grid, index.offroad_tolerance_m))).unwrap();
+    assert!(rec.starts_off_road.is_empty(), "{:?}", rec.starts_off_road);
     (Arc::new(index), Arc::new(rec))
 }
 
@@ -148,16 +150,17 @@ fn observations_follow_the_sidecar_layout() {
 }
 
 #[test]
-fn a_vehicle_starting_in_an_obstacle_is_reported_with_its_id_and_frame() {
+fn a_vehicle_starting_in_an_obstacle_is_counted_and_simulated_from_there() {
     let scene = builtin::scene();
     let index = SceneIndex::new(scene, LidarConfig::default()).unwrap();
     let mut points = simulate(ExpertConfig { seed: 3, duration_s: 30.0, ..ExpertConfig::default() }).unwrap();
-    // move one car's whole track onto the central island (an obstacle)
+    // move one car's whole track onto the central island (an obstacle, 7 m inside its edge)
     let victim = points.iter().find(|p| p.agent_type.is_vehicle()).unwrap().track_id;
-    let first = points.iter().filter(|p| p.track_id == victim).map(|p| p.frame_id).min().unwrap();
     for p in points.iter_mut().filter(|p| p.track_id == victim) {
         (p.x, p.y) = (1.0, 0.5);
     }
-    let err = Recording::with_checks(&points, Default::default(), Some(&index.grid)).unwrap_err();
-    assert_eq!(err.to_string(), format!("track {victim} frame {first}: starts at (1.00, 0.50) m, inside an obstacle"));
+    let rec = Recording::with_checks(&points, Default::default(), Some((&index.grid, index.offroad_tolerance_m)))
+        .expect("where a vehicle is, is a fact of the data, not a refusal");
+    assert_eq!(rec.starts_off_road, vec![victim]);
+    assert!(index.off_road(vibe_shared::GroundPoint::new(1.0, 0.5)));
 }

@@ -15,14 +15,14 @@
 //!
 //! | map element | scene |
 //! |---|---|
-//! | lanelet with `subtype` road, highway, play_street, emergency_lane, bus_lane, bicycle_lane (or no subtype, Lanelet2's default) | a `road` polygon: the left bound, then the right bound reversed |
+//! | lanelet with `subtype` road, highway, play_street, emergency_lane, bus_lane, bicycle_lane (or no subtype, Lanelet2's default) | part of the `road`: its polygon (the left bound, then the right bound reversed) joins the union of all road lanelets and areas, with the obstacles cut out, so the scene has one drivable surface whose only edges are where the road ends |
 //! | lanelet with `subtype=crosswalk` | a `crosswalk` polygon, built the same way |
 //! | two roughly parallel `pedestrian_marking` ways (not bounds of a crosswalk lanelet), 0.5–10 m apart, overlapping along their length; or one closed `pedestrian_marking` way | a `crosswalk` polygon |
 //! | multipolygon area with `subtype` parking or freespace | `road` |
 //! | multipolygon area with `subtype` building, keepout, vegetation or traffic_island | `obstacle` |
 //! | multipolygon area with `subtype=crosswalk` | `crosswalk` |
 //! | a closed way of `type` curbstone, road_border, guard_rail, fence or wall that bounds no lanelet and encloses no road lanelet's centre (a traffic island, a building) | `obstacle` (one that encloses road is the map's outer kerb and is left out) |
-//! | road lanelet without a successor that points out of the map at its end (going on `exit_margin_m` in its final direction leaves the bounding box of all road lanelets) | an `exit` line across its end |
+//! | road lanelet without a successor (by default wherever it ends; with a finite `exit_margin_m`, only when going on that far in its final direction leaves the bounding box of all road lanelets) | an `exit` line across its end |
 //!
 //! Walkway and stairs lanelets, other areas, and unpaired pedestrian markings are left out and
 //! listed in the [`ImportReport`].
@@ -37,11 +37,14 @@
 //! **Successors and exits.** Lanelet B follows lanelet A when B's bounds start where A's end:
 //! the first node of B's left (right) bound is the last node of A's left (right) bound, by node
 //! id or by position within 1 cm (maps that duplicate nodes). A road lanelet that nothing follows
-//! is an exit when it points out of the map at its end: going on [`ImportOptions::exit_margin_m`]
-//! from its end (the midpoint of the line between its bounds' last points) in its final direction
-//! (the mean direction of its bounds' last segments) leaves the bounding box of all road
-//! lanelets. Dead ends inside the map, and lanes that stop beside its edge (a bay along the
-//! boundary), are not exits; they are listed in the report. Adjacent exit lanelets whose end lines
+//! is where cars leave the map, and by default it is an exit wherever it ends: recorded maps
+//! (INTERACTION's roundabouts) often stop their roads well inside the bounding box of the other
+//! roads, so the box says nothing about where roads end. With a finite
+//! [`ImportOptions::exit_margin_m`] such a lanelet is an exit only when it points out of the map
+//! at its end: going on that far from its end (the midpoint of the line between its bounds' last
+//! points) in its final direction (the mean direction of its bounds' last segments) leaves the
+//! bounding box of all road lanelets; dead ends inside the map, and lanes that stop beside its
+//! edge (a bay along the boundary), are then not exits and are listed in the report. Adjacent exit lanelets whose end lines
 //! share a node (two lanes of one road leaving together) become one exit. Exits are numbered
 //! 1, 2, ... in the order of their smallest lanelet id, so the numbering does not depend on the
 //! order of the file; each exit's name records its lanelets (`lanelets 1012,1013`).
@@ -138,14 +141,14 @@ pub struct ImportOptions {
     /// How positions become metres.
     pub projection: Projection,
     /// How far before the edge of the road lanelets' bounding box, along its final direction, a
-    /// lanelet without successor may end and still count as an exit, metres (`f64::INFINITY`:
-    /// every dead end is an exit; negative: none).
+    /// lanelet without successor may end and still count as an exit, metres (`f64::INFINITY`, the
+    /// default: every lanelet without successor is an exit; negative: none).
     pub exit_margin_m: f64,
 }
 
 impl Default for ImportOptions {
     fn default() -> Self {
-        Self { projection: Projection::Auto(GeoOrigin::INTERACTION), exit_margin_m: 5.0 }
+        Self { projection: Projection::Auto(GeoOrigin::INTERACTION), exit_margin_m: f64::INFINITY }
     }
 }
 
@@ -156,8 +159,11 @@ pub struct ImportReport {
     pub projection: String,
     /// Nodes, ways and relations in the file.
     pub counts: (usize, usize, usize),
-    /// Road lanelets and areas that became road polygons.
+    /// Road lanelets and areas read (their union is the road).
     pub road: usize,
+    /// Polygons of the drivable surface: the union of the road lanelets and areas, obstacles cut
+    /// out as holes.
+    pub surface: usize,
     /// Crosswalk polygons (from lanelets, areas and marking pairs).
     pub crosswalks: usize,
     /// Obstacle polygons (from areas and closed kerb ways).
@@ -177,7 +183,8 @@ impl ImportReport {
         let _ = writeln!(s, "read {n} nodes, {w} ways, {r} relations");
         let _ = writeln!(
             s,
-            "scene: {} road polygons, {} crosswalks, {} obstacles, {} exits",
+            "scene: {} road polygon(s) (the union of {} road lanelets and areas), {} crosswalks, {} obstacles, {} exits",
+            self.surface,
             self.road,
             self.crosswalks,
             self.obstacles,
@@ -864,6 +871,15 @@ fn build(map: &OsmMap, source: &Path, options: &ImportOptions) -> Result<Importe
     if scene.road.is_empty() {
         return Err(FormatError::file(source, "the map has no road lanelet or road area (a scene needs a road)"));
     }
+    // one drivable surface: overlapping and merging lanelets become one polygon, obstacles holes
+    scene.road = scene.drivable_surface();
+    report.surface = scene.road.len();
+    if scene.road.is_empty() {
+        return Err(FormatError::file(
+            source,
+            "the obstacles cover every road lanelet and area (a scene needs a road)",
+        ));
+    }
     scene.validate(source)?;
     Ok(Imported { scene, report })
 }
@@ -1168,6 +1184,9 @@ mod tests {
         parse_lanelet2(FIXTURE, Path::new("lanelet2_small.osm"), &ImportOptions::default()).unwrap()
     }
 
+    /// The fixture's drivable surface: four 140 m² lanelets (its obstacles lie off the road).
+    const SURFACE_AREA: f64 = 560.0;
+
     fn near(a: GroundPoint, x: f64, y: f64) -> bool {
         (a.x - x).abs() < 1e-3 && (a.y - y).abs() < 1e-3
     }
@@ -1177,11 +1196,10 @@ mod tests {
         let Imported { scene, report } = fixture();
         assert_eq!(report.counts, (34, 15, 7));
         assert_eq!(scene.name.as_deref(), Some("lanelet2_small"));
-        // four road lanelets, 40 m × 3.5 m each
-        assert_eq!(scene.road.len(), 4);
-        for r in &scene.road {
-            assert!((r.area() - 140.0).abs() < 1e-3, "{}", r.area());
-        }
+        // four road lanelets, 40 m × 3.5 m each, side by side and end to end: one surface
+        assert_eq!((report.road, report.surface, scene.road.len()), (4, 1, 1));
+        let area: f64 = scene.road.iter().map(Polygon::area).sum();
+        assert!((area - SURFACE_AREA).abs() < 1e-3, "{area}");
         assert!(scene.road[0].exterior.iter().any(|&q| near(q, 1000.0, 1000.0)), "{:?}", scene.road[0]);
         // the crosswalk lanelet (4 m × 8 m) and the marking pair (3.5 m × 8 m)
         assert_eq!(scene.crosswalks.len(), 2);
@@ -1206,7 +1224,7 @@ mod tests {
         assert!(report.notes.iter().any(|n| n.contains("regulatory")), "{:?}", report.notes);
         // the scene writes as GeoJSON and reads back
         let text = crate::formats::scene::format_scene(&scene).unwrap();
-        assert_eq!(crate::formats::scene::parse_scene(&text, p()).unwrap().road.len(), 4);
+        assert_eq!(crate::formats::scene::parse_scene(&text, p()).unwrap().road.len(), 1);
         assert!(report.summary().contains("exit 2: lanelets 2004"), "{}", report.summary());
     }
 
@@ -1237,7 +1255,7 @@ mod tests {
         let moved = parse_lanelet2(FIXTURE, p(), &o).unwrap();
         let (a, b) = (fixture().scene.road[0].exterior[0], moved.scene.road[0].exterior[0]);
         assert!((a.x - b.x - 1000.0).abs() < 5.0 && (a.y - b.y - 1000.0).abs() < 5.0, "{a:?} {b:?}");
-        assert!((moved.scene.road[0].area() - 140.0).abs() < 1e-2);
+        assert!((moved.scene.road[0].area() - SURFACE_AREA).abs() < 1e-2);
         // UtmOffset with the origin's own UTM position is the same as Utm about the origin
         let (east, north) = utm_forward(0.0, 0.0, 31);
         let o = ImportOptions {
@@ -1324,7 +1342,14 @@ mod tests {
         let lanelets =
             [(201, "road", 102, 101), (202, "road", 103, 102), (203, "road", 104, 105), (204, "walkway", 106, 108)];
         let text = local_map(&nodes, &ways, &lanelets);
+        // by default every lanelet without successor is an exit, the bay too (it ends inside the
+        // map's bounding box, where recorded maps often stop their roads)
         let got = parse_lanelet2(&text, p(), &ImportOptions::default()).unwrap();
+        assert_eq!(got.report.exits, vec![(1, vec![201, 202]), (2, vec![203])]);
+        assert!(!got.report.notes.join("\n").contains("not an exit"));
+        // with a finite margin, only lanelets that point out of the map are exits
+        let margin = ImportOptions { exit_margin_m: 5.0, ..Default::default() };
+        let got = parse_lanelet2(&text, p(), &margin).unwrap();
         assert_eq!(got.report.exits, vec![(1, vec![201, 202])]);
         let ExitGeometry::Line(l) = &got.scene.exits[0].geometry else { panic!() };
         assert_eq!(l.len(), 3, "across both lanes: {l:?}");
@@ -1335,7 +1360,9 @@ mod tests {
         assert!(notes.contains("lanelet 203: no successor"), "{notes}");
         assert!(notes.contains("lanelet 204: subtype walkway, left out"), "{notes}");
         assert!(notes.contains("way 107: pedestrian_marking without a partner"), "{notes}");
-        assert_eq!(got.scene.road.len(), 3);
+        // the two lanes and the bay beside them are one surface: 50 × 6 m plus 10 × 3 m
+        assert_eq!((got.report.road, got.scene.road.len()), (3, 1));
+        assert!((got.scene.road[0].area() - 330.0).abs() < 1e-3, "{}", got.scene.road[0].area());
         assert!(got.scene.crosswalks.is_empty());
         // a successor makes the first lanelet no exit: extend both lanes to x = 80
         let mut nodes = nodes.to_vec();
@@ -1348,7 +1375,7 @@ mod tests {
         ]);
         let mut lanelets = lanelets.to_vec();
         lanelets.extend([(205, "road", 110, 109), (206, "road", 111, 110)]);
-        let got = parse_lanelet2(&local_map(&nodes, &ways, &lanelets), p(), &ImportOptions::default()).unwrap();
+        let got = parse_lanelet2(&local_map(&nodes, &ways, &lanelets), p(), &margin).unwrap();
         assert_eq!(got.report.exits, vec![(1, vec![205, 206])]);
     }
 

@@ -198,6 +198,79 @@ impl Scene {
     }
 }
 
+impl Scene {
+    /// The drivable surface as the simulator sees it: the union of the road polygons (lanelet maps
+    /// overlap them where lanes merge or run side by side) minus the union of the obstacles, as
+    /// polygons that do not overlap, with holes. Its boundary is the only road edge: the edges
+    /// between overlapping road polygons are inside it and bound nothing. Any scene file may be
+    /// drawn with overlapping polygons; the reader keeps them as drawn and this makes one surface.
+    pub fn drivable_surface(&self) -> Vec<Polygon> {
+        difference(&self.road, &self.obstacles)
+    }
+}
+
+/// The union of polygons (a point is in it when it is inside some polygon's exterior and
+/// outside that polygon's holes), as polygons that do not overlap, exteriors counter-clockwise
+/// and holes clockwise. Coordinates are snapped to the library's integer grid (about 1e-9 of
+/// the polygons' extent).
+pub fn union(polys: &[Polygon]) -> Vec<Polygon> {
+    difference(polys, &[])
+}
+
+/// The part of the union of `a` outside the union of `b` (see [`union`]).
+pub fn difference(a: &[Polygon], b: &[Polygon]) -> Vec<Polygon> {
+    use i_overlay::core::fill_rule::FillRule;
+    use i_overlay::core::overlay_rule::OverlayRule;
+    use i_overlay::float::overlay::FloatOverlay;
+    let subj = contours(a);
+    if subj.is_empty() {
+        return Vec::new();
+    }
+    let clip = contours(b);
+    // every polygon's rings are oriented (exterior counter-clockwise, holes clockwise), so a
+    // point's winding number is how many polygons cover it: positive means in the union (a hole
+    // drawn outside its exterior winds negative and covers nothing)
+    let shapes = if clip.is_empty() {
+        FloatOverlay::with_subj(&subj).overlay(OverlayRule::Subject, FillRule::Positive)
+    } else {
+        FloatOverlay::with_subj_and_clip(&subj, &clip).overlay(OverlayRule::Difference, FillRule::Positive)
+    };
+    let ring = |c: &Vec<[f64; 2]>| -> Option<Vec<GroundPoint>> {
+        let r: Vec<GroundPoint> = c.iter().map(|q| GroundPoint::new(q[0], q[1])).collect();
+        (r.len() >= 3 && ring_area(&r) != 0.0).then_some(r)
+    };
+    shapes
+        .iter()
+        .filter_map(|shape| {
+            let exterior = ring(shape.first()?)?;
+            Some(Polygon { exterior, holes: shape.iter().skip(1).filter_map(ring).collect() })
+        })
+        .collect()
+}
+
+/// The rings of `polys` for the overlay: exteriors counter-clockwise, holes clockwise, finite
+/// rings of at least three corners only.
+fn contours(polys: &[Polygon]) -> Vec<Vec<[f64; 2]>> {
+    let oriented = |r: &[GroundPoint], ccw: bool| -> Option<Vec<[f64; 2]>> {
+        let a = ring_area(r);
+        if r.len() < 3 || !a.is_finite() || a == 0.0 {
+            return None;
+        }
+        let mut out: Vec<[f64; 2]> = r.iter().map(|p| [p.x, p.y]).collect();
+        if (a > 0.0) != ccw {
+            out.reverse();
+        }
+        Some(out)
+    };
+    let mut out = Vec::new();
+    for p in polys {
+        let Some(ext) = oriented(&p.exterior, true) else { continue };
+        out.push(ext);
+        out.extend(p.holes.iter().filter_map(|h| oriented(h, false)));
+    }
+    out
+}
+
 /// Twice-signed shoelace area / 2 of an open ring (positive counter-clockwise).
 fn ring_area(ring: &[GroundPoint]) -> f64 {
     let n = ring.len();

@@ -3,7 +3,8 @@
 //! A `--run` / `--policy` is a `vibe-train train` output folder (its `config.toml`,
 //! `layout.json`, `policy.ot`, `snapshots/`, `summary.json`), a `.ot` weights file inside one
 //! (`RUN/policy.ot`, `RUN/snapshots/policy_eNNNNN.ot`), or one of the built-in baselines
-//! `builtin:expert` (replays the recording) and `builtin:zero` (never moves).
+//! `builtin:expert` (replays the recording), `builtin:zero` (never moves), `builtin:cv` (keeps its
+//! entry velocity) and `builtin:linear` (straight to its recorded end at its mean speed).
 //!
 //! `eval` writes `eval.json` ([`EvalReport`], schema version 1), `eval.md` ([`markdown`]: one row
 //! per run, one per algorithm with several runs, and the real-data floor; cells `mean ± std`)
@@ -15,7 +16,6 @@
 use super::metrics::{compare, metric_infos, samples};
 use super::protocol::{simulate, stats, write_rollout, DriverSpec, Split, Stat, WindowResult, DEFAULT_WINDOW};
 use crate::learn::config::{SimSection, TrainConfig};
-use crate::sim::lidar::LidarConfig;
 use crate::sim::obs::ObsLayout;
 use crate::sim::record::Recording;
 use crate::sim::world::{Env, SceneIndex, SimConfig};
@@ -40,7 +40,8 @@ pub struct EvalArgs {
     /// Validation trajectories: pick each run's best snapshot by the joint velocity-occupancy JSD.
     #[arg(long)]
     pub val: Option<PathBuf>,
-    /// A training output folder, a .ot inside one, or builtin:expert / builtin:zero (repeatable).
+    /// A training output folder, a .ot inside one, or builtin:expert / builtin:zero / builtin:cv /
+    /// builtin:linear (repeatable).
     #[arg(long = "run", required = true)]
     pub runs: Vec<String>,
     /// Evaluation seeds: actions are drawn from each policy's Gaussian with each seed (default:
@@ -68,7 +69,8 @@ pub struct RolloutArgs {
     /// The window: trajectory CSV (every vehicle enters at its first row, leaves after its last).
     #[arg(long)]
     pub window: PathBuf,
-    /// A training output folder, a .ot inside one, or builtin:expert / builtin:zero.
+    /// A training output folder, a .ot inside one, or builtin:expert / builtin:zero / builtin:cv /
+    /// builtin:linear.
     #[arg(long)]
     pub policy: String,
     /// Draw actions from the policy's Gaussian with this seed (default: the mean action).
@@ -117,6 +119,8 @@ impl RunSource {
         match given {
             "builtin:expert" => return Ok(baseline("expert")),
             "builtin:zero" => return Ok(baseline("zero")),
+            "builtin:cv" => return Ok(baseline("cv")),
+            "builtin:linear" => return Ok(baseline("linear")),
             _ => {}
         }
         let path = PathBuf::from(given);
@@ -188,6 +192,8 @@ impl RunSource {
         Ok(match (self.algorithm.as_str(), &self.net) {
             ("expert", None) => DriverSpec::Expert,
             ("zero", None) => DriverSpec::Zero,
+            ("cv", None) => DriverSpec::ConstantVelocity,
+            ("linear", None) => DriverSpec::Linear,
             (_, Some((net, layout))) => DriverSpec::Policy {
                 weights: weights
                     .map(Path::to_path_buf)
@@ -217,7 +223,8 @@ impl RunSource {
 
 fn read_scene_index(path: &Path, sim: &SimSection) -> Result<(Scene, Arc<SceneIndex>)> {
     let scene = read_scene(path)?;
-    let index = SceneIndex::new(scene.clone(), LidarConfig { beams: sim.beams, range: sim.range_m })
+    let index = sim
+        .scene_index(scene.clone())
         .with_context(|| format!("{}: the scene has no finite extent", path.display()))?;
     Ok((scene, Arc::new(index)))
 }
@@ -226,7 +233,7 @@ fn recording(path: &Path, scene: &SceneIndex) -> Result<Arc<Recording>> {
     let table = read_trajectories(path)?;
     let points: Vec<_> = table.points().copied().collect();
     Ok(Arc::new(
-        Recording::with_checks(&points, Default::default(), Some(&scene.grid))
+        Recording::with_checks(&points, Default::default(), Some((&scene.grid, scene.offroad_tolerance_m)))
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
     ))
 }
@@ -234,18 +241,17 @@ fn recording(path: &Path, scene: &SceneIndex) -> Result<Arc<Recording>> {
 /// Scenes indexed per LiDAR setting (runs may differ in beams and range).
 struct Scenes {
     scene: Scene,
-    cache: Vec<((usize, u64), Arc<SceneIndex>)>,
+    cache: Vec<((usize, u64, u64), Arc<SceneIndex>)>,
 }
 
 impl Scenes {
     fn get(&mut self, sim: &SimSection) -> Result<Arc<SceneIndex>> {
-        let key = (sim.beams, sim.range_m.to_bits());
+        let key = (sim.beams, sim.range_m.to_bits(), sim.offroad_tolerance_m.to_bits());
         if let Some((_, s)) = self.cache.iter().find(|(k, _)| *k == key) {
             return Ok(s.clone());
         }
         let s = Arc::new(
-            SceneIndex::new(self.scene.clone(), LidarConfig { beams: sim.beams, range: sim.range_m })
-                .context("the scene cannot be indexed with this LiDAR setting")?,
+            sim.scene_index(self.scene.clone()).context("the scene cannot be indexed with this LiDAR setting")?,
         );
         self.cache.push((key, s.clone()));
         Ok(s)
@@ -363,7 +369,13 @@ pub fn evaluate(a: &EvalArgs) -> Result<EvalReport> {
     anyhow::ensure!(a.window >= 2, "--window {}: a window needs at least 2 steps", a.window);
     let base_sim = SimSection::default();
     let (scene, base) = read_scene_index(&a.scene, &base_sim)?;
-    let mut scenes = Scenes { scene, cache: vec![((base_sim.beams, base_sim.range_m.to_bits()), base.clone())] };
+    let mut scenes = Scenes {
+        scene,
+        cache: vec![(
+            (base_sim.beams, base_sim.range_m.to_bits(), base_sim.offroad_tolerance_m.to_bits()),
+            base.clone(),
+        )],
+    };
     let sources: Vec<RunSource> = a.runs.iter().map(|r| RunSource::resolve(r)).collect::<Result<_>>()?;
     let test = Split::new(base.clone(), recording(&a.test, &base)?, a.window);
     let val = match &a.val {
@@ -597,6 +609,15 @@ pub fn run_rollout(a: &RolloutArgs) -> Result<()> {
         f("offroad_rate"),
         rolled.failed,
         rolled.finished
+    );
+    let rate = |n: usize, of: usize| if of == 0 { f64::NAN } else { n as f64 / of as f64 };
+    println!(
+        "data: collision rate {:.3}, off-road rate {:.3}; {} vehicle(s) start off-road (beyond {} m) and are simulated \
+         from there",
+        rate(data.vehicles_collided, data.vehicles),
+        rate(data.vehicles_offroad, data.vehicles),
+        rec.starts_off_road.len(),
+        scene.offroad_tolerance_m
     );
     println!("wrote {}", a.out.display());
     Ok(())

@@ -5,11 +5,12 @@
 //! the agents a policy drives); pedestrians and other road users count only as the others that
 //! a vehicle can be near or collide with.
 //!
-//! **Kinematics** are derived from positions, identically for data and simulation: a row's
-//! velocity is its displacement since the track's previous frame over dt, its heading the
-//! direction of that displacement (kept while the displacement is under 5 cm, as the simulator's
-//! motion model does); a track's first row keeps its recorded velocity and heading. A replay of
-//! the data therefore scores exactly as the data, whatever the source's velocity columns hold.
+//! **Velocities** are derived from positions, identically for data and simulation: a row's
+//! velocity is its displacement since the track's previous frame over dt; a track's first row
+//! keeps its recorded velocity. **Headings** are the points' own: recorded for the data, the
+//! motion model's for a driven agent (turning a queued car's box to its jittering displacement
+//! would make boxes overlap that the recording shows apart). The expert replays recorded states,
+//! so a replay of the data scores exactly as the data, whatever the source's velocity columns hold.
 //!
 //! **The paper's three** (binned Gaussian KDEs on fixed grids, see [`super::kde`]; JSD base 2):
 //! - `jsd_speed`: speed `hypot(vx, vy)` on 0–40 m/s, cells 0.1 m/s, bandwidth 0.5 m/s;
@@ -42,7 +43,7 @@
 //! are left out) renormalised to sum 1 ([`REALISM_WEIGHTS`]). 1 is identical to the data.
 //!
 //! **Rates** (per vehicle track of the window, not per step): `collision_rate` — the fraction of
-//! vehicles that overlap another agent at least once; `offroad_rate` — off the drivable surface
+//! vehicles that overlap another agent at least once; `offroad_rate` — off-road ([`SceneIndex::off_road`]: beyond the drivable surface by more than the tolerance)
 //! at least once; `goal_failure_rate` comes from the simulation ([`super::protocol`]).
 
 use super::kde::{jsd, jsd_bernoulli, Axis, Kde};
@@ -195,12 +196,11 @@ fn wrap(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
 }
 
-/// Kinematics derived from positions, the same way for data and simulation (so a replay of the
-/// data matches it exactly, whatever the velocity and heading columns of the source hold): the
-/// velocity of a row is its displacement from the previous frame of its track over `dt` (the
-/// track's first row keeps its recorded velocity), and its heading is the direction of that
-/// displacement when it is longer than [`crate::sim::world::MOVE_EPS`], else the previous
-/// heading (the first row keeps its recorded heading) — the simulator's motion model.
+/// Velocities derived from positions, the same way for data and simulation (whatever the
+/// velocity columns of the source hold): the velocity of a row is its displacement from the
+/// previous frame of its track over `dt` (the track's first row keeps its recorded velocity).
+/// Headings are kept as recorded (or as simulated): a box turned to a jittering displacement of
+/// a queued car would overlap its neighbour where the recorded boxes do not.
 fn kinematics(points: &[TrajectoryPoint], dt: f64) -> Vec<TrajectoryPoint> {
     let mut out = points.to_vec();
     let mut by_track: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
@@ -215,16 +215,15 @@ fn kinematics(points: &[TrajectoryPoint], dt: f64) -> Vec<TrajectoryPoint> {
                 continue;
             }
             let (dx, dy) = (b.x - a.x, b.y - a.y);
-            let psi = if dx.hypot(dy) > crate::sim::world::MOVE_EPS { dy.atan2(dx) } else { out[w[0]].psi_rad };
             let o = &mut out[w[1]];
-            (o.vx, o.vy, o.psi_rad) = (dx / dt, dy / dt, psi);
+            (o.vx, o.vy) = (dx / dt, dy / dt);
         }
     }
     out
 }
 
-/// The samples of a window's points (any order; `dt` seconds between frames). Velocities and
-/// headings are derived from the positions first (see the module documentation).
+/// The samples of a window's points (any order; `dt` seconds between frames). Velocities are
+/// derived from the positions first (see the module documentation).
 pub fn samples(points: &[TrajectoryPoint], scene: &SceneIndex, dt: f64) -> Samples {
     let points = &kinematics(points, dt)[..];
     let mut s = Samples::default();
@@ -278,7 +277,7 @@ pub fn samples(points: &[TrajectoryPoint], scene: &SceneIndex, dt: f64) -> Sampl
             }
             s.nearest.push(nearest);
             s.ttc.push(ttc);
-            let off = !scene.grid.on_road(p.position_point());
+            let off = scene.off_road(p.position_point());
             s.collision_steps += hit as usize;
             s.offroad_steps += off as usize;
             *collided.entry(p.track_id).or_default() |= hit;

@@ -11,11 +11,19 @@
 //! after its last recorded frame (the simulator's own goal release is switched off, so the same
 //! tracks exist on the same frames as in the data); collisions are counted, never terminate.
 //! Its goal (the exit its recorded track ends at, or that end point) counts as reached when its
-//! centre comes within the run's `goal_radius_m` of the goal region at any step.
+//! centre comes within the run's `goal_radius_m` of the goal region at any step (or within its
+//! recorded end's distance from that exit, when larger: [`SceneIndex::goal_and_reach`]).
 //!
-//! **Goal failure.** Of the driven vehicles whose recording ends inside the window, the fraction
-//! that never reached their goal or that left the scene's bounds at some step. Vehicles still
-//! driving at the window's end are not counted (nor in the denominator).
+//! **Goal failure.** Of the driven vehicles whose recording ends inside the window (on its last
+//! frame included), the fraction that never reached their goal or that left the map at some
+//! step: went outside the bounding box of the scene and of every recorded position (recordings
+//! run past the mapped roads). Vehicles recorded beyond the window's end are not counted (nor in
+//! the denominator). The expert replays the data state by state ([`Env::step_replay`]), so it
+//! scores as the data: no goal failure, and the data's own collisions and off-road steps.
+//!
+//! **Baselines.** `expert` (the replay), `zero` (never moves), `cv` (each vehicle keeps the
+//! velocity it entered with) and `linear` (each vehicle drives straight at its recorded mean speed
+//! to its recorded last position, then stops). A learnt policy is judged against them.
 //!
 //! **Floor.** The same metrics between two disjoint halves of the data: windows `2i` and `2i+1`
 //! (alternate windows) when there are at least two windows, else the first and second half of the
@@ -34,6 +42,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use vibe_calib::rng::SplitMix64;
+use vibe_shared::formats::scene::Bounds;
 use vibe_shared::formats::trajectory::{write_trajectories, TrajectoryRow, TrajectoryTable};
 use vibe_shared::TrajectoryPoint;
 
@@ -77,6 +86,11 @@ pub fn data_points(rec: &Recording, start: u32, steps: usize) -> Vec<TrajectoryP
 pub trait Driver {
     /// A name for files and tables.
     fn label(&self) -> String;
+    /// Whether this driver replays the recording (the simulator then moves every driven vehicle
+    /// to its recorded next state, heading included, and `act` is not called).
+    fn replays(&self) -> bool {
+        false
+    }
     /// Actions (`(forward, left)` metres per step) for the occupied `slots` of `env`, one per
     /// slot into `out` (same order).
     fn act(&mut self, env: &Env, slots: &[usize], out: &mut [[f64; 2]]) -> Result<()>;
@@ -89,6 +103,9 @@ pub struct ExpertDriver;
 impl Driver for ExpertDriver {
     fn label(&self) -> String {
         "expert".into()
+    }
+    fn replays(&self) -> bool {
+        true
     }
     fn act(&mut self, env: &Env, slots: &[usize], out: &mut [[f64; 2]]) -> Result<()> {
         for (o, &k) in out.iter_mut().zip(slots) {
@@ -108,6 +125,65 @@ impl Driver for ZeroDriver {
     }
     fn act(&mut self, _env: &Env, _slots: &[usize], out: &mut [[f64; 2]]) -> Result<()> {
         out.iter_mut().for_each(|o| *o = [0.0, 0.0]);
+        Ok(())
+    }
+}
+
+/// The `(forward, left)` action of a world displacement `(dx, dy)` for an agent heading `psi`.
+fn action_of(psi: f64, dx: f64, dy: f64) -> [f64; 2] {
+    let (sn, cs) = psi.sin_cos();
+    [cs * dx + sn * dy, -sn * dx + cs * dy]
+}
+
+/// Constant velocity: every vehicle keeps the velocity (speed and direction) it had when it
+/// entered control.
+#[derive(Debug, Clone, Default)]
+pub struct ConstantVelocityDriver {
+    /// Per track index: the velocity it entered with, m/s.
+    entered: BTreeMap<usize, (f64, f64)>,
+}
+
+impl Driver for ConstantVelocityDriver {
+    fn label(&self) -> String {
+        "cv".into()
+    }
+    fn act(&mut self, env: &Env, slots: &[usize], out: &mut [[f64; 2]]) -> Result<()> {
+        let dt = env.recording().dt;
+        for (o, &k) in out.iter_mut().zip(slots) {
+            let (Some(t), Some(s)) = (env.slot_track(k), env.slot_state(k)) else { continue };
+            let (vx, vy) = *self.entered.entry(t).or_insert((s.vx, s.vy));
+            *o = action_of(s.psi, vx * dt, vy * dt);
+        }
+        Ok(())
+    }
+}
+
+/// Straight to the recorded end: every vehicle drives in a straight line at its recorded mean
+/// speed (path length over duration) towards its recorded last position, and stops there.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LinearDriver;
+
+impl Driver for LinearDriver {
+    fn label(&self) -> String {
+        "linear".into()
+    }
+    fn act(&mut self, env: &Env, slots: &[usize], out: &mut [[f64; 2]]) -> Result<()> {
+        let rec = env.recording();
+        for (o, &k) in out.iter_mut().zip(slots) {
+            let (Some(t), Some(s)) = (env.slot_track(k), env.slot_state(k)) else { continue };
+            let states = &rec.tracks[t].states;
+            let path: f64 = states.windows(2).map(|w| w[0].position().distance(w[1].position())).sum();
+            let duration = (states.len().max(2) - 1) as f64 * rec.dt;
+            let step = path / duration * rec.dt;
+            let end = states.last().map_or(s.position(), |e| e.position());
+            let (dx, dy) = (end.x - s.x, end.y - s.y);
+            let left = dx.hypot(dy);
+            *o = if left <= step || left < 1e-9 {
+                action_of(s.psi, dx, dy)
+            } else {
+                action_of(s.psi, dx * step / left, dy * step / left)
+            };
+        }
         Ok(())
     }
 }
@@ -167,6 +243,10 @@ pub enum DriverSpec {
     Expert,
     /// [`ZeroDriver`].
     Zero,
+    /// [`ConstantVelocityDriver`].
+    ConstantVelocity,
+    /// [`LinearDriver`].
+    Linear,
     /// A policy's weights with the network configuration and observation layout of its run.
     Policy {
         /// The `.ot` weights.
@@ -186,6 +266,8 @@ impl DriverSpec {
         Ok(match self {
             Self::Expert => Box::new(ExpertDriver),
             Self::Zero => Box::new(ZeroDriver),
+            Self::ConstantVelocity => Box::new(ConstantVelocityDriver::default()),
+            Self::Linear => Box::new(LinearDriver),
             Self::Policy { weights, net, layout, label } => {
                 let mut policy = Policy::new(Shape::of(layout), net, tch::Device::Cpu);
                 policy.vs.load(weights).map_err(|e| {
@@ -209,6 +291,8 @@ impl DriverSpec {
         match self {
             Self::Expert => "expert".into(),
             Self::Zero => "zero".into(),
+            Self::ConstantVelocity => "cv".into(),
+            Self::Linear => "linear".into(),
             Self::Policy { label, .. } => label.clone(),
         }
     }
@@ -281,20 +365,19 @@ pub fn simulate(
         .max()
         .unwrap_or(0);
     // no termination on collision, and no release at the goal: vehicles leave as recorded
-    let sim_cfg = SimConfig { end_on_collision: false, goal_radius_m: f64::NEG_INFINITY, ..cfg };
+    let sim_cfg = SimConfig { end_on_collision: false, release_at_goal: false, ..cfg };
     // a slot freed in a step is reusable only in the next, so arrivals may need more than `most`
     let slots = 2 * most + 1;
     let mut env = Env::new(scene.clone(), rec.clone(), sim_cfg, slots);
     env.reset(start, &Control::Vehicles)?;
-    let bounds = scene.scene.bounds();
+    let bounds = map_bounds(scene, rec);
     let mut eps: Vec<Option<Episode>> = vec![None; slots];
     let mut out = Rolled { points: Vec::new(), controlled: Vec::new(), driven: 0, finished: 0, failed: 0, overflow: 0 };
     let check = |env: &Env, k: usize, ep: &mut Episode| {
-        if let (Some(s), Some(g)) = (env.slot_state(k), env.slot_goal(k)) {
-            let p = s.position();
-            ep.reached |= scene.goal_nearest(g, p).distance(p) <= cfg.goal_radius_m;
+        if let Some(s) = env.slot_state(k) {
+            ep.reached |= env.slot_at_goal(k);
             if let Some(b) = &bounds {
-                ep.left_map |= p.x < b.min.x || p.x > b.max.x || p.y < b.min.y || p.y > b.max.y;
+                ep.left_map |= !b.contains(s.position());
             }
         }
     };
@@ -322,12 +405,16 @@ pub fn simulate(
         occupied.extend((0..slots).filter(|&k| env.slot_track(k).is_some()));
         acts.clear();
         acts.resize(occupied.len(), [0.0; 2]);
-        driver.act(&env, &occupied, &mut acts)?;
-        actions.iter_mut().for_each(|a| *a = [0.0; 2]);
-        for (&k, a) in occupied.iter().zip(&acts) {
-            actions[k] = *a;
+        if driver.replays() {
+            env.step_replay(&mut info);
+        } else {
+            driver.act(&env, &occupied, &mut acts)?;
+            actions.iter_mut().for_each(|a| *a = [0.0; 2]);
+            for (&k, a) in occupied.iter().zip(&acts) {
+                actions[k] = *a;
+            }
+            env.step(&actions, &mut info)?;
         }
-        env.step(&actions, &mut info)?;
         for k in 0..slots {
             let i = info[k];
             if i.timeout {
@@ -348,8 +435,31 @@ pub fn simulate(
         }
         record(&env, &mut out);
     }
+    // vehicles whose recording ends on the window's last frame finished inside it too
+    for (k, e) in eps.iter_mut().enumerate() {
+        let Some(t) = env.slot_track(k) else { continue };
+        if rec.tracks[t].last_frame() <= end {
+            if let Some(ep) = e.take() {
+                out.finished += 1;
+                out.failed += (!ep.reached || ep.left_map) as usize;
+            }
+        }
+    }
     out.overflow = env.overflow;
     Ok(out)
+}
+
+/// The map a driven vehicle must stay on: the bounding box of the scene and of every recorded
+/// position (recordings run past the mapped roads; leaving where the data went is leaving).
+fn map_bounds(scene: &SceneIndex, rec: &Recording) -> Option<Bounds> {
+    let mut b = scene.scene.bounds()?;
+    for s in rec.tracks.iter().flat_map(|t| &t.states) {
+        b.min.x = b.min.x.min(s.x);
+        b.min.y = b.min.y.min(s.y);
+        b.max.x = b.max.x.max(s.x);
+        b.max.y = b.max.y.max(s.y);
+    }
+    Some(b)
 }
 
 /// Write a simulated window as trajectory CSV in the data's columns plus `controlled` (1 when

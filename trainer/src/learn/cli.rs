@@ -4,7 +4,6 @@ use super::check::{closed_loop, TIMES_S};
 use super::config::{Algorithm, TrainConfig, EXAMPLE};
 use super::ppo::parse_device;
 use super::train::{train, TrainRequest};
-use crate::sim::lidar::LidarConfig;
 use crate::sim::record::Recording;
 use crate::sim::world::SceneIndex;
 use anyhow::{Context, Result};
@@ -54,7 +53,7 @@ pub struct TrainArgs {
 fn recording(path: &Path, scene: &SceneIndex) -> Result<Recording> {
     let table = read_trajectories(path)?;
     let points: Vec<_> = table.points().copied().collect();
-    Recording::with_checks(&points, Default::default(), Some(&scene.grid))
+    Recording::with_checks(&points, Default::default(), Some((&scene.grid, scene.offroad_tolerance_m)))
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
@@ -75,10 +74,10 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         cfg.run.epochs = e;
     }
     let device = parse_device(&a.device)?;
-    let lidar = LidarConfig { beams: cfg.sim.beams, range: cfg.sim.range_m };
     let scene = read_scene(scene_path)?;
     let scene = Arc::new(
-        SceneIndex::new(scene, lidar)
+        cfg.sim
+            .scene_index(scene)
             .with_context(|| format!("{}: the scene has no finite extent", scene_path.display()))?,
     );
     let train_rec = Arc::new(recording(train_path, &scene)?);

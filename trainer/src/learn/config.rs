@@ -81,6 +81,8 @@ pub struct SimSection {
     pub exit_match_m: f64,
     /// The goal is reached within this distance of the goal region, metres.
     pub goal_radius_m: f64,
+    /// A vehicle's centre is off-road only this far beyond the drivable surface, metres.
+    pub offroad_tolerance_m: f64,
 }
 
 impl Default for SimSection {
@@ -92,6 +94,7 @@ impl Default for SimSection {
             stack: d.stack,
             exit_match_m: d.exit_match_m,
             goal_radius_m: d.goal_radius_m,
+            offroad_tolerance_m: crate::sim::world::DEFAULT_OFFROAD_TOLERANCE_M,
         }
     }
 }
@@ -105,7 +108,14 @@ impl SimSection {
             exit_match_m: self.exit_match_m,
             goal_radius_m: self.goal_radius_m,
             end_on_collision: true,
+            release_at_goal: true,
         }
+    }
+
+    /// Index `scene` with this section's LiDAR and off-road settings.
+    pub fn scene_index(&self, scene: vibe_shared::formats::scene::Scene) -> Option<crate::sim::world::SceneIndex> {
+        let lidar = crate::sim::lidar::LidarConfig { beams: self.beams, range: self.range_m };
+        Some(crate::sim::world::SceneIndex::new(scene, lidar)?.with_offroad_tolerance(self.offroad_tolerance_m))
     }
 }
 
@@ -298,6 +308,7 @@ range_m = 30.0                # LiDAR range, metres
 stack = 4                     # scans stacked in an observation
 exit_match_m = 8.0            # a track ending this near an exit has that exit as its goal
 goal_radius_m = 3.0           # goal reached within this distance of the goal region
+offroad_tolerance_m = 1.0     # a vehicle is off-road only this far beyond the drivable surface
 
 [net]
 conv1 = 15                    # channels of the first 1x1 convolution (paper: 15)

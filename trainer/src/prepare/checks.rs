@@ -3,9 +3,9 @@
 
 use super::Track;
 use crate::sim::collision::OrientedBox;
+use crate::sim::grid::EdgeGrid;
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
-use vibe_shared::formats::scene::{Polygon, Scene};
 use vibe_shared::{GroundPoint, RoadUserClass, TrajectoryPoint};
 
 /// What a road user of one class can physically do; beyond it a trajectory is an artefact of
@@ -93,7 +93,7 @@ pub enum Reason {
         /// The other track.
         other: u32,
     },
-    /// The centre is off the road (outside every road polygon, or inside an obstacle) for too long.
+    /// The centre is off-road (beyond the drivable surface by more than the tolerance) for too long.
     OffRoad {
         /// First frame off the road.
         frame: u32,
@@ -104,6 +104,14 @@ pub enum Reason {
     ShortAfterCut {
         /// Its frame.
         frame: u32,
+    },
+    /// The simulator cannot play the track back as written ([`crate::sim::record::track_refusal`]:
+    /// missing frames, a duplicate frame, a jump, a non-finite value or an empty box).
+    Unplayable {
+        /// Where.
+        frame: u32,
+        /// What the simulator refuses.
+        what: String,
     },
 }
 
@@ -121,6 +129,7 @@ impl Reason {
             Reason::Collision { .. } => "collision",
             Reason::OffRoad { .. } => "off_road",
             Reason::ShortAfterCut { .. } => "short_after_cut",
+            Reason::Unplayable { .. } => "unplayable",
         }
     }
 
@@ -137,6 +146,7 @@ impl Reason {
             | Reason::Collision { frame, .. }
             | Reason::OffRoad { frame, .. }
             | Reason::ShortAfterCut { frame } => Some(frame),
+            Reason::Unplayable { frame, .. } => Some(frame),
         }
     }
 
@@ -153,6 +163,7 @@ impl Reason {
             Reason::Collision { frame, other } => format!("overlaps track {other} at frame {frame}"),
             Reason::OffRoad { frame, seconds } => format!("off the road for {seconds:.2} s from frame {frame}"),
             Reason::ShortAfterCut { frame } => format!("a single row left at frame {frame} after the split cut"),
+            Reason::Unplayable { frame, what } => format!("the simulator refuses frame {frame}: {what}"),
         }
     }
 }
@@ -333,49 +344,17 @@ pub fn collisions(tracks: &[Track], scope: CollisionScope, shrink_m: f64) -> BTr
     out
 }
 
-/// A scene's road for point-in-road tests: each polygon with its bounding box (overlapping
-/// polygons, as lanelet maps have, are fine: a point is on the road when inside any).
-pub struct RoadIndex {
-    road: Vec<(Polygon, [f64; 4])>,
-    obstacles: Vec<(Polygon, [f64; 4])>,
-}
-
-impl RoadIndex {
-    /// The index of a scene's road and obstacle polygons.
-    pub fn new(scene: &Scene) -> Self {
-        let boxed = |ps: &[Polygon]| -> Vec<(Polygon, [f64; 4])> {
-            ps.iter()
-                .map(|p| {
-                    let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
-                    for q in &p.exterior {
-                        b = [b[0].min(q.x), b[1].min(q.y), b[2].max(q.x), b[3].max(q.y)];
-                    }
-                    (p.clone(), b)
-                })
-                .collect()
-        };
-        Self { road: boxed(&scene.road), obstacles: boxed(&scene.obstacles) }
-    }
-
-    /// Whether `p` is inside a road polygon and outside every obstacle.
-    pub fn on_road(&self, p: GroundPoint) -> bool {
-        let inside = |set: &[(Polygon, [f64; 4])]| {
-            set.iter().any(|(poly, b)| p.x >= b[0] && p.y >= b[1] && p.x <= b[2] && p.y <= b[3] && poly.contains(p))
-        };
-        inside(&self.road) && !inside(&self.obstacles)
-    }
-}
-
-/// The first stretch of a vehicle's track (rows sorted by frame) whose centre stays off the road
-/// for longer than `max_off_s`. Pedestrians and two-wheelers are not checked (they use
-/// pavements).
-pub fn off_road(rows: &[TrajectoryPoint], road: &RoadIndex, max_off_s: f64) -> Option<Reason> {
+/// The first stretch of a vehicle's track (rows sorted by frame) whose centre stays off-road (the
+/// simulator's rule, [`EdgeGrid::off_road`]: beyond the drivable surface by more than
+/// `tolerance_m`) for longer than `max_off_s`. Pedestrians and two-wheelers are not checked
+/// (they use pavements).
+pub fn off_road(rows: &[TrajectoryPoint], road: &EdgeGrid, tolerance_m: f64, max_off_s: f64) -> Option<Reason> {
     if !rows.first().is_some_and(|p| p.agent_type.is_vehicle()) {
         return None;
     }
     let mut start: Option<&TrajectoryPoint> = None;
     for p in rows {
-        if road.on_road(GroundPoint::new(p.x, p.y)) {
+        if !road.off_road(GroundPoint::new(p.x, p.y), tolerance_m) {
             start = None;
             continue;
         }

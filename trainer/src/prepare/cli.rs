@@ -137,8 +137,9 @@ pub struct ImportLanelet2Args {
     #[arg(long, conflicts_with_all = ["local_xy", "utm_offset"])]
     pub lat_lon: bool,
     /// A lanelet without successor is an exit when going on this far in its final direction
-    /// leaves the road's bounding box, metres ("inf": every dead end).
-    #[arg(long, default_value_t = 5.0)]
+    /// leaves the road's bounding box, metres (the default "inf": every lanelet without successor,
+    /// wherever it ends).
+    #[arg(long, default_value_t = f64::INFINITY)]
     pub exit_margin: f64,
 }
 

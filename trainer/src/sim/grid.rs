@@ -1,13 +1,18 @@
 //! A uniform grid over the scene's edges: ray casting (the pseudo-LiDAR's static channels) and
 //! point-in-road tests without looking at every edge.
+//!
+//! Each layer is indexed as one region: the road as the scene's drivable surface (the union of
+//! its road polygons minus the obstacles, [`Scene::drivable_surface`]), obstacles and crosswalks
+//! as the unions of their polygons. So overlapping lanelets make one surface whose only edges
+//! are its outer boundary and its holes, and the even–odd test of [`EdgeGrid::inside`] is exact.
 
-use vibe_shared::formats::scene::{Polygon, Scene};
+use vibe_shared::formats::scene::{self, Polygon, Scene};
 use vibe_shared::GroundPoint;
 
 /// Which scene layer an edge bounds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum EdgeKind {
-    /// The boundary of the drivable surface (road polygons' rings).
+    /// The boundary of the drivable surface (the union of the road polygons minus obstacles).
     Road,
     /// The boundary of a pedestrian crossing.
     Crosswalk,
@@ -70,9 +75,9 @@ impl EdgeGrid {
     /// finite bounds.
     pub fn new(scene: &Scene, cell: f64) -> Option<Self> {
         let mut edges = Vec::new();
-        scene.road.iter().for_each(|p| polygon_edges(p, EdgeKind::Road, &mut edges));
-        scene.crosswalks.iter().for_each(|p| polygon_edges(p, EdgeKind::Crosswalk, &mut edges));
-        scene.obstacles.iter().for_each(|p| polygon_edges(p, EdgeKind::Obstacle, &mut edges));
+        scene.drivable_surface().iter().for_each(|p| polygon_edges(p, EdgeKind::Road, &mut edges));
+        scene::union(&scene.crosswalks).iter().for_each(|p| polygon_edges(p, EdgeKind::Crosswalk, &mut edges));
+        scene::union(&scene.obstacles).iter().for_each(|p| polygon_edges(p, EdgeKind::Obstacle, &mut edges));
         let b = scene.bounds()?;
         let span = b.width().max(b.height());
         if !span.is_finite() || !b.min.x.is_finite() || !b.min.y.is_finite() {
@@ -176,8 +181,8 @@ impl EdgeGrid {
         (best <= max_range).then_some(best)
     }
 
-    /// Whether `p` lies inside the region bounded by the edges of `kind` (even–odd rule over all
-    /// polygons of that layer, so overlapping polygons of one layer should not be used).
+    /// Whether `p` lies inside the region bounded by the edges of `kind` (even–odd rule over the
+    /// layer's union, which has no overlapping rings).
     pub fn inside(&self, p: GroundPoint, kind: EdgeKind) -> bool {
         let (c, r) = self.cell_of(p);
         if r < 0 || r >= self.rows as isize {
@@ -204,8 +209,38 @@ impl EdgeGrid {
         crossings % 2 == 1
     }
 
-    /// Whether `p` is on the drivable surface: inside the road and outside every obstacle.
+    /// Whether `p` is on the drivable surface: inside the union of the road polygons and outside
+    /// every obstacle.
     pub fn on_road(&self, p: GroundPoint) -> bool {
-        self.inside(p, EdgeKind::Road) && !self.inside(p, EdgeKind::Obstacle)
+        self.inside(p, EdgeKind::Road)
+    }
+
+    /// Whether some edge of `kind` passes within `radius` metres of `p`.
+    pub fn near_edge(&self, p: GroundPoint, radius: f64, kind: EdgeKind) -> bool {
+        if !(radius >= 0.0) {
+            return false;
+        }
+        let radius = radius.min(self.cell * (self.cols.max(self.rows) as f64));
+        let (c0, r0) = self.cell_of(GroundPoint::new(p.x - radius, p.y - radius));
+        let (c1, r1) = self.cell_of(GroundPoint::new(p.x + radius, p.y + radius));
+        for r in r0.max(0)..=r1.min(self.rows as isize - 1) {
+            for c in c0.max(0)..=c1.min(self.cols as isize - 1) {
+                let hit = self.cells[r as usize * self.cols + c as usize].iter().any(|&i| {
+                    let e = &self.edges[i as usize];
+                    e.kind == kind && super::lidar::nearest_on_segment(p, e.a, e.b).distance(p) <= radius
+                });
+                if hit {
+                    return true;
+                }
+            }
+        }
+        false
+    }
+
+    /// Whether `p` is off the drivable surface by more than `tolerance_m` metres: outside the
+    /// surface (or inside an obstacle) and farther than that from its boundary. This is the one
+    /// off-road rule of the simulator, the metrics and `prepare`.
+    pub fn off_road(&self, p: GroundPoint, tolerance_m: f64) -> bool {
+        !self.on_road(p) && !self.near_edge(p, tolerance_m, EdgeKind::Road)
     }
 }

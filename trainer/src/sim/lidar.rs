@@ -138,12 +138,13 @@ impl Lidar {
         }
         let grid = EdgeGrid::new(scene, 1.0)?;
         let mut segments: Vec<Segment> = Vec::with_capacity(grid.edges().len());
+        let mut seen = std::collections::HashSet::with_capacity(grid.edges().len());
         for e in grid.edges() {
             let channel = if e.kind == EdgeKind::Crosswalk { 1 } else { 0 };
             // an edge shared by two layers of one channel (an island that is both a hole in the
             // road and an obstacle) is scanned once
-            let same = |s: &Segment| s.channel == channel && ((s.a == e.a && s.b == e.b) || (s.a == e.b && s.b == e.a));
-            if !segments.iter().any(same) {
+            let (a, b) = ((e.a.x.to_bits(), e.a.y.to_bits()), (e.b.x.to_bits(), e.b.y.to_bits()));
+            if seen.insert((channel, a.min(b), a.max(b))) {
                 segments.push(Segment { a: e.a, b: e.b, channel });
             }
         }

@@ -7,8 +7,12 @@
 //! - the frame interval is the same everywhere (taken from the timestamps);
 //! - a track has at most one row per frame and no missing frames between its first and last;
 //! - values are finite and boxes have a positive size;
-//! - no track jumps (moves faster than [`RecordingLimits::max_speed`] between two frames);
-//! - with a scene, no vehicle starts off the drivable surface or inside an obstacle.
+//! - no track jumps (moves faster than [`RecordingLimits::max_speed`] between two frames).
+//!
+//! The per-track part is one function, [`track_refusal`]: `prepare` drops exactly the tracks it
+//! refuses, so every file `prepare` writes builds. Where a vehicle is, is a fact of the data and
+//! never a refusal: with a scene, the vehicles that start off-road (beyond the tolerance) are
+//! counted in [`Recording::starts_off_road`] and simulated from there.
 
 use super::grid::EdgeGrid;
 use std::collections::BTreeMap;
@@ -115,20 +119,6 @@ pub enum RecordingError {
         /// What is wrong.
         what: String,
     },
-    /// A vehicle that starts where it cannot be.
-    #[error("track {track} frame {frame}: starts at ({x:.2}, {y:.2}) m, {what}")]
-    Placement {
-        /// Track id.
-        track: u32,
-        /// Frame.
-        frame: u32,
-        /// Position x, metres.
-        x: f64,
-        /// Position y, metres.
-        y: f64,
-        /// Where it is.
-        what: String,
-    },
 }
 
 /// Recorded trajectories indexed by frame, the simulator's playback source.
@@ -144,6 +134,8 @@ pub struct Recording {
     pub tracks: Vec<TrackRecord>,
     /// For each frame from `first_frame`, the indices into `tracks` present in it (ascending).
     active: Vec<Vec<u32>>,
+    /// Ids of the vehicles whose first state is off-road (checked only with a scene).
+    pub starts_off_road: Vec<u32>,
 }
 
 impl Recording {
@@ -152,12 +144,12 @@ impl Recording {
         Self::with_checks(points, RecordingLimits::default(), None)
     }
 
-    /// Index trajectory points, checking the limits and, with a scene grid, that every vehicle
-    /// starts on the drivable surface and outside every obstacle.
+    /// Index trajectory points, checking the limits and, with a scene grid and an off-road
+    /// tolerance (metres), counting the vehicles that start off-road.
     pub fn with_checks(
         points: &[TrajectoryPoint],
         limits: RecordingLimits,
-        scene: Option<&EdgeGrid>,
+        scene: Option<(&EdgeGrid, f64)>,
     ) -> Result<Self, RecordingError> {
         if points.is_empty() {
             return Err(RecordingError::Empty);
@@ -173,70 +165,18 @@ impl Recording {
         let first = points.iter().min_by_key(|p| p.frame_id).expect("non-empty");
         let (first_frame, first_timestamp_ms) = (first.frame_id, first.timestamp_ms);
         let mut tracks = Vec::with_capacity(by_track.len());
+        let mut starts_off_road = Vec::new();
         for (&id, rows) in &by_track {
+            if let Some((frame, what)) = refusal(rows, dt, &limits) {
+                return Err(RecordingError::Track { track: id, frame, what });
+            }
             let head = rows[0];
-            let track = |frame: u32, what: String| RecordingError::Track { track: id, frame, what };
-            if !(head.length.is_finite() && head.width.is_finite() && head.length > 0.0 && head.width > 0.0) {
-                return Err(track(
-                    head.frame_id,
-                    format!("box {} × {} m is not a positive size", head.length, head.width),
-                ));
-            }
-            let mut states = Vec::with_capacity(rows.len());
-            for (i, p) in rows.iter().enumerate() {
-                let values = [p.x, p.y, p.vx, p.vy, p.psi_rad];
-                if let Some(k) = values.iter().position(|v| !v.is_finite()) {
-                    let name = ["x", "y", "vx", "vy", "psi_rad"][k];
-                    return Err(track(p.frame_id, format!("{name} is not finite")));
-                }
-                if i > 0 {
-                    let prev = rows[i - 1];
-                    if p.frame_id == prev.frame_id {
-                        return Err(track(p.frame_id, "two rows for one frame".into()));
-                    }
-                    if p.frame_id != prev.frame_id + 1 {
-                        return Err(track(
-                            prev.frame_id + 1,
-                            format!(
-                                "missing frames {}..{} (tracks must be contiguous)",
-                                prev.frame_id + 1,
-                                p.frame_id - 1
-                            ),
-                        ));
-                    }
-                    let speed = (p.x - prev.x).hypot(p.y - prev.y) / dt;
-                    if speed > limits.max_speed {
-                        return Err(track(
-                            p.frame_id,
-                            format!(
-                                "jumps {:.2} m in one frame ({speed:.1} m/s > {} m/s)",
-                                speed * dt,
-                                limits.max_speed
-                            ),
-                        ));
-                    }
-                }
-                states.push(State::of(p));
-            }
-            if let (Some(grid), true) = (scene, head.agent_type.is_vehicle()) {
-                let at = GroundPoint::new(head.x, head.y);
-                let what = if grid.inside(at, super::grid::EdgeKind::Obstacle) {
-                    Some("inside an obstacle")
-                } else if !grid.inside(at, super::grid::EdgeKind::Road) {
-                    Some("off the drivable surface")
-                } else {
-                    None
-                };
-                if let Some(what) = what {
-                    return Err(RecordingError::Placement {
-                        track: id,
-                        frame: head.frame_id,
-                        x: head.x,
-                        y: head.y,
-                        what: what.into(),
-                    });
+            if let (Some((grid, tolerance)), true) = (scene, head.agent_type.is_vehicle()) {
+                if grid.off_road(GroundPoint::new(head.x, head.y), tolerance) {
+                    starts_off_road.push(id);
                 }
             }
+            let states = rows.iter().map(|p| State::of(p)).collect();
             tracks.push(TrackRecord {
                 id,
                 class: head.agent_type,
@@ -253,7 +193,7 @@ impl Recording {
                 active[(f - first_frame) as usize].push(i as u32);
             }
         }
-        Ok(Self { dt, first_frame, first_timestamp_ms, tracks, active })
+        Ok(Self { dt, first_frame, first_timestamp_ms, tracks, active, starts_off_road })
     }
 
     /// The last frame with any track.
@@ -299,6 +239,50 @@ impl Recording {
             width: t.width,
         }
     }
+}
+
+/// Why the simulator cannot play back one track (its rows sorted by frame, `dt` seconds
+/// between frames): the frame and what is wrong, at its first problem. `None`: it plays back.
+/// Checked: a positive box, finite values, one row per frame, no missing frame, no jump faster
+/// than `limits.max_speed`.
+pub fn track_refusal(rows: &[TrajectoryPoint], dt: f64, limits: &RecordingLimits) -> Option<(u32, String)> {
+    let refs: Vec<&TrajectoryPoint> = rows.iter().collect();
+    refusal(&refs, dt, limits)
+}
+
+fn refusal(rows: &[&TrajectoryPoint], dt: f64, limits: &RecordingLimits) -> Option<(u32, String)> {
+    let head = rows.first()?;
+    if !(head.length.is_finite() && head.width.is_finite() && head.length > 0.0 && head.width > 0.0) {
+        return Some((head.frame_id, format!("box {} × {} m is not a positive size", head.length, head.width)));
+    }
+    for (i, p) in rows.iter().enumerate() {
+        let values = [p.x, p.y, p.vx, p.vy, p.psi_rad];
+        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+            let name = ["x", "y", "vx", "vy", "psi_rad"][k];
+            return Some((p.frame_id, format!("{name} is not finite")));
+        }
+        if i == 0 {
+            continue;
+        }
+        let prev = rows[i - 1];
+        if p.frame_id == prev.frame_id {
+            return Some((p.frame_id, "two rows for one frame".into()));
+        }
+        if p.frame_id != prev.frame_id + 1 {
+            return Some((
+                prev.frame_id + 1,
+                format!("missing frames {}..{} (tracks must be contiguous)", prev.frame_id + 1, p.frame_id - 1),
+            ));
+        }
+        let speed = (p.x - prev.x).hypot(p.y - prev.y) / dt;
+        if speed > limits.max_speed {
+            return Some((
+                p.frame_id,
+                format!("jumps {:.2} m in one frame ({speed:.1} m/s > {} m/s)", speed * dt, limits.max_speed),
+            ));
+        }
+    }
+    None
 }
 
 /// The frame interval in seconds: the median over tracks of timestamp step per frame step,

@@ -9,10 +9,20 @@
 //! its recorded last state, or that state itself when it is not near an exit) and for the end of
 //! its recording; then it is scanned by the pseudo-LiDAR.
 //!
+//! Real data is simulated as recorded: a vehicle is off-road only when its centre is more than
+//! [`SceneIndex::offroad_tolerance_m`] beyond the drivable surface (real drivers queue a metre
+//! beside their lanelet), and one that starts there is simulated from there (and counted). The
+//! goal region and goal matching agree: a track whose recorded end is up to
+//! [`SimConfig::exit_match_m`] from its exit reaches that exit within that distance, so a replay
+//! of the data reaches every goal.
+//!
 //! A controlled agent leaves the scene when it reaches its goal or its recording ends (it
 //! entered and leaves as recorded); a collision is reported and, with
 //! [`SimConfig::end_on_collision`], also ends it. [`Control::Vehicles`] puts every vehicle
 //! present now or entering later under control (evaluation, PS-GAIL), up to the slot count.
+//!
+//! [`Env::step_replay`] moves every controlled agent to its recorded next state (heading and
+//! velocity too): the expert baseline scores exactly as the data.
 //!
 //! After [`Env::new`] and the first reset nothing in `step` or `observe` allocates.
 
@@ -37,17 +47,33 @@ pub struct SimConfig {
     pub stack: usize,
     /// A recorded last state within this distance of an exit makes that exit the goal, metres.
     pub exit_match_m: f64,
-    /// The goal is reached within this distance of the goal region, metres.
+    /// The goal is reached within this distance of the goal region, metres, or within the
+    /// distance of the recorded end from it when that is larger (so that matching and reaching
+    /// agree: see [`SceneIndex::goal_and_reach`]).
     pub goal_radius_m: f64,
     /// Whether a collision ends the agent's episode (training) or is only counted (evaluation).
     pub end_on_collision: bool,
+    /// Whether reaching the goal ends the agent's episode (training) or the agent goes on as
+    /// recorded until its recording ends (evaluation).
+    pub release_at_goal: bool,
 }
 
 impl Default for SimConfig {
     fn default() -> Self {
-        Self { lidar: LidarConfig::default(), stack: 4, exit_match_m: 8.0, goal_radius_m: 3.0, end_on_collision: true }
+        Self {
+            lidar: LidarConfig::default(),
+            stack: 4,
+            exit_match_m: 8.0,
+            goal_radius_m: 3.0,
+            end_on_collision: true,
+            release_at_goal: true,
+        }
     }
 }
+
+/// The default off-road tolerance: a vehicle's centre may be this far beyond the drivable
+/// surface before it counts as off-road, metres.
+pub const DEFAULT_OFFROAD_TOLERANCE_M: f64 = 1.0;
 
 /// The static scene indexed for the simulator (shared by every environment).
 #[derive(Debug)]
@@ -60,6 +86,8 @@ pub struct SceneIndex {
     pub grid: EdgeGrid,
     /// Exit indices sorted by id (the one-hot order): `exit_order[k]` indexes `scene.exits`.
     exit_order: Vec<usize>,
+    /// A vehicle's centre counts as off-road only this far beyond the drivable surface, metres.
+    pub offroad_tolerance_m: f64,
 }
 
 impl SceneIndex {
@@ -69,7 +97,19 @@ impl SceneIndex {
         let lidar = Lidar::new(&scene, lidar)?;
         let mut exit_order: Vec<usize> = (0..scene.exits.len()).collect();
         exit_order.sort_by_key(|&i| scene.exits[i].id);
-        Some(Self { scene, lidar, grid, exit_order })
+        Some(Self { scene, lidar, grid, exit_order, offroad_tolerance_m: DEFAULT_OFFROAD_TOLERANCE_M })
+    }
+
+    /// The same index with another off-road tolerance, metres (negative or NaN: zero).
+    pub fn with_offroad_tolerance(mut self, metres: f64) -> Self {
+        self.offroad_tolerance_m = if metres >= 0.0 { metres } else { 0.0 };
+        self
+    }
+
+    /// Whether a vehicle centred at `p` is off-road: beyond the drivable surface by more than the
+    /// tolerance (the one off-road rule of the simulator, the metrics and `prepare`).
+    pub fn off_road(&self, p: GroundPoint) -> bool {
+        self.grid.off_road(p, self.offroad_tolerance_m)
     }
 
     /// The exit ids in one-hot order.
@@ -94,6 +134,15 @@ impl SceneIndex {
             .filter(|&(_, d)| d <= match_m)
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map_or(Goal::Point(last), |(k, _)| Goal::Exit(k))
+    }
+
+    /// The goal of a track that ends at `last` and the distance within which it is reached: the
+    /// goal radius, or the recorded end's own distance from the goal region when larger (an end
+    /// matched to an exit 8 m away reaches it at 8 m), so that the recorded end always reaches it.
+    pub fn goal_and_reach(&self, last: GroundPoint, cfg: &SimConfig) -> (Goal, f64) {
+        let goal = self.goal_of(last, cfg.exit_match_m);
+        let d = self.goal_nearest(goal, last).distance(last);
+        (goal, cfg.goal_radius_m.max(d))
     }
 
     /// The nearest point of the goal region to `p`.
@@ -207,6 +256,8 @@ struct Slot {
     track: usize,
     state: State,
     goal: Goal,
+    /// The goal is reached within this distance of its region, metres.
+    reach_m: f64,
     /// `stack` scans, ring-ordered; `head` is the oldest.
     history: Vec<f32>,
     head: usize,
@@ -255,6 +306,7 @@ impl Env {
             track: 0,
             state: State { x: 0.0, y: 0.0, vx: 0.0, vy: 0.0, psi: 0.0 },
             goal: Goal::Point(GroundPoint::new(0.0, 0.0)),
+            reach_m: 0.0,
             history: vec![0.0; layout.lidar_len()],
             head: 0,
             active: false,
@@ -326,6 +378,14 @@ impl Env {
         self.slots.get(slot).filter(|s| s.active).map(|s| s.goal)
     }
 
+    /// Whether the agent in slot `k` is within reach of its goal now.
+    pub fn slot_at_goal(&self, k: usize) -> bool {
+        self.slots.get(k).filter(|s| s.active).is_some_and(|s| {
+            let p = s.state.position();
+            self.scene.goal_nearest(s.goal, p).distance(p) <= s.reach_m
+        })
+    }
+
     /// Number of occupied slots.
     pub fn occupied(&self) -> usize {
         self.slots.iter().filter(|s| s.active).count()
@@ -379,11 +439,12 @@ impl Env {
     fn occupy(&mut self, k: usize, track: usize) {
         let t = &self.rec.tracks[track];
         let last = *t.states.last().expect("tracks have states");
-        let goal = self.scene.goal_of(last.position(), self.cfg.exit_match_m);
+        let (goal, reach_m) = self.scene.goal_and_reach(last.position(), &self.cfg);
         let s = &mut self.slots[k];
         s.track = track;
         s.state = *t.at(self.frame).expect("present");
         s.goal = goal;
+        s.reach_m = reach_m;
         s.head = 0;
         s.active = true;
         s.fresh = true;
@@ -498,6 +559,21 @@ impl Env {
                 return Err(SimError::Action { track: self.rec.tracks[s.track].id, frame: self.frame, dx, dy });
             }
         }
+        self.advance(Some(actions), info);
+        Ok(())
+    }
+
+    /// Advance one frame with every controlled agent moved to its recorded state at the next
+    /// frame (position, velocity and heading: a replay of the data), the others played back.
+    /// `info[k]` says what happened to slot `k`.
+    pub fn step_replay(&mut self, info: &mut [StepInfo]) {
+        assert!(info.len() >= self.slots.len(), "info needs one entry per slot");
+        self.advance(None, info);
+    }
+
+    /// One frame: with `actions`, the motion model; without, the recorded next states.
+    fn advance(&mut self, actions: Option<&[[f64; 2]]>, info: &mut [StepInfo]) {
+        let n = self.slots.len();
         let dt = self.rec.dt;
         for (k, s) in self.slots.iter_mut().enumerate() {
             s.released = false;
@@ -505,6 +581,12 @@ impl Env {
             if !s.active {
                 continue;
             }
+            let Some(actions) = actions else {
+                if let Some(next) = self.rec.tracks[s.track].at(self.frame + 1) {
+                    s.state = *next;
+                }
+                continue;
+            };
             let [f, l] = actions[k];
             let (sn, cs) = s.state.psi.sin_cos();
             let (dx, dy) = (cs * f - sn * l, sn * f + cs * l);
@@ -536,19 +618,18 @@ impl Env {
             let me = s.at;
             let collided_agent = boxes.iter().enumerate().any(|(j, b)| j != me && b.overlaps(&boxes[me], 0.0));
             let p = s.state.position();
-            let offroad = rec.tracks[s.track].class.is_vehicle() && !scene.grid.on_road(p);
-            let goal = scene.goal_nearest(s.goal, p).distance(p) <= cfg.goal_radius_m;
+            let offroad = rec.tracks[s.track].class.is_vehicle() && scene.off_road(p);
+            let goal = scene.goal_nearest(s.goal, p).distance(p) <= s.reach_m;
             let out = &mut s.history[s.head * scan_len..(s.head + 1) * scan_len];
             scene.lidar.scan(p, s.state.psi, s.state.vx, s.state.vy, shapes, Some(me), scan_buf, out);
             s.head = (s.head + 1) % stack;
-            let done = goal || (cfg.end_on_collision && (collided_agent || offroad));
+            let done = (goal && cfg.release_at_goal) || (cfg.end_on_collision && (collided_agent || offroad));
             info[k] = StepInfo { occupied: true, entered: false, collided_agent, offroad, goal, timeout: false, done };
             if done {
                 self.release(k);
             }
         }
         self.fill_fresh(Some(info));
-        Ok(())
     }
 
     /// Write the observation of slot `k` into `out` (`layout().len()` values). An empty slot
