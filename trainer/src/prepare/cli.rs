@@ -42,9 +42,13 @@ pub struct PrepareArgs {
     /// Longest gap between consecutive rows of a track, seconds.
     #[arg(long, default_value_t = 0.5)]
     pub max_gap: f64,
-    /// How long a vehicle may be off the road (with --scene), seconds.
+    /// How long a vehicle may be off-road (with --scene), seconds.
     #[arg(long, default_value_t = 1.0)]
     pub off_road: f64,
+    /// A vehicle's centre is off-road only this far beyond the drivable surface, metres (the
+    /// simulator's tolerance; train's `[sim] offroad_tolerance_m`).
+    #[arg(long, default_value_t = crate::sim::world::DEFAULT_OFFROAD_TOLERANCE_M)]
+    pub offroad_tolerance: f64,
     /// Override a class's limits: CLASS:SPEED,ACCEL,JERK (m/s, m/s², m/s³), e.g. car:40,8,40;
     /// repeatable.
     #[arg(long = "limit")]
@@ -67,6 +71,7 @@ impl PrepareArgs {
             },
             collision_shrink_m: self.collision_shrink,
             off_road_s: self.off_road,
+            offroad_tolerance_m: self.offroad_tolerance,
             ..PrepareConfig::default()
         };
         cfg.kinematics.max_gap_s = self.max_gap;

@@ -217,7 +217,7 @@ impl EdgeGrid {
 
     /// Whether some edge of `kind` passes within `radius` metres of `p`.
     pub fn near_edge(&self, p: GroundPoint, radius: f64, kind: EdgeKind) -> bool {
-        if !(radius >= 0.0) {
+        if radius.is_nan() || radius < 0.0 {
             return false;
         }
         let radius = radius.min(self.cell * (self.cols.max(self.rows) as f64));
