@@ -180,7 +180,7 @@ pub struct Samples {
     pub ttc: Vec<f64>,
     /// Vehicle steps overlapping another agent.
     pub collision_steps: usize,
-    /// Vehicle steps off the drivable surface.
+    /// Vehicle steps off-road (beyond the drivable surface by more than the tolerance).
     pub offroad_steps: usize,
     /// Vehicle steps.
     pub steps: usize,

@@ -195,7 +195,7 @@ pub struct StepInfo {
     pub entered: bool,
     /// Its box overlaps another agent's.
     pub collided_agent: bool,
-    /// It (a vehicle) is off the drivable surface or inside an obstacle.
+    /// It (a vehicle) is off-road: beyond the drivable surface by more than the tolerance.
     pub offroad: bool,
     /// It reached its goal.
     pub goal: bool,
