@@ -6,6 +6,8 @@
 #[path = "common/run.rs"]
 #[allow(dead_code)]
 mod run_common;
+#[path = "common/walkers.rs"]
+mod walkers;
 
 use std::fmt::Write as _;
 use std::os::unix::process::CommandExt as _;
@@ -14,6 +16,7 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use vibe_shared::formats::mot::{read_mot, read_mot_or_empty, MotKind};
+use walkers::two_walkers;
 
 fn vibe_edge() -> Command {
     Command::new(run_common::BIN)
@@ -47,17 +50,6 @@ fn output_within(cmd: &mut Command, limit: Duration) -> Output {
     child.wait_with_output().expect("output")
 }
 
-/// Two people walking apart for 20 frames.
-fn walkers() -> String {
-    let mut text = String::new();
-    for f in 1..=20 {
-        let x = f64::from(f);
-        writeln!(text, "{f},-1,{},100,40,100,0.9,-1,-1,-1", 100.0 + 3.0 * x).unwrap();
-        writeln!(text, "{f},-1,{},120,40,100,0.8,-1,-1,-1", 400.0 - 3.0 * x).unwrap();
-    }
-    text
-}
-
 fn track(det: &Path, out: &Path, extra: &[&str]) -> Output {
     vibe_edge().arg("track").arg("--detections").arg(det).arg("--out").arg(out).args(extra).output().unwrap()
 }
@@ -74,7 +66,7 @@ fn names(dir: &Path) -> Vec<String> {
 fn a_frame_number_of_four_billion_does_not_hang_track() {
     let dir = tempfile::tempdir().unwrap();
     let det = dir.path().join("det.txt");
-    let mut text = walkers();
+    let mut text = two_walkers();
     text.push_str("4294967295,-1,10,10,40,100,0.9,-1,-1,-1\n");
     std::fs::write(&det, text).unwrap();
     for tracker in ["vibe", "sort", "iou", "deep-sort"] {
@@ -100,7 +92,7 @@ fn a_frame_number_of_four_billion_does_not_hang_track() {
 fn fps_that_is_not_a_frame_rate_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let det = dir.path().join("det.txt");
-    std::fs::write(&det, walkers()).unwrap();
+    std::fs::write(&det, two_walkers()).unwrap();
     for fps in ["0", "1e-30", "NaN", "-15", "inf", "1e9"] {
         let out = track(&det, &dir.path().join("t.txt"), &[&format!("--fps={fps}")]);
         let err = stderr(&out);
@@ -114,7 +106,7 @@ fn fps_that_is_not_a_frame_rate_is_refused() {
 fn outputs_that_are_not_regular_files_are_refused_and_kept() {
     let dir = tempfile::tempdir().unwrap();
     let det = dir.path().join("det.txt");
-    std::fs::write(&det, walkers()).unwrap();
+    std::fs::write(&det, two_walkers()).unwrap();
     // a FIFO, a directory: refused, still what they were
     let fifo = dir.path().join("fifo");
     let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
@@ -139,7 +131,7 @@ fn outputs_that_are_not_regular_files_are_refused_and_kept() {
 fn a_link_is_followed_and_kept() {
     let dir = tempfile::tempdir().unwrap();
     let det = dir.path().join("det.txt");
-    std::fs::write(&det, walkers()).unwrap();
+    std::fs::write(&det, two_walkers()).unwrap();
     let real = dir.path().join("real.txt");
     std::fs::write(&real, "old").unwrap();
     let link = dir.path().join("link.txt");
@@ -154,11 +146,11 @@ fn a_link_is_followed_and_kept() {
 fn an_output_that_is_an_input_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let det = dir.path().join("det.txt");
-    std::fs::write(&det, walkers()).unwrap();
+    std::fs::write(&det, two_walkers()).unwrap();
     let same = dir.path().join(".").join("det.txt");
     let line = one_error_line(&track(&det, &same, &[]));
     assert!(line.contains("is also an input"), "{line}");
-    assert_eq!(std::fs::read_to_string(&det).unwrap(), walkers(), "the input was changed");
+    assert_eq!(std::fs::read_to_string(&det).unwrap(), two_walkers(), "the input was changed");
 }
 
 #[test]
@@ -210,7 +202,7 @@ fn a_quiet_street_is_a_valid_empty_output() {
 fn identical_repeated_rows_are_one_object() {
     let dir = tempfile::tempdir().unwrap();
     let det = dir.path().join("det.txt");
-    std::fs::write(&det, walkers().repeat(2)).unwrap();
+    std::fs::write(&det, two_walkers().repeat(2)).unwrap();
     let out_path = dir.path().join("tracks.txt");
     let out = track(&det, &out_path, &[]);
     let err = stderr(&out);
@@ -240,7 +232,9 @@ fn closed_and_full_stdout_never_panic() {
 fn config_check_names_a_missing_video_or_camera() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("edge.toml");
-    let export = "[export]\ntrajectories = false\nmot = true\n";
+    // a model file that exists (only its presence is checked before the video and the camera)
+    std::fs::write(dir.path().join("m.onnx"), "x").unwrap();
+    let export = "[detector]\nmodel = \"m.onnx\"\n[export]\ntrajectories = false\nmot = true\n";
     std::fs::write(&path, format!("[source]\nvideo = \"missing.avi\"\n{export}")).unwrap();
     let line = one_error_line(&vibe_edge().args(["config", "--check"]).arg(&path).output().unwrap());
     assert!(line.contains("source.video") && line.contains("missing.avi") && line.contains("not found"), "{line}");

@@ -1,23 +1,16 @@
 //! `vibe-edge track` as a user meets it: help, a run over a small file, a malformed file.
 
-use std::fmt::Write as _;
+#[path = "common/walkers.rs"]
+mod walkers;
+
 use std::process::Command;
+
+use walkers::two_walkers;
 
 use vibe_shared::formats::mot::{read_mot, MotKind};
 
 fn vibe_edge() -> Command {
     Command::new(env!("CARGO_BIN_EXE_vibe-edge"))
-}
-
-/// Two people walking apart for 20 frames, as MOTChallenge detections.
-fn two_walkers() -> String {
-    let mut text = String::new();
-    for f in 1..=20 {
-        let x = f64::from(f);
-        writeln!(text, "{f},-1,{},100,40,100,0.9,-1,-1,-1", 100.0 + 3.0 * x).unwrap();
-        writeln!(text, "{f},-1,{},120,40,100,0.8,-1,-1,-1", 400.0 - 3.0 * x).unwrap();
-    }
-    text
 }
 
 #[test]

@@ -134,50 +134,32 @@ fn same_file(_: &fs::Metadata, _: &fs::Metadata) -> bool {
     false
 }
 
-/// An output file being written: a temporary file beside the target until [`OutputFile::commit`]
-/// renames it into place. Dropped without a commit (an error on the way), it is removed and the
-/// target is untouched.
-pub struct OutputFile {
-    path: PathBuf,
-    target: PathBuf,
-    writer: Option<BufWriter<tempfile::NamedTempFile>>,
+/// A fresh temporary file beside `path`'s target (the file a link points at), named
+/// `.<name>.<random><suffix>`; [`install`] puts it in place.
+fn stage(path: &Path, suffix: &str) -> Result<(PathBuf, tempfile::NamedTempFile)> {
+    let target = resolve_target(path)?;
+    let folder = parent_of(&target);
+    let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp =
+        tempfile::Builder::new().prefix(&format!(".{name}.")).suffix(suffix).tempfile_in(&folder).map_err(|e| {
+            FormatError::file(path, format!("cannot create a temporary file in {}: {e}", folder.display()))
+        })?;
+    Ok((target, tmp))
 }
 
-impl OutputFile {
-    /// Starts writing `path` (see [`resolve_target`] for what is refused).
-    pub fn create(path: &Path) -> Result<Self> {
-        let target = resolve_target(path)?;
-        let folder = parent_of(&target);
-        let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let tmp =
-            tempfile::Builder::new().prefix(&format!(".{name}.")).suffix(".tmp").tempfile_in(&folder).map_err(|e| {
-                FormatError::file(path, format!("cannot create a temporary file in {}: {e}", folder.display()))
-            })?;
-        Ok(OutputFile { path: path.to_path_buf(), target, writer: Some(BufWriter::with_capacity(64 * 1024, tmp)) })
+/// Fsyncs the staged file, gives it the replaced file's permissions (else 0644), renames it over
+/// `target` and fsyncs the folder, so the rename survives a power cut. Errors name `path`.
+fn install(path: &Path, target: &Path, tmp: tempfile::NamedTempFile) -> Result<()> {
+    let err = |what: &str, e: io::Error| FormatError::file(path, format!("cannot write ({what}): {e}"));
+    tmp.as_file().sync_all().map_err(|e| err("fsync", e))?;
+    if let Some(permissions) = fs::metadata(target).ok().map(|m| m.permissions()).or_else(default_permissions) {
+        let _ = fs::set_permissions(tmp.path(), permissions);
     }
-
-    /// The path the caller asked for.
-    pub fn path(&self) -> &Path {
-        &self.path
+    tmp.persist(target).map_err(|e| err("rename", e.error))?;
+    if let Ok(dir) = File::open(parent_of(target)) {
+        let _ = dir.sync_all();
     }
-
-    /// Flushes, fsyncs and renames the file into place (keeping the replaced file's permissions,
-    /// else 0644), then fsyncs the folder so the rename survives a power cut.
-    pub fn commit(mut self) -> Result<()> {
-        let err = |what: &str, e: io::Error| FormatError::file(&self.path, format!("cannot write ({what}): {e}"));
-        let writer = self.writer.take().ok_or_else(|| FormatError::file(&self.path, "already committed"))?;
-        let tmp = writer.into_inner().map_err(|e| err("flush", e.into_error()))?;
-        tmp.as_file().sync_all().map_err(|e| err("fsync", e))?;
-        let permissions = fs::metadata(&self.target).ok().map(|m| m.permissions()).or_else(default_permissions);
-        if let Some(permissions) = permissions {
-            let _ = fs::set_permissions(tmp.path(), permissions);
-        }
-        tmp.persist(&self.target).map_err(|e| err("rename", e.error))?;
-        if let Ok(dir) = File::open(parent_of(&self.target)) {
-            let _ = dir.sync_all();
-        }
-        Ok(())
-    }
+    Ok(())
 }
 
 #[cfg(unix)]
@@ -191,49 +173,59 @@ fn default_permissions() -> Option<fs::Permissions> {
     None
 }
 
+/// An output file being written: a temporary file beside the target until [`OutputFile::commit`]
+/// renames it into place. Dropped without a commit (an error on the way), it is removed and the
+/// target is untouched.
+pub struct OutputFile {
+    path: PathBuf,
+    target: PathBuf,
+    writer: BufWriter<tempfile::NamedTempFile>,
+}
+
+impl OutputFile {
+    /// Starts writing `path` (see [`resolve_target`] for what is refused).
+    pub fn create(path: &Path) -> Result<Self> {
+        let (target, tmp) = stage(path, ".tmp")?;
+        Ok(OutputFile { path: path.to_path_buf(), target, writer: BufWriter::with_capacity(64 * 1024, tmp) })
+    }
+
+    /// Flushes the file and puts it in place ([`install`]).
+    pub fn commit(self) -> Result<()> {
+        let tmp = self
+            .writer
+            .into_inner()
+            .map_err(|e| FormatError::file(&self.path, format!("cannot write (flush): {}", e.into_error())))?;
+        install(&self.path, &self.target, tmp)
+    }
+}
+
 impl Write for OutputFile {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
-        match self.writer.as_mut() {
-            Some(w) => w.write(buf),
-            None => Err(io::Error::other("output already committed")),
-        }
+        self.writer.write(buf)
     }
 
     fn flush(&mut self) -> io::Result<()> {
-        match self.writer.as_mut() {
-            Some(w) => w.flush(),
-            None => Ok(()),
-        }
+        self.writer.flush()
     }
 }
 
 /// For writers that insist on a path of their own (an image encoder that picks the format from
 /// the extension): `write` fills a temporary path beside `path` with the same extension, which is
-/// then fsynced and renamed over `path`; on an error of `write` (or of the rename) `path` is left
-/// as it was and the temporary file removed.
+/// then put in place as [`OutputFile::commit`] does; on an error of `write` (or of the rename)
+/// `path` is left as it was and the temporary file removed.
 pub fn write_via_path<E: std::fmt::Display>(
     path: &Path,
     write: impl FnOnce(&Path) -> std::result::Result<(), E>,
 ) -> Result<()> {
-    let target = resolve_target(path)?;
-    let folder = parent_of(&target);
-    let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let suffix = target.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
-    let tmp =
-        tempfile::Builder::new().prefix(&format!(".{name}.")).suffix(&suffix).tempfile_in(&folder).map_err(|e| {
-            FormatError::file(path, format!("cannot create a temporary file in {}: {e}", folder.display()))
-        })?;
+    let suffix = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    let (target, tmp) = stage(path, &suffix)?;
     write(tmp.path()).map_err(|e| FormatError::file(path, format!("cannot write: {e}")))?;
-    let file = File::open(tmp.path()).map_err(|e| FormatError::file(path, format!("cannot write: {e}")))?;
-    file.sync_all().map_err(|e| FormatError::file(path, format!("cannot write (fsync): {e}")))?;
-    if let Some(permissions) = fs::metadata(&target).ok().map(|m| m.permissions()).or_else(default_permissions) {
-        let _ = fs::set_permissions(tmp.path(), permissions);
-    }
-    tmp.persist(&target).map_err(|e| FormatError::file(path, format!("cannot write (rename): {}", e.error)))?;
-    if let Ok(dir) = File::open(&folder) {
-        let _ = dir.sync_all();
-    }
-    Ok(())
+    // the writer may have replaced the file at the path: fsync what is there now
+    let written = tempfile::NamedTempFile::from_parts(
+        File::open(tmp.path()).map_err(|e| FormatError::file(path, format!("cannot write: {e}")))?,
+        tmp.into_temp_path(),
+    );
+    install(path, &target, written)
 }
 
 /// Writes `bytes` to `path` through an [`OutputFile`]: all or nothing.
@@ -271,17 +263,19 @@ pub struct Stdout;
 impl Stdout {
     /// Prints `text` and a newline, and flushes.
     pub fn line(text: impl AsRef<str>) -> std::result::Result<(), StdoutError> {
-        let mut out = io::stdout().lock();
-        out.write_all(text.as_ref().as_bytes())?;
-        out.write_all(b"\n")?;
-        out.flush()?;
-        Ok(())
+        Self::write(&[text.as_ref().as_bytes(), b"\n"])
     }
 
     /// Prints `text` as it is (no newline added), and flushes.
     pub fn text(text: impl AsRef<str>) -> std::result::Result<(), StdoutError> {
+        Self::write(&[text.as_ref().as_bytes()])
+    }
+
+    fn write(parts: &[&[u8]]) -> std::result::Result<(), StdoutError> {
         let mut out = io::stdout().lock();
-        out.write_all(text.as_ref().as_bytes())?;
+        for part in parts {
+            out.write_all(part)?;
+        }
         out.flush()?;
         Ok(())
     }

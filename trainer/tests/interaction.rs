@@ -184,8 +184,8 @@ fn prepare_train_eval_rollout_on_a_lanelet2_scene() {
     // a window cut out of the recording: tracks run across both of its ends
     let cut: Vec<TrajectoryPoint> = points().into_iter().filter(|p| (100..250).contains(&p.frame_id)).collect();
     write_trajectories(&dir.path().join("window.csv"), &TrajectoryTable::from_points(cut)).unwrap();
-    for policy in ["builtin:expert", "builtin:cv", "builtin:linear"] {
-        let text = run(&[
+    let rollout = |policy: &str| {
+        run(&[
             "rollout",
             "--scene",
             &d("scene.geojson"),
@@ -195,22 +195,15 @@ fn prepare_train_eval_rollout_on_a_lanelet2_scene() {
             policy,
             "--out",
             &d("rollout.csv"),
-        ]);
+        ])
+    };
+    for policy in ["builtin:expert", "builtin:cv", "builtin:linear"] {
+        let text = rollout(policy);
         if policy == "builtin:expert" {
             assert!(text.contains("collision rate 0.000"), "{text}");
             assert!(text.contains("goal failures 0 of 6"), "{text}");
         }
     }
-    let text = run(&[
-        "rollout",
-        "--scene",
-        &d("scene.geojson"),
-        "--window",
-        &d("window.csv"),
-        "--policy",
-        &d("run"),
-        "--out",
-        &d("rollout.csv"),
-    ]);
+    let text = rollout(&d("run"));
     assert!(text.contains("goal failures"), "{text}");
 }

@@ -100,7 +100,7 @@ pub fn write_npy(path: &Path, shape: &[usize], data: &[f32]) -> anyhow::Result<(
     header.push_str(&" ".repeat(unpadded.div_ceil(64) * 64 - unpadded));
     header.push('\n');
     let fail = |e: std::io::Error| anyhow::anyhow!("npy {}: {e}", path.display());
-    let mut w = std::io::BufWriter::new(std::fs::File::create(path).map_err(fail)?);
+    let mut w = vibe_shared::output::OutputFile::create(path)?;
     w.write_all(b"\x93NUMPY\x01\x00").map_err(fail)?;
     let len = u16::try_from(header.len()).map_err(|_| anyhow::anyhow!("npy {}: header too long", path.display()))?;
     w.write_all(&len.to_le_bytes()).map_err(fail)?;
@@ -108,7 +108,7 @@ pub fn write_npy(path: &Path, shape: &[usize], data: &[f32]) -> anyhow::Result<(
     for v in data {
         w.write_all(&v.to_le_bytes()).map_err(fail)?;
     }
-    w.flush().map_err(fail)
+    Ok(w.commit()?)
 }
 
 /// The Python interpreter: `$VIBE_PYTHON`, else the one cargo named when this binary was built

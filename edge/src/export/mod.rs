@@ -719,7 +719,6 @@ impl Exporter {
 #[derive(Debug)]
 pub struct ExportLock {
     _file: std::fs::File,
-    path: PathBuf,
 }
 
 impl ExportLock {
@@ -761,12 +760,7 @@ impl ExportLock {
         if let Err(e) = written.and_then(|_| file.sync_all()) {
             anyhow::bail!("export folder {}: cannot write the lock file: {e}", dir.display());
         }
-        Ok(ExportLock { _file: file, path })
-    }
-
-    /// The lock file.
-    pub fn path(&self) -> &Path {
-        &self.path
+        Ok(ExportLock { _file: file })
     }
 }
 

@@ -105,21 +105,23 @@ pub fn appearance_setup(config: &Loaded) -> anyhow::Result<Option<AppearanceSetu
     Ok(Some(AppearanceSetup { model, dim, max_cosine, max_cosine_from, families }))
 }
 
-/// Checks what a run needs before any stage starts, so a missing model or camera is one clear
-/// line and not a stage failing later.
-pub fn preflight(config: &Loaded) -> anyhow::Result<()> {
+/// Checks what a run needs before any stage starts (`run`, and `config --check`), so a missing
+/// model, camera or video is one clear line, not a stage failing later. Returns the appearance
+/// setup it loaded ([`appearance_setup`]).
+pub fn preflight(config: &Loaded) -> anyhow::Result<Option<AppearanceSetup>> {
     let d = config.detector();
     crate::detect::resolve_model(d.kind, d.model.as_deref())?;
-    appearance_setup(config)?;
+    let appearance = appearance_setup(config)?;
     if let Some(cam) = config.camera_path() {
-        vibe_shared::formats::camera::read_camera(&cam)?;
+        vibe_shared::formats::camera::read_camera(&cam)
+            .map_err(|e| anyhow::anyhow!("{e} (tracker.camera in {})", config.path.display()))?;
     }
     if let crate::source::SourceSpec::File(p) = config.source_spec() {
         if !p.is_file() {
             anyhow::bail!("video {}: file not found (source.video in {})", p.display(), config.path.display());
         }
     }
-    Ok(())
+    Ok(appearance)
 }
 
 /// Runs the four stages as threads of this process until the source ends (or `stop` is set).

@@ -221,19 +221,8 @@ pub fn config(args: &ConfigArgs) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.check {
         let l = config::load(path)?;
-        // The files the pipeline will open must be there now, not at 3 a.m. on the pole.
-        if let crate::source::SourceSpec::File(video) = l.source_spec() {
-            anyhow::ensure!(
-                video.is_file(),
-                "{}: key `source.video`: video file {} not found",
-                path.display(),
-                video.display()
-            );
-        }
-        if let Some(camera) = l.camera_path() {
-            vibe_shared::formats::camera::read_camera(&camera)
-                .map_err(|e| anyhow::anyhow!("{}: key `tracker.camera`: {e}", path.display()))?;
-        }
+        // What `run` would check before starting: the files must be there now, not at 3 a.m.
+        let appearance = crate::pipeline::preflight(&l)?;
         vibe_shared::outln!("{}: ok", path.display())?;
         vibe_shared::outln!("source: {}", l.source_spec().name().display())?;
         vibe_shared::outln!("export folder: {}", l.export_dir().display())?;
@@ -241,7 +230,7 @@ pub fn config(args: &ConfigArgs) -> anyhow::Result<()> {
             "camera: {}",
             l.camera_path().map_or_else(|| "none (image space)".into(), |p| p.display().to_string())
         )?;
-        match crate::pipeline::appearance_setup(&l)? {
+        match appearance {
             Some(a) => vibe_shared::outln!(
                 "appearance: {} ({}; {} floats; max cosine {} from {})",
                 a.model.display(),

@@ -145,6 +145,11 @@ impl SceneIndex {
         (goal, cfg.goal_radius_m.max(d))
     }
 
+    /// Whether `p` is within `reach_m` of `goal`'s region (the goal test of every step).
+    pub fn within_reach(&self, goal: Goal, p: GroundPoint, reach_m: f64) -> bool {
+        self.goal_nearest(goal, p).distance(p) <= reach_m
+    }
+
     /// The nearest point of the goal region to `p`.
     pub fn goal_nearest(&self, goal: Goal, p: GroundPoint) -> GroundPoint {
         match goal {
@@ -380,10 +385,10 @@ impl Env {
 
     /// Whether the agent in slot `k` is within reach of its goal now.
     pub fn slot_at_goal(&self, k: usize) -> bool {
-        self.slots.get(k).filter(|s| s.active).is_some_and(|s| {
-            let p = s.state.position();
-            self.scene.goal_nearest(s.goal, p).distance(p) <= s.reach_m
-        })
+        self.slots
+            .get(k)
+            .filter(|s| s.active)
+            .is_some_and(|s| self.scene.within_reach(s.goal, s.state.position(), s.reach_m))
     }
 
     /// Number of occupied slots.
@@ -619,7 +624,7 @@ impl Env {
             let collided_agent = boxes.iter().enumerate().any(|(j, b)| j != me && b.overlaps(&boxes[me], 0.0));
             let p = s.state.position();
             let offroad = rec.tracks[s.track].class.is_vehicle() && scene.off_road(p);
-            let goal = scene.goal_nearest(s.goal, p).distance(p) <= s.reach_m;
+            let goal = scene.within_reach(s.goal, p, s.reach_m);
             let out = &mut s.history[s.head * scan_len..(s.head + 1) * scan_len];
             scene.lidar.scan(p, s.state.psi, s.state.vx, s.state.vy, shapes, Some(me), scan_buf, out);
             s.head = (s.head + 1) % stack;
