@@ -55,7 +55,7 @@ fn onnx_runtime() -> Result<String> {
         path.display(),
         took.as_secs_f64() * 1e3,
         cpu.describe(),
-        if cpu.needs_reduce_range() { "7-bit weights needed" } else { "full 8-bit weights" }
+        if cpu.vnni { "s8 weights (VNNI)" } else { "u8 weights (no VNNI: s8 would saturate)" }
     ))
 }
 

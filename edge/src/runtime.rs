@@ -125,9 +125,14 @@ impl CpuInt8 {
         }
     }
 
-    /// Whether `scripts/python/quantize.py --reduce-range auto` quantises weights to 7 bits here.
-    pub fn needs_reduce_range(&self) -> bool {
-        !self.vnni
+    /// The weights' type `scripts/python/quantize.py --weights auto` chooses here: s8 with VNNI,
+    /// u8 (U8U8 kernels, which cannot saturate) without.
+    pub fn int8_weights(&self) -> &'static str {
+        if self.vnni {
+            "s8"
+        } else {
+            "u8"
+        }
     }
 
     /// One word per extension, e.g. `avx2+avx512+vnni`, for logs and BENCHMARKS.md.
@@ -145,19 +150,20 @@ impl CpuInt8 {
 }
 
 /// Why an int8 model may compute wrong results on `cpu`, from its `vibe.quant.*` metadata (as
-/// `quantize.py` writes it): full 8-bit weights with u8 activations need VNNI, else ONNX Runtime's
-/// kernels can saturate. `None` for fp32 models, models without the metadata and safe models.
+/// `quantize.py` writes it): full 8-bit s8 weights with u8 activations need VNNI, else ONNX
+/// Runtime's kernels can saturate. `None` for fp32 models, models without the metadata and safe
+/// models (u8 or 7-bit weights, or a VNNI CPU).
 pub fn int8_cpu_warning(metadata: &dyn Fn(&str) -> Option<String>, cpu: CpuInt8) -> Option<String> {
-    let reduce_range = metadata("vibe.quant.reduce_range")?;
+    let weights = metadata("vibe.quant.weights")?;
     let activations = metadata("vibe.quant.activations").unwrap_or_default();
-    if reduce_range == "1" || cpu.vnni || !matches!(activations.as_str(), "u8" | "dynamic") {
+    if weights != "s8" || cpu.vnni || !matches!(activations.as_str(), "u8" | "dynamic") {
         return None;
     }
     let made_on = metadata("vibe.quant.cpu_flags").unwrap_or_else(|| "unknown".into());
     Some(format!(
-        "this int8 model has full 8-bit weights (quantised on a CPU with {made_on}); this CPU ({}) has no \
+        "this int8 model has 8-bit s8 weights (quantised on a CPU with {made_on}); this CPU ({}) has no \
          VNNI, so ONNX Runtime's u8 x s8 kernels can saturate and the detections may differ from the fp32 \
-         model: quantise it again on this machine (vibe-edge quantize chooses 7-bit weights here)",
+         model: quantise it again on this machine (vibe-edge quantize chooses u8 weights here)",
         cpu.describe()
     ))
 }

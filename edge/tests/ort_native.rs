@@ -117,9 +117,9 @@ fn metadata<'a>(model: &'a Model, key: &str) -> Option<&'a str> {
 /// int8 kernels (full optimisation) agree with the same QDQ model evaluated operator by operator
 /// in fp32 (optimisation disabled: dequantise, float op, quantise) to within one step of the
 /// output's quantisation, and both with the fp32 network to within two steps. On a CPU without
-/// VNNI, 8-bit weights make the u8 × s8 kernels saturate (measured on AMD EPYC, AVX2: 2.2 steps
-/// from the QDQ reference, 13 % of the output); `quantize.py --reduce-range auto` quantises the
-/// weights to 7 bits there and says so in the model's metadata.
+/// VNNI, s8 weights make the u8 × s8 kernels saturate (measured on AMD EPYC, AVX2: 2.0 steps
+/// from the QDQ reference, 2.2 from fp32, 13 % of the output); `quantize.py --weights auto`
+/// makes u8 weights there (U8U8 kernels) and says so in the model's metadata.
 #[test]
 fn int8_model_from_onnxruntime_quantization_runs_like_python() {
     let Some(python) = venv_python() else { return };
@@ -155,8 +155,8 @@ fn int8_model_from_onnxruntime_quantization_runs_like_python() {
     let quant_nodes = q.proto().graph.as_ref().unwrap().node.iter().filter(|n| n.op_type == "QuantizeLinear").count();
     assert!(quant_nodes >= 2, "expected QDQ nodes, found {quant_nodes}");
     let cpu = CpuInt8::detect();
-    let want_reduce = if cpu.needs_reduce_range() { "1" } else { "0" };
-    assert_eq!(metadata(&q, "vibe.quant.reduce_range"), Some(want_reduce), "CPU {}", cpu.describe());
+    let want_weights = cpu.int8_weights();
+    assert_eq!(metadata(&q, "vibe.quant.weights"), Some(want_weights), "CPU {}", cpu.describe());
     assert_eq!(metadata(&q, "vibe.quant.activations"), Some("u8"));
 
     // Rust and Python run the same library on the same machine: the same numbers.
@@ -172,6 +172,14 @@ fn int8_model_from_onnxruntime_quantization_runs_like_python() {
     let plain = SessionOptions { opt_level: OptLevel::Disable, config: vec![] };
     let mut reference = session_with(&int8, 1, &plain).expect("unoptimised int8 session");
     let (_, qdq_out) = run_single_f32(&mut reference, &[1, 2, 8, 1], &x).expect("run unoptimised int8");
+    let fp = conv_head_by_hand(&x, &wc, &bc, &wg, &bg);
+    let steps = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(p, q)| (p - q).abs()).fold(0f32, f32::max) / step;
+    eprintln!(
+        "CPU {}: weights {want_weights}; int8 kernels vs QDQ reference {:.2} output steps, vs fp32 {:.2} (step {step})",
+        cpu.describe(),
+        steps(&rust_out, &qdq_out),
+        steps(&rust_out, &fp)
+    );
     for (r, q) in rust_out.iter().zip(&qdq_out) {
         assert!(
             (r - q).abs() <= 1.01 * step,
@@ -180,7 +188,6 @@ fn int8_model_from_onnxruntime_quantization_runs_like_python() {
             cpu.describe()
         );
     }
-    let fp = conv_head_by_hand(&x, &wc, &bc, &wg, &bg);
     for (r, f) in rust_out.iter().zip(&fp) {
         assert!((r - f).abs() <= 2.0 * step, "int8 {rust_out:?} more than two output steps ({step}) from fp32 {fp:?}");
     }
@@ -190,9 +197,9 @@ fn int8_model_from_onnxruntime_quantization_runs_like_python() {
 /// only there; fp32 models and 7-bit models never are.
 #[test]
 fn int8_model_for_vnni_is_flagged_on_cpus_without_it() {
-    let meta = |reduce: &'static str| {
+    let meta = |weights: &'static str| {
         move |key: &str| match key {
-            "vibe.quant.reduce_range" => Some(reduce.to_string()),
+            "vibe.quant.weights" => Some(weights.to_string()),
             "vibe.quant.activations" => Some("u8".to_string()),
             "vibe.quant.cpu_flags" => Some("avx2,avx512f,avx512_vnni".to_string()),
             _ => None,
@@ -200,11 +207,12 @@ fn int8_model_for_vnni_is_flagged_on_cpus_without_it() {
     };
     let avx2 = CpuInt8 { avx2: true, avx512: false, vnni: false };
     let vnni = CpuInt8 { avx2: true, avx512: true, vnni: true };
-    let full = meta("0");
-    let warning = int8_cpu_warning(&full, avx2).expect("flagged on AVX2");
+    let s8 = meta("s8");
+    let warning = int8_cpu_warning(&s8, avx2).expect("flagged on AVX2");
     assert!(warning.contains("avx512_vnni") && warning.contains("quantise it again"), "{warning}");
-    assert_eq!(int8_cpu_warning(&full, vnni), None);
-    assert_eq!(int8_cpu_warning(&meta("1"), avx2), None);
+    assert_eq!(int8_cpu_warning(&s8, vnni), None);
+    assert_eq!(int8_cpu_warning(&meta("u8"), avx2), None);
+    assert_eq!(int8_cpu_warning(&meta("s8-7bit"), avx2), None);
     assert_eq!(int8_cpu_warning(&|_: &str| None, avx2), None, "fp32 model");
 }
 

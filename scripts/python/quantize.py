@@ -12,13 +12,15 @@ the concats/reshapes/transpose after them: the output tensor mixes box offsets a
 probabilities, which one int8 scale cannot hold), `headfull` (the whole head: also the cls/reg branches and the head stems), `dw` (depthwise
 convs), `dwact` (depthwise convs with their SiLU), `spp` (the SPP block).
 
-The CPU decides one setting (`--reduce-range auto`, the default): ONNX Runtime's x86 int8 kernels
-multiply u8 activations by s8 weights with `vpmaddubsw`, which sums pairs into int16 and
-saturates, unless the CPU has VNNI (AVX512-VNNI, AVX-VNNI or AMX), whose instructions accumulate
-in int32. Without VNNI the weights are therefore quantised to 7 bits (`reduce_range`), which
-cannot saturate; with VNNI the full 8 bits are kept. What was chosen and on which CPU is written
-into the int8 model's metadata (`vibe.quant.*`), so that the runtime can warn when a model made
-for a VNNI CPU is run on one without it.
+The CPU decides the weights' type (`--weights auto`, the default): ONNX Runtime's x86 int8 kernels
+multiply u8 activations by s8 weights with `vpmaddubsw`, which sums pairs of products into int16
+and saturates, unless the CPU has VNNI (AVX512-VNNI, AVX-VNNI or AMX), whose instructions
+accumulate in int32. With VNNI the weights are s8; without it they are u8 (asymmetric), which
+ONNX Runtime runs with its U8U8 kernels (16-bit products, no saturation, all 8 bits kept).
+`--weights s8-7bit` is the other documented remedy (`reduce_range`: s8 weights cut to 7 bits);
+it was measured less faithful on YOLOX-nano (BENCHMARKS.md). What was chosen and on which CPU is
+written into the int8 model's metadata (`vibe.quant.*`), so that the runtime can warn when a
+model with s8 weights is run on a CPU without VNNI.
 
 Optionally runs the int8 model on one input (`--run-input FILE.json` with {"shape": [...],
 "values": [...]}) and prints its first output as JSON, so a caller can compare ONNX Runtime in
@@ -37,8 +39,8 @@ from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, 
                                       QuantType, quantize_dynamic, quantize_static)
 
 # name -> settings. fmt: qdq | qoperator | dynamic; act: u8 | s8; exclude: parts left in fp32.
-# reduce_range None = decided by the CPU (see cpu_int8_features).
-BASE = dict(fmt="qdq", act="u8", act_sym=False, per_channel=True, reduce_range=None,
+# weights None = decided by the CPU (see decide_weights): "s8", "s8-7bit" (reduce_range) or "u8".
+BASE = dict(fmt="qdq", act="u8", act_sym=False, per_channel=True, weights=None,
             method="minmax", exclude=(), op_types=None, percentile=99.999)
 RECIPES = {
     # Everything int8 (the "fast" end of the frontier).
@@ -53,7 +55,7 @@ RECIPES = {
     "qdq-head-fp32-percentile": dict(exclude=("head",), method="percentile"),
     "qdq-head-fp32-entropy": dict(exclude=("head",), method="entropy"),
     "qdq-head-fp32-s8sym": dict(exclude=("head",), act="s8", act_sym=True),
-    "qdq-head-fp32-reduce": dict(exclude=("head",), reduce_range=True),
+    "qdq-head-fp32-reduce": dict(exclude=("head",), weights="s8-7bit"),
     "qdq-head-fp32-pertensor": dict(exclude=("head",), per_channel=False),
     "qoperator-head-fp32-percentile": dict(fmt="qoperator", exclude=("head",), method="percentile"),
     # Only the convolutions int8 (SiLU's Sigmoid/Mul in fp32).
@@ -115,16 +117,14 @@ def cpu_int8_features(cpuinfo="/proc/cpuinfo"):
     return []
 
 
-def decide_reduce_range(choice, features):
-    """`on` / `off` as asked; `auto`: 7-bit weights unless the CPU has VNNI (unknown CPU: on)."""
-    if choice == "on":
-        return True, "asked (--reduce-range on)"
-    if choice == "off":
-        return False, "asked (--reduce-range off)"
+def decide_weights(choice, features):
+    """The weights' type and why: as asked, or for `auto` s8 where the CPU has VNNI, else u8."""
+    if choice != "auto":
+        return choice, f"asked (--weights {choice})"
     vnni = [flag for flag in features if flag in VNNI_FLAGS]
     if vnni:
-        return False, f"this CPU has {'+'.join(vnni)}: int32 accumulation, full 8-bit weights"
-    return True, "this CPU has no VNNI: u8 x s8 pairs could saturate int16, 7-bit weights"
+        return "s8", f"this CPU has {'+'.join(vnni)}: u8 x s8 kernels accumulate in int32"
+    return "u8", "this CPU has no VNNI: u8 x s8 pairs could saturate int16, so u8 weights (U8U8 kernels)"
 
 
 def record_metadata(path, props):
@@ -318,8 +318,8 @@ def main():
     p.add_argument("--hi", type=float, default=1.0)
     p.add_argument("--per-channel", action="store_true")
     p.add_argument("--method", choices=["minmax", "entropy", "percentile"], default="minmax")
-    p.add_argument("--reduce-range", choices=["auto", "on", "off"], default="auto",
-                   help="7-bit weights: auto = on unless this CPU has VNNI (a recipe that names it wins)")
+    p.add_argument("--weights", choices=["auto", "s8", "s8-7bit", "u8"], default="auto",
+                   help="weights' type: auto = s8 with VNNI, u8 without (a recipe that names it wins)")
     p.add_argument("--cpuinfo", default="/proc/cpuinfo", help=argparse.SUPPRESS)  # tests
     p.add_argument("--run-input", help="JSON file {shape, values}: run the int8 model on it")
     a = p.parse_args()
@@ -329,7 +329,7 @@ def main():
             s = {**BASE, **r}
             print(f"{name}: {s['fmt']}, activations {s['act']}{' symmetric' if s['act_sym'] else ''}, "
                   f"{'per-channel' if s['per_channel'] else 'per-tensor'} int8 weights, {s['method']}"
-                  f"{', reduce_range' if s['reduce_range'] else ', reduce_range by CPU' if s['reduce_range'] is None else ''}"
+                  f", weights {s['weights'] or 'by CPU'}"
                   f"{', fp32: ' + '+'.join(s['exclude']) if s['exclude'] else ''}"
                   f"{', ops: ' + '+'.join(s['op_types']) if s['op_types'] else ''}")
         return
@@ -346,17 +346,19 @@ def main():
              "per_channel": a.per_channel, "method": a.method}
 
     features = cpu_int8_features(a.cpuinfo)
-    if s["reduce_range"] is None:
-        s["reduce_range"], why = decide_reduce_range(a.reduce_range, features)
+    if s["weights"] is None:
+        s["weights"], why = decide_weights(a.weights, features)
     else:
         why = f"recipe {a.recipe} sets it"
-    print(f"reduce_range {'on' if s['reduce_range'] else 'off'}: {why}")
+    print(f"weights {s['weights']}: {why}")
+    weight_type = QuantType.QUInt8 if s["weights"] == "u8" else QuantType.QInt8
+    reduce_range = s["weights"] == "s8-7bit"
 
     model = onnx.load(a.fp32)
     name, shape = input_shape(model)
     if s["fmt"] == "dynamic":
-        quantize_dynamic(a.fp32, a.int8, weight_type=QuantType.QInt8, per_channel=s["per_channel"],
-                         reduce_range=s["reduce_range"])
+        quantize_dynamic(a.fp32, a.int8, weight_type=weight_type, per_channel=s["per_channel"],
+                         reduce_range=reduce_range)
     else:
         if a.calib_npy:
             data = np.load(a.calib_npy).astype(np.float32)
@@ -375,13 +377,14 @@ def main():
         with tempfile.TemporaryDirectory() as work:
             src = prepare(a.fp32, work) if a.recipe else a.fp32
             exclude = excluded_nodes(onnx.load(src), s["exclude"]) if s["exclude"] else []
-            extra = {"ActivationSymmetric": s["act_sym"], "WeightSymmetric": True}
+            # u8 weights are asymmetric (a zero point), s8 weights symmetric
+            extra = {"ActivationSymmetric": s["act_sym"], "WeightSymmetric": s["weights"] != "u8"}
             if s["method"] == "percentile":
                 extra["CalibPercentile"] = s["percentile"]
             kwargs = dict(quant_format=fmt,
                           activation_type={"s8": QuantType.QInt8, "u8": QuantType.QUInt8, "u16": QuantType.QUInt16}[s["act"]],
-                          weight_type=QuantType.QInt8, per_channel=s["per_channel"],
-                          reduce_range=s["reduce_range"], calibrate_method=method,
+                          weight_type=weight_type, per_channel=s["per_channel"],
+                          reduce_range=reduce_range, calibrate_method=method,
                           nodes_to_exclude=exclude, extra_options=extra)
             if s["op_types"]:
                 kwargs["op_types_to_quantize"] = s["op_types"]
@@ -389,7 +392,7 @@ def main():
         if a.recipe:
             print(f"recipe {a.recipe}: {len(batches)} calibration inputs, {len(exclude)} nodes left in fp32")
     record_metadata(a.int8, {
-        "vibe.quant.reduce_range": "1" if s["reduce_range"] else "0",
+        "vibe.quant.weights": s["weights"],
         "vibe.quant.activations": "dynamic" if s["fmt"] == "dynamic" else s["act"],
         "vibe.quant.cpu_flags": ",".join(features) or "unknown",
         "vibe.quant.recipe": a.recipe or a.mode,

@@ -147,10 +147,11 @@ pub struct QuantizeArgs {
     /// Quantisation recipe (`.deps/venv/bin/python scripts/python/quantize.py --list-recipes`).
     #[arg(long, value_name = "NAME", default_value = quantize::DEFAULT_RECIPE)]
     pub recipe: String,
-    /// 7-bit weights: `auto` = on unless this CPU has VNNI (without it ONNX Runtime's u8 × s8
-    /// kernels can saturate 8-bit weights), `on`, `off` (a recipe that names it wins).
-    #[arg(long, value_name = "MODE", default_value = "auto", value_parser = ["auto", "on", "off"])]
-    pub reduce_range: String,
+    /// The weights' type: `auto` = s8 on a CPU with VNNI, u8 without (ONNX Runtime's u8 × s8
+    /// kernels can saturate there; u8 weights run on its U8U8 kernels, which cannot); `s8`;
+    /// `s8-7bit` (reduce_range); `u8`. A recipe that names it wins.
+    #[arg(long, value_name = "W", default_value = "auto", value_parser = ["auto", "s8", "s8-7bit", "u8"])]
+    pub weights: String,
     /// Calibration frames.
     #[arg(long, value_name = "N", default_value_t = 64)]
     pub frames: usize,
@@ -296,7 +297,7 @@ pub fn quantize(args: &QuantizeArgs) -> anyhow::Result<()> {
         t0.elapsed().as_secs_f64()
     );
     let t1 = std::time::Instant::now();
-    let result = quantize::run_script(&fp32, &args.out, &args.recipe, &args.reduce_range, &npy);
+    let result = quantize::run_script(&fp32, &args.out, &args.recipe, &args.weights, &npy);
     if args.keep_calib.is_none() {
         let _ = std::fs::remove_file(&npy);
     }

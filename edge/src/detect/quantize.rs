@@ -137,9 +137,9 @@ pub fn script() -> PathBuf {
     }
 }
 
-/// Runs `quantize.py fp32 int8 --recipe R --reduce-range RR --calib-npy npy` and returns its
-/// standard output; a failure is one line naming the interpreter or the script's last error line.
-pub fn run_script(fp32: &Path, int8: &Path, recipe: &str, reduce_range: &str, npy: &Path) -> anyhow::Result<String> {
+/// Runs `quantize.py fp32 int8 --recipe R --weights W --calib-npy npy` and returns its standard
+/// output; a failure is one line naming the interpreter or the script's last error line.
+pub fn run_script(fp32: &Path, int8: &Path, recipe: &str, weights: &str, npy: &Path) -> anyhow::Result<String> {
     let (py, script) = (python(), script());
     if !script.is_file() {
         anyhow::bail!("quantisation script {} not found (set {SCRIPT_ENV})", script.display());
@@ -148,7 +148,7 @@ pub fn run_script(fp32: &Path, int8: &Path, recipe: &str, reduce_range: &str, np
         .arg(&script)
         .arg(fp32)
         .arg(int8)
-        .args(["--recipe", recipe, "--reduce-range", reduce_range, "--calib-npy"])
+        .args(["--recipe", recipe, "--weights", weights, "--calib-npy"])
         .arg(npy)
         .output()
         .map_err(|e| {
