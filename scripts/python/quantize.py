@@ -328,7 +328,7 @@ def main():
         for name, r in RECIPES.items():
             s = {**BASE, **r}
             print(f"{name}: {s['fmt']}, activations {s['act']}{' symmetric' if s['act_sym'] else ''}, "
-                  f"{'per-channel' if s['per_channel'] else 'per-tensor'} int8 weights, {s['method']}"
+                  f"{'per-channel' if s['per_channel'] else 'per-tensor'} weights, {s['method']}"
                   f", weights {s['weights'] or 'by CPU'}"
                   f"{', fp32: ' + '+'.join(s['exclude']) if s['exclude'] else ''}"
                   f"{', ops: ' + '+'.join(s['op_types']) if s['op_types'] else ''}")
