@@ -7,11 +7,18 @@ use vibe_edge::runtime::{run_single_f32, session_from_bytes};
 use vibe_trainer::learn::export::{policy_onnx, sidecar};
 use vibe_trainer::learn::net::{matrix, seeded, values, NetConfig, Policy, Shape};
 use vibe_trainer::sim::lidar::LidarConfig;
-use vibe_trainer::sim::obs::ObsLayout;
+use vibe_trainer::sim::obs::{ObsLayout, ROUTE_AHEAD_M};
+use vibe_trainer::sim::routes::{Route, Routes, RoutesFile, ROUTES_VERSION};
 
 #[test]
 fn exported_policy_matches_tch_in_onnx_runtime() {
-    let layout = ObsLayout { lidar: LidarConfig::default(), stack: 4, exit_ids: vec![1, 2, 3, 4], dt: 1.0 / 15.0 };
+    let layout = ObsLayout {
+        lidar: LidarConfig::default(),
+        stack: 4,
+        exit_ids: vec![1, 2, 3, 4],
+        dt: 1.0 / 15.0,
+        route_ahead_m: ROUTE_AHEAD_M.to_vec(),
+    };
     let shape = Shape::of(&layout);
     let mut policy = seeded(21, || Policy::new(shape, &NetConfig::default(), Device::Cpu));
     // a normaliser with non-trivial statistics, and weights away from their initialisation
@@ -39,8 +46,17 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
     assert!(worst < 1e-5, "ort and tch disagree by {worst}");
     assert!(want.iter().any(|v| v.abs() > 1e-3), "the outputs should not all be ~0");
 
-    let side = sidecar(&layout, "horizon-gail", 1, 10);
+    let routes = Routes::from_file(RoutesFile {
+        version: ROUTES_VERSION,
+        match_m: 8.0,
+        routes: vec![Route { entry: Some(1), exit: Some(2), tracks: 5, points: vec![[0.0, 0.0], [10.0, 0.0]] }],
+    })
+    .unwrap();
+    let side = sidecar(&layout, &routes, "horizon-gail", 1, 10);
+    assert_eq!(side["layout_version"], 2);
     assert_eq!(side["observation"]["length"], len);
+    assert_eq!(side["observation"]["route_waypoints"]["offset"], len - 2 * ROUTE_AHEAD_M.len());
+    assert_eq!(side["routes"]["routes"][0]["points"][1], serde_json::json!([10.0, 0.0]));
     assert_eq!(side["observation"]["lidar"]["shape"], serde_json::json!([4, 4, 64]));
     assert_eq!(side["onnx"]["input"], "observation");
     assert_eq!(side["action"]["length"], 2);

@@ -88,7 +88,7 @@ fn ppo_run(seed: u64) {
     for _ in 0..60 {
         let r = collect(&mut env, &mut policy, &critic, 512, true, &mut rng).unwrap();
         let (adv, ret) = advantages(&r, cfg.gamma, cfg.gae_lambda);
-        update(&policy, &critic, &mut popt, &mut copt, &r, &adv, &ret, &cfg, &mut rng);
+        update(&policy, &critic, &mut popt, &mut copt, &r, &adv, &ret, &cfg, None, &mut rng);
     }
     // the learnt mean action against the optimum −p on fresh points
     let mut probe = SplitMix64::new(77);

@@ -247,7 +247,8 @@ fn the_report_draws_every_figure_from_real_runs() {
 #[test]
 fn figures_follow_the_runs_given() {
     let f = fixture();
-    // GAIL alone: no BC curve, no eval or traces or calibration, but the closed-loop bars.
+    // GAIL alone: no eval or traces or calibration, but the closed-loop bars; its BC curve is
+    // the behaviour-cloning term of its PPO loss (`ppo.bc_coef`, on by default).
     let out = f.root.join("report_gail");
     let done = build(&ReportRequest {
         runs: vec![f.runs.join("gail_s1"), f.runs.join("gail_s2")],
@@ -255,7 +256,7 @@ fn figures_follow_the_runs_given() {
         ..Default::default()
     })
     .unwrap();
-    assert!(!done.images.iter().any(|s| s == "curve_bc_mse.png"), "{:?}", done.images);
+    assert!(done.images.iter().any(|s| s == "curve_bc_mse.png"), "{:?}", done.images);
     assert!(done.images.iter().any(|s| s == "curve_mean_reward.png"));
     assert!(done.images.iter().any(|s| s == "bars_closed_loop.png"));
     assert!(!done.images.iter().any(|s| s.starts_with("curve_eval") || s == "traces.png"));

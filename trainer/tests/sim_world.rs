@@ -119,7 +119,9 @@ fn observations_follow_the_sidecar_layout() {
     let layout = env.layout().clone();
     let sidecar = serde_json::to_value(layout.sidecar()).unwrap();
     assert_eq!(sidecar["observation"]["length"], layout.len());
-    assert_eq!(layout.len(), 4 * 4 * 64 + 6 + 4);
+    assert_eq!(layout.len(), 4 * 4 * 64 + 6 + 4 + 2 * 8);
+    assert_eq!(sidecar["layout_version"], 2);
+    assert_eq!(sidecar["observation"]["route_waypoints"]["offset"], layout.route_offset());
     let scalars = sidecar["observation"]["scalars"]["offset"].as_u64().unwrap() as usize;
     let hot = sidecar["observation"]["goal_exit_one_hot"]["offset"].as_u64().unwrap() as usize;
     let mut obs = vec![0.0f32; layout.len()];
@@ -129,7 +131,12 @@ fn observations_follow_the_sidecar_layout() {
     assert!((obs[scalars + 2] as f64 - s.speed()).abs() < 1e-5);
     // the goal is the exit the car leaves by: exactly one 1 in the one-hot
     let Goal::Exit(e) = env.slot_goal(0).unwrap() else { panic!("a builtin car ends at an exit") };
-    let one_hot = &obs[hot..];
+    let one_hot = &obs[hot..layout.route_offset()];
+    // without routes the waypoints lie on the straight line to the goal, d metres away
+    let w = &obs[layout.route_offset()..];
+    for (i, d) in layout.route_ahead_m.iter().enumerate() {
+        assert!(((w[2 * i] as f64).hypot(w[2 * i + 1] as f64) - d).abs() < 1e-4, "waypoint {i}: {w:?}");
+    }
     assert_eq!(one_hot.iter().filter(|&&v| v == 1.0).count(), 1);
     assert_eq!(one_hot[e], 1.0);
     // distances are normalised; the stack's newest scan equals a fresh scan of the same moment

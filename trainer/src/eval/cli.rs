@@ -102,6 +102,8 @@ pub struct RunSource {
     pub snapshots: Vec<(usize, PathBuf)>,
     /// Epochs of the final policy (summary.json), if known.
     pub epochs: Option<usize>,
+    /// The routes of its observations (`routes.json`; none for baselines and layout version 1).
+    pub routes: Arc<crate::sim::routes::Routes>,
 }
 
 impl RunSource {
@@ -116,6 +118,7 @@ impl RunSource {
             weights: None,
             snapshots: Vec::new(),
             epochs: None,
+            routes: Arc::new(crate::sim::routes::Routes::none()),
         };
         match given {
             "builtin:expert" => return Ok(baseline("expert")),
@@ -143,12 +146,15 @@ impl RunSource {
         } else {
             anyhow::bail!("{given}: no such run folder or weights file");
         };
-        let cfg = TrainConfig::read(&dir.join("config.toml"))?;
+        let mut cfg = TrainConfig::read(&dir.join("config.toml"))?;
         let layout_path = dir.join("layout.json");
         let text =
             std::fs::read_to_string(&layout_path).map_err(|e| anyhow::anyhow!("{}: {e}", layout_path.display()))?;
         let layout: ObsLayout = serde_json::from_str(&text)
             .map_err(|e| anyhow::anyhow!("{}: not an observation layout: {e}", layout_path.display()))?;
+        // a run from before the route waypoints (layout version 1) is simulated without them
+        cfg.sim.route = !layout.route_ahead_m.is_empty();
+        let routes = Arc::new(crate::sim::routes::Routes::of_run(&dir, &layout)?);
         let json = |p: PathBuf| -> serde_json::Value {
             std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default()
         };
@@ -185,6 +191,7 @@ impl RunSource {
             weights: weights.is_file().then_some(weights),
             snapshots,
             epochs,
+            routes,
         })
     }
 
@@ -202,6 +209,7 @@ impl RunSource {
                     .with_context(|| format!("{}: no weights", self.given))?,
                 net: *net,
                 layout: layout.clone(),
+                routes: self.routes.clone(),
                 label: label.into(),
             },
             _ => anyhow::bail!("{}: not a run", self.given),

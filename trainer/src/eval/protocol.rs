@@ -35,6 +35,7 @@ use crate::learn::net::{NetConfig, Policy, Shape};
 use crate::learn::ppo::mean_actions;
 use crate::sim::obs::ObsLayout;
 use crate::sim::record::Recording;
+use crate::sim::routes::Routes;
 use crate::sim::world::{Control, Env, SceneIndex, SimConfig, StepInfo};
 use anyhow::{Context, Result};
 use rayon::prelude::*;
@@ -90,6 +91,11 @@ pub trait Driver {
     /// to its recorded next state, heading included, and `act` is not called).
     fn replays(&self) -> bool {
         false
+    }
+    /// The routes of this driver's observations (a policy's, learnt from its training split);
+    /// the simulator uses them for the route waypoints.
+    fn routes(&self) -> Option<Arc<Routes>> {
+        None
     }
     /// Actions (`(forward, left)` metres per step) for the occupied `slots` of `env`, one per
     /// slot into `out` (same order).
@@ -192,6 +198,7 @@ impl Driver for LinearDriver {
 #[derive(Debug)]
 pub struct PolicyDriver {
     policy: Policy,
+    routes: Arc<Routes>,
     label: String,
     obs: Vec<f32>,
     sample: Option<SplitMix64>,
@@ -200,6 +207,9 @@ pub struct PolicyDriver {
 impl Driver for PolicyDriver {
     fn label(&self) -> String {
         self.label.clone()
+    }
+    fn routes(&self) -> Option<Arc<Routes>> {
+        Some(self.routes.clone())
     }
     fn act(&mut self, env: &Env, slots: &[usize], out: &mut [[f64; 2]]) -> Result<()> {
         if slots.is_empty() {
@@ -255,6 +265,8 @@ pub enum DriverSpec {
         net: NetConfig,
         /// The observation layout (the run's `layout.json`).
         layout: ObsLayout,
+        /// The routes of its observations (the run's `routes.json`).
+        routes: Arc<Routes>,
         /// Name in files and tables.
         label: String,
     },
@@ -268,7 +280,7 @@ impl DriverSpec {
             Self::Zero => Box::new(ZeroDriver),
             Self::ConstantVelocity => Box::new(ConstantVelocityDriver::default()),
             Self::Linear => Box::new(LinearDriver),
-            Self::Policy { weights, net, layout, label } => {
+            Self::Policy { weights, net, layout, routes, label } => {
                 let mut policy = Policy::new(Shape::of(layout), net, tch::Device::Cpu);
                 policy.vs.load(weights).map_err(|e| {
                     // libtorch's messages run over several lines: the first says what is wrong
@@ -278,6 +290,7 @@ impl DriverSpec {
                 })?;
                 Box::new(PolicyDriver {
                     policy,
+                    routes: routes.clone(),
                     label: label.clone(),
                     obs: Vec::new(),
                     sample: seed.map(|s| SplitMix64::new(s ^ 0xE7A1_5EED)),
@@ -303,6 +316,7 @@ impl DriverSpec {
             anyhow::ensure!(
                 layout.lidar == env_layout.lidar
                     && layout.stack == env_layout.stack
+                    && layout.route_ahead_m == env_layout.route_ahead_m
                     && layout.exit_ids == env_layout.exit_ids,
                 "{}: the policy was trained on another observation layout (beams {}, stack {}, exits {:?}) than this \
                  scene gives (beams {}, stack {}, exits {:?})",
@@ -369,6 +383,9 @@ pub fn simulate(
     // a slot freed in a step is reusable only in the next, so arrivals may need more than `most`
     let slots = 2 * most + 1;
     let mut env = Env::new(scene.clone(), rec.clone(), sim_cfg, slots);
+    if let Some(routes) = driver.routes() {
+        env.set_routes(routes);
+    }
     env.reset(start, &Control::Vehicles)?;
     let bounds = map_bounds(scene, rec);
     let mut eps: Vec<Option<Episode>> = vec![None; slots];

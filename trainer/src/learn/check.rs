@@ -5,6 +5,7 @@
 use super::net::Policy;
 use super::ppo::mean_actions;
 use crate::sim::record::Recording;
+use crate::sim::routes::Routes;
 use crate::sim::world::{Control, Env, SceneIndex, SimConfig, StepInfo};
 use serde::Serialize;
 use std::sync::Arc;
@@ -30,6 +31,7 @@ pub fn closed_loop(
     policy: &Policy,
     scene: &Arc<SceneIndex>,
     rec: &Arc<Recording>,
+    routes: &Arc<Routes>,
     cfg: SimConfig,
     max_tracks: usize,
 ) -> anyhow::Result<ClosedLoop> {
@@ -41,6 +43,7 @@ pub fn closed_loop(
     let (mut collisions, mut goals) = (0, 0);
     let cfg = SimConfig { end_on_collision: true, ..cfg };
     let mut env = Env::new(scene.clone(), rec.clone(), cfg, 1);
+    env.set_routes(routes.clone());
     let len = env.layout().len();
     let mut obs = vec![0.0f32; len];
     let mut info = [StepInfo::default()];

@@ -97,7 +97,7 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         Some(p) => Arc::new(recording(p, &scene)?),
         None => train_rec,
     };
-    let check = closed_loop(&done.policy, &scene, &val, cfg.sim.sim_config(), 40)?;
+    let check = closed_loop(&done.policy, &scene, &val, &done.routes, cfg.sim.sim_config(), 40)?;
     let summary = serde_json::json!({
         "algorithm": a.algo.name(),
         "seed": a.seed,
@@ -158,7 +158,8 @@ pub fn run_export(a: &ExportArgs) -> Result<()> {
     let alg = summary["algorithm"].as_str().unwrap_or("unknown");
     let seed = summary["seed"].as_u64().unwrap_or(0);
     let epochs = summary["epochs"].as_u64().unwrap_or(0) as usize;
-    super::export::write(&policy, &layout, &a.out, alg, seed, epochs)?;
+    let routes = crate::sim::routes::Routes::of_run(&a.run, &layout)?;
+    super::export::write(&policy, &layout, &routes, &a.out, alg, seed, epochs)?;
     vibe_shared::outln!("wrote {} and {}", a.out.display(), a.out.with_extension("json").display())?;
     Ok(())
 }

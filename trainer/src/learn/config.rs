@@ -83,6 +83,9 @@ pub struct SimSection {
     pub goal_radius_m: f64,
     /// A vehicle's centre is off-road only this far beyond the drivable surface, metres.
     pub offroad_tolerance_m: f64,
+    /// Observations carry the waypoints of the route to the goal (routes learnt from the
+    /// training split; layout version 2). `false`: layout version 1, goal distance and bearing only.
+    pub route: bool,
 }
 
 impl Default for SimSection {
@@ -95,6 +98,7 @@ impl Default for SimSection {
             exit_match_m: d.exit_match_m,
             goal_radius_m: d.goal_radius_m,
             offroad_tolerance_m: crate::sim::world::DEFAULT_OFFROAD_TOLERANCE_M,
+            route: d.route,
         }
     }
 }
@@ -109,6 +113,7 @@ impl SimSection {
             goal_radius_m: self.goal_radius_m,
             end_on_collision: true,
             release_at_goal: true,
+            route: self.route,
         }
     }
 
@@ -309,6 +314,7 @@ stack = 4                     # scans stacked in an observation
 exit_match_m = 8.0            # a track ending this near an exit has that exit as its goal
 goal_radius_m = 3.0           # goal reached within this distance of the goal region
 offroad_tolerance_m = 1.0     # a vehicle is off-road only this far beyond the drivable surface
+route = true                  # observations carry waypoints of the route to the goal (learnt from the data)
 
 [net]
 conv1 = 15                    # channels of the first 1x1 convolution (paper: 15)
@@ -326,6 +332,8 @@ lr = 0.0003
 max_grad_norm = 0.5
 epochs = 4                    # passes over each rollout
 minibatch = 256
+bc_pretrain_epochs = 1000     # epochs of BC before the first adversarial epoch (0: none)
+bc_coef = 20.0                # weight of a BC loss on expert pairs added to the PPO loss (0: none)
 
 [bc]
 lr = 0.001

@@ -11,6 +11,7 @@
 
 use super::ppo::{Outcome, VecEnv};
 use crate::sim::record::Recording;
+use crate::sim::routes::Routes;
 use crate::sim::world::{Control, Env, SceneIndex, SimConfig, StepInfo};
 use crate::sim::Batch;
 use rayon::prelude::*;
@@ -102,6 +103,14 @@ impl SimVecEnv {
             me.restart(e)?;
         }
         Ok(me)
+    }
+
+    /// Use `routes` for the route waypoints of every environment (agents under control now
+    /// pick theirs again; see [`Env::set_routes`]).
+    pub fn set_routes(&mut self, routes: &Arc<Routes>) {
+        for env in self.batch.envs_mut() {
+            env.set_routes(routes.clone());
+        }
     }
 
     /// The batch (for its layout and environments).
@@ -258,6 +267,7 @@ pub type Pairs = (Vec<f32>, Vec<[f64; 2]>);
 pub fn expert_pairs(
     scene: &Arc<SceneIndex>,
     rec: &Arc<Recording>,
+    routes: &Arc<Routes>,
     cfg: SimConfig,
     stride: usize,
 ) -> anyhow::Result<Pairs> {
@@ -267,6 +277,7 @@ pub fn expert_pairs(
         .par_iter()
         .map(|&(t, _)| {
             let mut env = Env::new(scene.clone(), rec.clone(), cfg, 1);
+            env.set_routes(routes.clone());
             let track = &rec.tracks[t];
             env.reset(track.first_frame, &Control::Tracks(vec![track.id]))?;
             let len = env.layout().len();

@@ -9,6 +9,7 @@
 
 use super::net::{values, Policy, Shape};
 use crate::sim::obs::ObsLayout;
+use crate::sim::routes::Routes;
 use anyhow::{Context, Result};
 use std::path::Path;
 use vibe_shared::onnx::{Attr, Dim, ElemType, GraphBuilder, Model};
@@ -81,9 +82,12 @@ pub fn policy_onnx(policy: &Policy, layout: &ObsLayout, meta: &[(&str, &str)]) -
 }
 
 /// The sidecar document: the observation layout plus what a simulator needs to drive an agent.
-pub fn sidecar(layout: &ObsLayout, algorithm: &str, seed: u64, epochs: usize) -> serde_json::Value {
+pub fn sidecar(layout: &ObsLayout, routes: &Routes, algorithm: &str, seed: u64, epochs: usize) -> serde_json::Value {
     let mut v = serde_json::to_value(layout.sidecar()).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
+        if !layout.route_ahead_m.is_empty() {
+            o.insert("routes".into(), serde_json::to_value(routes.to_file()).unwrap_or_default());
+        }
         o.insert("format".into(), "vibe policy".into());
         o.insert("vibe_version".into(), env!("CARGO_PKG_VERSION").into());
         o.insert("onnx".into(), serde_json::json!({ "opset": 17, "input": INPUT, "output": OUTPUT }));
@@ -103,6 +107,7 @@ pub fn sidecar(layout: &ObsLayout, algorithm: &str, seed: u64, epochs: usize) ->
 pub fn write(
     policy: &Policy,
     layout: &ObsLayout,
+    routes: &Routes,
     path: &Path,
     algorithm: &str,
     seed: u64,
@@ -112,7 +117,7 @@ pub fn write(
     let model = policy_onnx(policy, layout, &[("vibe.algorithm", algorithm), ("vibe.dt_s", &dt)])?;
     vibe_shared::output::write_atomic(path, &model.to_bytes())?;
     let side = path.with_extension("json");
-    let text = serde_json::to_string_pretty(&sidecar(layout, algorithm, seed, epochs))?;
+    let text = serde_json::to_string_pretty(&sidecar(layout, routes, algorithm, seed, epochs))?;
     vibe_shared::output::write_atomic(&side, text.as_bytes())?;
     Ok(())
 }

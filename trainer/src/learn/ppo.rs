@@ -72,6 +72,12 @@ pub struct PpoConfig {
     pub epochs: usize,
     /// Samples per minibatch.
     pub minibatch: usize,
+    /// Epochs of behaviour cloning (each of `run.interactions_per_epoch` expert samples) before
+    /// the first adversarial epoch (the policy starts from BC; 0: from its initialisation).
+    pub bc_pretrain_epochs: usize,
+    /// Weight of a behaviour-cloning loss (mean squared displacement error on as many expert
+    /// pairs as each minibatch has samples) added to the PPO loss (0: none).
+    pub bc_coef: f64,
 }
 
 impl Default for PpoConfig {
@@ -86,6 +92,8 @@ impl Default for PpoConfig {
             max_grad_norm: 0.5,
             epochs: 4,
             minibatch: 256,
+            bc_pretrain_epochs: 1000,
+            bc_coef: 20.0,
         }
     }
 }
@@ -274,6 +282,8 @@ pub struct UpdateStats {
     pub entropy: f64,
     /// Fraction of samples whose ratio was clipped.
     pub clip_fraction: f64,
+    /// The behaviour-cloning term's mean squared displacement error (0 without it), m².
+    pub bc_mse: f64,
 }
 
 /// The PPO update: `cfg.epochs` passes over the rollout in shuffled minibatches.
@@ -287,6 +297,7 @@ pub fn update(
     adv: &[f64],
     ret: &[f64],
     cfg: &PpoConfig,
+    expert: Option<(&Tensor, &Tensor)>,
     rng: &mut SplitMix64,
 ) -> UpdateStats {
     let n = r.len();
@@ -324,7 +335,16 @@ pub fn update(
             let value = critic.value(&xn);
             let value_loss = (value - ret_t.index_select(0, &ix)).square().mean(Kind::Float);
             let entropy = policy.entropy();
-            let loss = &policy_loss + &value_loss * cfg.value_coef - &entropy * cfg.entropy_coef;
+            let mut loss = &policy_loss + &value_loss * cfg.value_coef - &entropy * cfg.entropy_coef;
+            if let (Some((ex, ea)), true) = (expert, cfg.bc_coef > 0.0) {
+                let m = ex.size()[0] as usize;
+                let pick: Vec<i64> = (0..chunk.len()).map(|_| rng.below(m) as i64).collect();
+                let pick = Tensor::from_slice(&pick).to_device(device);
+                let xe = tch::no_grad(|| policy.norm.apply(&ex.index_select(0, &pick)));
+                let bc = (policy.mean(&xe) - ea.index_select(0, &pick)).square().mean(Kind::Float) * 2.0;
+                stats.bc_mse += bc.double_value(&[]);
+                loss += bc * cfg.bc_coef;
+            }
             popt.zero_grad();
             copt.zero_grad();
             loss.backward();
@@ -344,6 +364,7 @@ pub fn update(
     stats.value_loss /= batches;
     stats.entropy /= batches;
     stats.clip_fraction /= batches;
+    stats.bc_mse /= batches;
     stats
 }
 

@@ -19,6 +19,7 @@ use super::env::{expert_pairs, Episodes, SimVecEnv};
 use super::net::{matrix, values, Critic, Discriminator, Policy, Shape};
 use super::ppo::{self, VecEnv};
 use crate::sim::record::Recording;
+use crate::sim::routes::Routes;
 use crate::sim::world::SceneIndex;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
@@ -60,8 +61,13 @@ pub struct EpochMetrics {
     pub entropy: f64,
     /// Fraction of PPO ratios clipped.
     pub clip_fraction: f64,
-    /// BC: mean squared error of the displacement, m².
+    /// BC: mean squared error of the displacement, m² (GAIL variants: of the PPO loss's
+    /// behaviour-cloning term, when `ppo.bc_coef` > 0).
     pub bc_mse: f64,
+    /// GAIL variants, epoch 0: the mean squared displacement error of the last behaviour-cloning
+    /// pretraining epoch (`ppo.bc_pretrain_epochs`), m².
+    #[serde(default)]
+    pub bc_pretrain_mse: f64,
     /// Episodes that ended in the epoch.
     pub episodes: u64,
     /// Of the steps that ended an agent: goals reached, agent collisions, off-road, recording ends.
@@ -130,6 +136,8 @@ pub struct Trained {
     pub seconds: f64,
     /// The metrics of this process's epochs.
     pub metrics: Vec<EpochMetrics>,
+    /// The routes of the observation (learnt from the training split).
+    pub routes: Arc<Routes>,
 }
 
 struct Nets {
@@ -142,14 +150,13 @@ struct Nets {
 }
 
 impl Nets {
-    fn new(shape: Shape, cfg: &TrainConfig, alg: Algorithm, device: Device) -> Self {
+    fn new(shape: Shape, cfg: &TrainConfig, plan: &Plan, device: Device) -> Self {
         let policy = Policy::new(shape, &cfg.net, device);
         let critic = Critic::new(shape, &cfg.net, device);
         let disc = Discriminator::new(shape, &cfg.net, device);
-        let plr = if alg == Algorithm::Bc { cfg.bc.lr } else { cfg.ppo.lr };
-        let popt = Adam::new(&policy.vs, plr);
+        let popt = Adam::new(&policy.vs, plan.policy_lr);
         let copt = Adam::new(&critic.vs, cfg.ppo.lr);
-        let dopt = Adam::new(&disc.vs, disc_config(cfg, alg).lr);
+        let dopt = Adam::new(&disc.vs, plan.disc.lr);
         Self { policy, critic, disc, popt, copt, dopt }
     }
 
@@ -176,32 +183,196 @@ impl Nets {
     }
 }
 
-fn disc_config(cfg: &TrainConfig, alg: Algorithm) -> DiscConfig {
-    match alg {
-        Algorithm::PsGail => cfg.ps_gail.disc,
-        Algorithm::HorizonGail => cfg.horizon_gail.disc,
-        _ => cfg.gail.disc,
+/// One algorithm's plan: everything in which the four differ, chosen once from the
+/// configuration, so the training loop itself has no case per algorithm. BC has no episodes and
+/// no discriminator; the three GAIL variants share the PPO core and differ in their episodes
+/// (their curricula), discriminator settings, slots and GAE λ.
+#[derive(Debug, Clone, Copy)]
+struct Plan {
+    /// `None`: BC (no simulator).
+    adversarial: Option<Adversarial>,
+    policy_lr: f64,
+    disc: DiscConfig,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Adversarial {
+    slots: usize,
+    gae_lambda: f64,
+    curriculum: Curriculum,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Curriculum {
+    /// GAIL: whole trajectories.
+    Full,
+    /// Horizon GAIL: H grows by one every `every` epochs from `start`, up to `max` (0: none).
+    Horizon { start: usize, every: usize, max: usize },
+    /// PS-GAIL: controlled agents grow by one every `every` epochs from `start` up to `max`.
+    Shared { start: usize, every: usize, max: usize, max_steps: usize },
+}
+
+impl Plan {
+    fn of(cfg: &TrainConfig, alg: Algorithm) -> Self {
+        let gail = |disc: DiscConfig, slots: usize, gae_lambda: f64, curriculum: Curriculum| Self {
+            adversarial: Some(Adversarial { slots, gae_lambda, curriculum }),
+            policy_lr: cfg.ppo.lr,
+            disc,
+        };
+        match alg {
+            Algorithm::Bc => Self { adversarial: None, policy_lr: cfg.bc.lr, disc: cfg.gail.disc },
+            Algorithm::Gail => gail(cfg.gail.disc, 1, cfg.ppo.gae_lambda, Curriculum::Full),
+            Algorithm::HorizonGail => {
+                let h = &cfg.horizon_gail;
+                let curriculum =
+                    Curriculum::Horizon { start: h.horizon_start, every: h.horizon_every, max: h.horizon_max };
+                gail(h.disc, 1, h.gae_lambda, curriculum)
+            }
+            Algorithm::PsGail => {
+                let p = &cfg.ps_gail;
+                let curriculum = Curriculum::Shared {
+                    start: p.agents_start,
+                    every: p.agents_every,
+                    max: p.agents_max,
+                    max_steps: p.max_steps,
+                };
+                gail(p.disc, p.agents_max, cfg.ppo.gae_lambda, curriculum)
+            }
+        }
     }
 }
 
-/// The episode rule of an algorithm at an epoch (its curriculum).
-pub fn episodes_at(cfg: &TrainConfig, alg: Algorithm, epoch: usize) -> Episodes {
-    match alg {
-        Algorithm::Bc | Algorithm::Gail => Episodes::Full,
-        Algorithm::HorizonGail => {
-            let h = &cfg.horizon_gail;
-            let mut horizon = h.horizon_start + epoch / h.horizon_every;
-            if h.horizon_max > 0 {
-                horizon = horizon.min(h.horizon_max);
+impl Curriculum {
+    fn at(self, epoch: usize) -> Episodes {
+        match self {
+            Self::Full => Episodes::Full,
+            Self::Horizon { start, every, max } => {
+                let h = start + epoch / every.max(1);
+                Episodes::Horizon(if max > 0 { h.min(max) } else { h })
             }
-            Episodes::Horizon(horizon)
-        }
-        Algorithm::PsGail => {
-            let p = &cfg.ps_gail;
-            let agents = (p.agents_start + epoch / p.agents_every).min(p.agents_max);
-            Episodes::Shared { agents, max_steps: p.max_steps }
+            Self::Shared { start, every, max, max_steps } => {
+                Episodes::Shared { agents: (start + epoch / every.max(1)).min(max), max_steps }
+            }
         }
     }
+}
+
+/// The episode rule of an algorithm at an epoch (its curriculum; BC and GAIL: whole
+/// trajectories).
+pub fn episodes_at(cfg: &TrainConfig, alg: Algorithm, epoch: usize) -> Episodes {
+    Plan::of(cfg, alg).adversarial.map_or(Episodes::Full, |a| a.curriculum.at(epoch))
+}
+
+/// The expert's pairs as tensors.
+struct Expert {
+    x: Tensor,
+    a: Tensor,
+    n: usize,
+}
+
+/// `samples` expert samples of behaviour cloning in minibatches; the mean squared displacement
+/// error (per displacement, m²).
+fn bc_steps(nets: &mut Nets, expert: &Expert, samples: usize, cfg: &TrainConfig, rng: &mut SplitMix64) -> f64 {
+    let device = nets.policy.vs.device();
+    let (mut mse, mut batches) = (0.0, 0.0);
+    let mut left = samples;
+    while left > 0 {
+        let b = left.min(cfg.bc.minibatch.max(1));
+        left -= b;
+        let ix: Vec<i64> = (0..b).map(|_| rng.below(expert.n) as i64).collect();
+        let ix = Tensor::from_slice(&ix).to_device(device);
+        let xn = nets.policy.norm.apply(&expert.x.index_select(0, &ix));
+        let loss = (nets.policy.mean(&xn) - expert.a.index_select(0, &ix)).square().mean(Kind::Float);
+        nets.popt.zero_grad();
+        loss.backward();
+        nets.popt.clip_grad_norm(cfg.ppo.max_grad_norm.max(1.0));
+        nets.popt.step();
+        mse += loss.double_value(&[]) * 2.0; // per displacement (2 values)
+        batches += 1.0;
+    }
+    mse / f64::max(batches, 1.0)
+}
+
+/// One adversarial epoch: a rollout, rewards −log D, the discriminator's steps, the PPO update.
+#[allow(clippy::too_many_arguments)]
+fn gail_epoch(
+    nets: &mut Nets,
+    env: &mut SimVecEnv,
+    expert: &Expert,
+    plan: &Plan,
+    adv: &Adversarial,
+    cfg: &TrainConfig,
+    rngs: (&mut SplitMix64, &mut SplitMix64),
+    m: &mut EpochMetrics,
+) -> Result<u64> {
+    let (ppo_rng, disc_rng) = rngs;
+    let device = nets.policy.vs.device();
+    let dcfg = plan.disc;
+    let t_roll = Instant::now();
+    let mut rollout = ppo::collect(
+        env as &mut dyn VecEnv,
+        &mut nets.policy,
+        &nets.critic,
+        cfg.run.interactions_per_epoch,
+        true,
+        ppo_rng,
+    )?;
+    m.rollout_s = t_roll.elapsed().as_secs_f64();
+    let t_disc = Instant::now();
+    let n = rollout.len();
+    let len = rollout.obs_len;
+    let x = matrix(&rollout.obs, len, device);
+    let xn = nets.policy.norm.apply(&x);
+    let a = matrix(&rollout.action.iter().flat_map(|a| [a[0] as f32, a[1] as f32]).collect::<Vec<_>>(), 2, device);
+    // reward −log D(s, a) with D the probability of "policy": softplus(−logit)
+    let logits = tch::no_grad(|| nets.disc.logit(&xn, &a));
+    let rewards = values(&(-&logits).softplus().clamp(0.0, dcfg.reward_clip));
+    rollout.reward.copy_from_slice(&rewards);
+    m.mean_reward = rewards.iter().map(|&r| r as f64).sum::<f64>() / n.max(1) as f64;
+    // the discriminator: policy pairs labelled 1, expert pairs 0
+    let (mut dl, mut accp, mut acce) = (0.0, 0.0, 0.0);
+    for _ in 0..dcfg.steps {
+        let b = dcfg.minibatch.min(n).max(1);
+        let pi: Vec<i64> = (0..b).map(|_| disc_rng.below(n) as i64).collect();
+        let ei: Vec<i64> = (0..b).map(|_| disc_rng.below(expert.n) as i64).collect();
+        let pi = Tensor::from_slice(&pi).to_device(device);
+        let ei = Tensor::from_slice(&ei).to_device(device);
+        let lp = nets.disc.logit(&xn.index_select(0, &pi), &a.index_select(0, &pi));
+        let xe = nets.policy.norm.apply(&expert.x.index_select(0, &ei));
+        let le = nets.disc.logit(&xe, &expert.a.index_select(0, &ei));
+        let loss = lp.binary_cross_entropy_with_logits::<Tensor>(&lp.ones_like(), None, None, tch::Reduction::Mean)
+            + le.binary_cross_entropy_with_logits::<Tensor>(&le.zeros_like(), None, None, tch::Reduction::Mean);
+        nets.dopt.zero_grad();
+        loss.backward();
+        nets.dopt.clip_grad_norm(cfg.ppo.max_grad_norm.max(1.0));
+        nets.dopt.step();
+        dl += loss.double_value(&[]);
+        accp += lp.gt(0.0).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+        acce += le.le(0.0).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+    }
+    let steps = dcfg.steps.max(1) as f64;
+    (m.disc_loss, m.disc_acc_policy, m.disc_acc_expert) = (dl / steps, accp / steps, acce / steps);
+    m.disc_s = t_disc.elapsed().as_secs_f64();
+    let t_upd = Instant::now();
+    let (advantage, ret) = ppo::advantages(&rollout, cfg.ppo.gamma, adv.gae_lambda);
+    let u = ppo::update(
+        &nets.policy,
+        &nets.critic,
+        &mut nets.popt,
+        &mut nets.copt,
+        &rollout,
+        &advantage,
+        &ret,
+        &cfg.ppo,
+        Some((&expert.x, &expert.a)),
+        ppo_rng,
+    );
+    (m.policy_loss, m.value_loss, m.entropy, m.clip_fraction, m.bc_mse) =
+        (u.policy_loss, u.value_loss, u.entropy, u.clip_fraction, u.bc_mse);
+    m.update_s = t_upd.elapsed().as_secs_f64();
+    m.episodes = rollout.episode_ends().0 as u64;
+    [m.goals, m.collisions, m.offroad, m.timeouts] = env.take_counts();
+    Ok(n as u64)
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -211,6 +382,7 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 /// Train one run. Resuming reads `out/checkpoint` and continues the metrics file.
 pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     let alg = req.algorithm;
+    let plan = Plan::of(cfg, alg);
     tch::set_num_threads(cfg.run.torch_threads.max(1));
     std::fs::create_dir_all(&req.out).with_context(|| format!("creating {}", req.out.display()))?;
     let sim_cfg = cfg.sim.sim_config();
@@ -219,18 +391,27 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     drop(probe);
     let shape = Shape::of(&layout);
     let len = layout.len();
+    // the routes of the observation's waypoints, from the training split (deterministic, so a
+    // resumed run learns the same)
+    let routes = Arc::new(if sim_cfg.route {
+        Routes::learn(&req.scene, &req.train, sim_cfg.exit_match_m)
+    } else {
+        Routes::none()
+    });
 
     // the expert's pairs, thinned to the configured maximum
     let total_steps: usize = super::env::vehicle_tracks(&req.train).iter().map(|&(_, n)| n - 1).sum();
     let stride = total_steps.div_ceil(cfg.run.max_expert_pairs.max(1)).max(1);
-    let (expert_obs, expert_act) = expert_pairs(&req.scene, &req.train, sim_cfg, stride)?;
+    let (expert_obs, expert_act) = expert_pairs(&req.scene, &req.train, &routes, sim_cfg, stride)?;
     anyhow::ensure!(!expert_act.is_empty(), "the training data gives no expert pairs (no vehicle moves)");
-    let n_expert = expert_act.len();
     let device = req.device;
-    let expert_x = matrix(&expert_obs, len, device);
-    let expert_a = matrix(&expert_act.iter().flat_map(|a| [a[0] as f32, a[1] as f32]).collect::<Vec<_>>(), 2, device);
+    let expert = Expert {
+        x: matrix(&expert_obs, len, device),
+        a: matrix(&expert_act.iter().flat_map(|a| [a[0] as f32, a[1] as f32]).collect::<Vec<_>>(), 2, device),
+        n: expert_act.len(),
+    };
 
-    let mut nets = super::net::seeded(req.seed, || Nets::new(shape, cfg, alg, device));
+    let mut nets = super::net::seeded(req.seed, || Nets::new(shape, cfg, &plan, device));
     let ckpt = req.out.join("checkpoint");
     let metrics_path = req.out.join("metrics.jsonl");
     let mut state = State {
@@ -267,32 +448,39 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
         }
     } else {
         // start the normaliser from the expert's observations
-        nets.policy.norm.update(&expert_x);
+        nets.policy.norm.update(&expert.x);
         let _ = std::fs::remove_file(&metrics_path);
     }
     write_atomic(&req.out.join("config.toml"), toml::to_string(cfg).unwrap_or_default().as_bytes())?;
     write_atomic(&req.out.join("layout.json"), serde_json::to_string_pretty(&layout)?.as_bytes())?;
+    routes.write(&req.out.join("routes.json"))?;
 
-    let mut env = match alg {
-        Algorithm::Bc => None,
-        _ => {
-            let slots = if alg == Algorithm::PsGail { cfg.ps_gail.agents_max } else { 1 };
-            let envs = cfg.run.envs;
+    let mut env = match plan.adversarial {
+        None => None,
+        Some(adv) => {
             let mut e = SimVecEnv::new(
                 req.scene.clone(),
                 req.train.clone(),
                 sim_cfg,
-                envs,
-                slots,
-                episodes_at(cfg, alg, state.epoch),
+                cfg.run.envs,
+                adv.slots,
+                adv.curriculum.at(state.epoch),
                 state.env_rng,
             )?;
+            e.set_routes(&routes);
             e.restart_all(state.env_rng)?;
-            Some(e)
+            Some((e, adv))
         }
     };
     let mut ppo_rng = SplitMix64::from_state(state.ppo_rng);
     let mut disc_rng = SplitMix64::from_state(state.disc_rng);
+    // the adversarial algorithms may start from behaviour cloning (not on resume: the
+    // checkpoint holds the pretrained weights)
+    let pretrain = if env.is_some() && !req.resume { cfg.ppo.bc_pretrain_epochs } else { 0 };
+    let mut pretrain_mse = None;
+    for _ in 0..pretrain {
+        pretrain_mse = Some(bc_steps(&mut nets, &expert, cfg.run.interactions_per_epoch, cfg, &mut ppo_rng));
+    }
     let mut metrics_file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -322,117 +510,29 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
         let epoch = state.epoch;
         let mut m =
             EpochMetrics { epoch, algorithm: alg.name().into(), seed: req.seed, agents: 1, ..Default::default() };
-        match (&mut env, alg) {
-            (None, _) => {
-                // BC: one pass of `interactions_per_epoch` expert samples in minibatches
-                let mut mse = 0.0;
-                let mut batches = 0.0;
-                let mut left = cfg.run.interactions_per_epoch;
-                while left > 0 {
-                    let b = left.min(cfg.bc.minibatch.max(1));
-                    left -= b;
-                    let ix: Vec<i64> = (0..b).map(|_| ppo_rng.below(n_expert) as i64).collect();
-                    let ix = Tensor::from_slice(&ix).to_device(device);
-                    let xn = nets.policy.norm.apply(&expert_x.index_select(0, &ix));
-                    let loss = (nets.policy.mean(&xn) - expert_a.index_select(0, &ix)).square().mean(Kind::Float);
-                    nets.popt.zero_grad();
-                    loss.backward();
-                    nets.popt.clip_grad_norm(cfg.ppo.max_grad_norm.max(1.0));
-                    nets.popt.step();
-                    mse += loss.double_value(&[]) * 2.0; // per displacement (2 values)
-                    batches += 1.0;
-                }
-                m.bc_mse = mse / batches;
+        match &mut env {
+            None => {
+                // BC: `interactions_per_epoch` expert samples in minibatches
+                m.bc_mse = bc_steps(&mut nets, &expert, cfg.run.interactions_per_epoch, cfg, &mut ppo_rng);
                 m.update_s = t0.elapsed().as_secs_f64();
                 state.interactions += cfg.run.interactions_per_epoch as u64;
             }
-            (Some(env), _) => {
-                let episodes = episodes_at(cfg, alg, epoch);
+            Some((env, adv)) => {
+                let episodes = adv.curriculum.at(epoch);
                 env.set_episodes(episodes);
                 match episodes {
                     Episodes::Horizon(h) => m.horizon = h,
                     Episodes::Shared { agents, .. } => m.agents = agents,
                     Episodes::Full => {}
                 }
-                let dcfg = disc_config(cfg, alg);
-                let t_roll = Instant::now();
-                let mut rollout = ppo::collect(
-                    env as &mut dyn VecEnv,
-                    &mut nets.policy,
-                    &nets.critic,
-                    cfg.run.interactions_per_epoch,
-                    true,
-                    &mut ppo_rng,
-                )?;
-                m.rollout_s = t_roll.elapsed().as_secs_f64();
-                let t_disc = Instant::now();
-                let n = rollout.len();
-                let x = matrix(&rollout.obs, len, device);
-                let xn = nets.policy.norm.apply(&x);
-                let a = matrix(
-                    &rollout.action.iter().flat_map(|a| [a[0] as f32, a[1] as f32]).collect::<Vec<_>>(),
-                    2,
-                    device,
-                );
-                // reward −log D(s, a) with D the probability of "policy": softplus(−logit)
-                let logits = tch::no_grad(|| nets.disc.logit(&xn, &a));
-                let rewards = values(&(-&logits).softplus().clamp(0.0, dcfg.reward_clip));
-                rollout.reward.copy_from_slice(&rewards);
-                m.mean_reward = rewards.iter().map(|&r| r as f64).sum::<f64>() / n.max(1) as f64;
-                // the discriminator: policy pairs labelled 1, expert pairs 0
-                let (mut dl, mut accp, mut acce) = (0.0, 0.0, 0.0);
-                for _ in 0..dcfg.steps {
-                    let b = dcfg.minibatch.min(n).max(1);
-                    let pi: Vec<i64> = (0..b).map(|_| disc_rng.below(n) as i64).collect();
-                    let ei: Vec<i64> = (0..b).map(|_| disc_rng.below(n_expert) as i64).collect();
-                    let pi = Tensor::from_slice(&pi).to_device(device);
-                    let ei = Tensor::from_slice(&ei).to_device(device);
-                    let lp = nets.disc.logit(&xn.index_select(0, &pi), &a.index_select(0, &pi));
-                    let xe = nets.policy.norm.apply(&expert_x.index_select(0, &ei));
-                    let le = nets.disc.logit(&xe, &expert_a.index_select(0, &ei));
-                    let loss = lp.binary_cross_entropy_with_logits::<Tensor>(
-                        &lp.ones_like(),
-                        None,
-                        None,
-                        tch::Reduction::Mean,
-                    ) + le.binary_cross_entropy_with_logits::<Tensor>(
-                        &le.zeros_like(),
-                        None,
-                        None,
-                        tch::Reduction::Mean,
-                    );
-                    nets.dopt.zero_grad();
-                    loss.backward();
-                    nets.dopt.clip_grad_norm(cfg.ppo.max_grad_norm.max(1.0));
-                    nets.dopt.step();
-                    dl += loss.double_value(&[]);
-                    accp += lp.gt(0.0).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
-                    acce += le.le(0.0).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+                if epoch == 0 {
+                    if let Some(mse) = pretrain_mse {
+                        m.bc_pretrain_mse = mse;
+                    }
                 }
-                let steps = dcfg.steps.max(1) as f64;
-                (m.disc_loss, m.disc_acc_policy, m.disc_acc_expert) = (dl / steps, accp / steps, acce / steps);
-                m.disc_s = t_disc.elapsed().as_secs_f64();
-                let t_upd = Instant::now();
-                let lambda =
-                    if alg == Algorithm::HorizonGail { cfg.horizon_gail.gae_lambda } else { cfg.ppo.gae_lambda };
-                let (adv, ret) = ppo::advantages(&rollout, cfg.ppo.gamma, lambda);
-                let u = ppo::update(
-                    &nets.policy,
-                    &nets.critic,
-                    &mut nets.popt,
-                    &mut nets.copt,
-                    &rollout,
-                    &adv,
-                    &ret,
-                    &cfg.ppo,
-                    &mut ppo_rng,
-                );
-                (m.policy_loss, m.value_loss, m.entropy, m.clip_fraction) =
-                    (u.policy_loss, u.value_loss, u.entropy, u.clip_fraction);
-                m.update_s = t_upd.elapsed().as_secs_f64();
-                m.episodes = rollout.episode_ends().0 as u64;
-                [m.goals, m.collisions, m.offroad, m.timeouts] = env.take_counts();
-                state.interactions += n as u64;
+                let adv = *adv;
+                state.interactions +=
+                    gail_epoch(&mut nets, env, &expert, &plan, &adv, cfg, (&mut ppo_rng, &mut disc_rng), &mut m)?;
             }
         }
         state.epoch += 1;
@@ -450,10 +550,10 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
         });
         out_metrics.push(m);
         if state.epoch % cfg.run.checkpoint_every.max(1) == 0 || state.epoch == end {
-            if let Some(env) = &mut env {
+            if let Some((env, adv)) = &mut env {
                 // episodes restart at every checkpoint: an uninterrupted run does what a resumed one does
                 state.env_rng = env.rng_state();
-                env.set_episodes(episodes_at(cfg, alg, state.epoch));
+                env.set_episodes(adv.curriculum.at(state.epoch));
                 env.restart_all(state.env_rng)?;
             }
             state.ppo_rng = ppo_rng.state();
@@ -469,12 +569,21 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     }
     bar.finish_and_clear();
     nets.policy.vs.save(req.out.join("policy.ot"))?;
-    super::export::write(&nets.policy, &layout, &req.out.join("policy.onnx"), alg.name(), req.seed, state.epoch)?;
+    super::export::write(
+        &nets.policy,
+        &layout,
+        &routes,
+        &req.out.join("policy.onnx"),
+        alg.name(),
+        req.seed,
+        state.epoch,
+    )?;
     Ok(Trained {
         policy: nets.policy,
         epochs: state.epoch,
         interactions: state.interactions,
         seconds: started.elapsed().as_secs_f64(),
         metrics: out_metrics,
+        routes,
     })
 }

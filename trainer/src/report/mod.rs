@@ -126,7 +126,7 @@ pub const CURVES: [(&str, &str, &str, &str); 10] = [
     ("disc_loss", "discriminator loss", "binary cross-entropy", "The discriminator's loss on policy and expert pairs."),
     ("value_loss", "PPO value loss", "squared error", "The critic's regression loss in the PPO update; Horizon GAIL's n-step targets bootstrap from the critic at the horizon."),
     ("entropy", "policy entropy", "nats", "Entropy of the Gaussian policy over displacements; a collapse to very low values means the policy stopped exploring."),
-    ("bc_mse", "BC mean squared error", "m²", "Behaviour cloning's regression error of the expert displacement per step."),
+    ("bc_mse", "BC mean squared error", "m²", "Behaviour cloning's regression error of the expert displacement per step; for the GAIL variants, of the behaviour-cloning term of their PPO loss (ppo.bc_coef)."),
     ("goals", "goals reached per epoch", "agents", "Controlled agents that reached their goal exit during the epoch's rollout."),
     ("collisions", "agent collisions per epoch", "agents", "Controlled agents whose episode ended in a collision with another agent during the epoch's rollout."),
     ("offroad", "off-road ends per epoch", "agents", "Controlled agents whose episode ended off the drivable surface during the epoch's rollout."),

@@ -8,6 +8,7 @@
 //! - [`expert`]: the rule-based expert that drives the built-in roundabout's traffic.
 //! - [`realism`]: speed and time-gap distributions of a trajectory set (the expert's sanity check).
 //! - [`record`]: recorded trajectories indexed by frame (the playback source), with checks.
+//! - [`routes`]: route prototypes learnt from training trajectories (the route waypoints).
 //! - [`lidar`]: the exact pseudo-LiDAR scan (static layers and other agents).
 //! - [`obs`]: the observation layout and its JSON sidecar.
 //! - [`world`]: the simulator core (reset to any frame, playback, policy agents, collisions, goals).
@@ -30,6 +31,7 @@ pub mod obs;
 pub mod path;
 pub mod realism;
 pub mod record;
+pub mod routes;
 pub mod vcam;
 pub mod world;
 

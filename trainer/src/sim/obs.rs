@@ -8,7 +8,12 @@
 //!    `stack × CHANNELS` input channels over `beams` positions (the paper's 1×1 convolutions).
 //! 2. the scalars of [`SCALARS`];
 //! 3. a one-hot of the goal exit over the scene's exits sorted by id (all zero when the goal is
-//!    not an exit but the recorded end point).
+//!    not an exit but the recorded end point);
+//! 4. (layout version 2, when [`ObsLayout::route_ahead_m`] is not empty) the route waypoints:
+//!    for each distance `d` of [`ObsLayout::route_ahead_m`], the point `d` metres ahead of the
+//!    agent's progress along its route to the goal ([`super::routes`]), as `(forward, left)`
+//!    metres in the agent's frame; without a route, the point `d` metres along the straight line
+//!    from the agent to its goal region's nearest point.
 //!
 //! The action is a displacement over one step in the agent's own frame: `(forward, left)` metres
 //! along and across its heading at the start of the step.
@@ -27,7 +32,11 @@ pub const SCALARS: [(&str, &str); 6] = [
 ];
 
 /// Version of the layout written to sidecars; bump on any change of meaning or order.
-pub const LAYOUT_VERSION: u32 = 1;
+/// Version 2 added the route waypoints.
+pub const LAYOUT_VERSION: u32 = 2;
+
+/// The distances ahead along the route of the waypoints in an observation, metres.
+pub const ROUTE_AHEAD_M: [f64; 8] = [1.0, 2.5, 4.5, 7.0, 10.0, 14.0, 19.0, 25.0];
 
 /// Sizes of the parts of an observation.
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
@@ -40,6 +49,9 @@ pub struct ObsLayout {
     pub exit_ids: Vec<u32>,
     /// Seconds per step.
     pub dt: f64,
+    /// Distances ahead of the route waypoints, metres (empty: none, layout version 1).
+    #[serde(default)]
+    pub route_ahead_m: Vec<f64>,
 }
 
 impl ObsLayout {
@@ -58,9 +70,19 @@ impl ObsLayout {
         self.stack * CHANNELS
     }
 
-    /// Values after the stack (scalars and the exit one-hot).
+    /// Values after the stack (scalars, the exit one-hot and the route waypoints).
     pub fn tail_len(&self) -> usize {
-        SCALARS.len() + self.exit_ids.len()
+        SCALARS.len() + self.exit_ids.len() + self.route_len()
+    }
+
+    /// Values of the route waypoints (two per waypoint).
+    pub fn route_len(&self) -> usize {
+        2 * self.route_ahead_m.len()
+    }
+
+    /// Offset of the route waypoints in an observation.
+    pub fn route_offset(&self) -> usize {
+        self.lidar_len() + SCALARS.len() + self.exit_ids.len()
     }
 
     /// Values per observation.
@@ -76,7 +98,7 @@ impl ObsLayout {
     /// The JSON sidecar describing this layout (and the action) for simulators loading a policy.
     pub fn sidecar(&self) -> Sidecar {
         Sidecar {
-            layout_version: LAYOUT_VERSION,
+            layout_version: if self.route_ahead_m.is_empty() { 1 } else { LAYOUT_VERSION },
             dt_s: self.dt,
             observation: SidecarObservation {
                 length: self.len(),
@@ -113,6 +135,18 @@ impl ObsLayout {
                               recorded end point rather than an exit"
                         .into(),
                 },
+                route_waypoints: (!self.route_ahead_m.is_empty()).then(|| SidecarRoute {
+                    offset: self.route_offset(),
+                    ahead_m: self.route_ahead_m.clone(),
+                    order: "for each distance d of ahead_m: (forward, left) metres, in the agent's frame".into(),
+                    meaning: "the point d metres ahead of the agent's progress along its route to the goal exit \
+                              (the routes of the sidecar: the route ending at the goal exit nearest the agent when \
+                              it took control, distance plus 4 m per radian of heading disagreement; progress = \
+                              projection on the route within 3 m back and 15 m ahead of the last; past the route's \
+                              end, straight on along its last heading); without a route, d metres along the \
+                              straight line to the goal region's nearest point"
+                        .into(),
+                }),
             },
             action: SidecarAction {
                 length: 2,
@@ -147,6 +181,18 @@ pub struct SidecarObservation {
     pub lidar: SidecarLidar,
     pub scalars: SidecarSpan,
     pub goal_exit_one_hot: SidecarOneHot,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub route_waypoints: Option<SidecarRoute>,
+}
+
+/// The route waypoints block of the sidecar.
+#[derive(Debug, Clone, Serialize)]
+#[allow(missing_docs)]
+pub struct SidecarRoute {
+    pub offset: usize,
+    pub ahead_m: Vec<f64>,
+    pub order: String,
+    pub meaning: String,
 }
 
 /// The LiDAR block of the sidecar.

@@ -97,6 +97,31 @@ impl Path {
         }
         best
     }
+    /// Arc length of the point of the path nearest to `p` among those with arc length in
+    /// `[lo, hi]` (clamped to the path).
+    pub fn project_within(&self, p: GroundPoint, lo: f64, hi: f64) -> f64 {
+        let (lo, hi) = (lo.max(0.0), hi.min(self.length()));
+        if hi <= lo {
+            return lo.min(self.length());
+        }
+        let mut best = (lo, f64::INFINITY);
+        for (i, w) in self.points.windows(2).enumerate() {
+            let (a, b) = (self.cumulative[i], self.cumulative[i + 1]);
+            if b < lo || a > hi {
+                continue;
+            }
+            let (dx, dy) = (w[1].x - w[0].x, w[1].y - w[0].y);
+            let len = b - a;
+            let t = ((p.x - w[0].x) * dx + (p.y - w[0].y) * dy) / (len * len);
+            let s = (a + t * len).clamp(lo.max(a), hi.min(b));
+            let q = self.pose(s).at;
+            let d = q.distance(p);
+            if d < best.1 {
+                best = (s, d);
+            }
+        }
+        best.0
+    }
 }
 
 /// An angle wrapped into (−π, π].

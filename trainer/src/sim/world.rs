@@ -31,6 +31,7 @@ use super::grid::EdgeGrid;
 use super::lidar::{AgentShape, Lidar, LidarConfig, ScanBuffer};
 use super::obs::{ObsLayout, SCALARS};
 use super::record::{Recording, State};
+use super::routes::{RouteProgress, Routes};
 use std::sync::Arc;
 use vibe_shared::formats::scene::{ExitGeometry, Scene};
 use vibe_shared::GroundPoint;
@@ -56,6 +57,8 @@ pub struct SimConfig {
     /// Whether reaching the goal ends the agent's episode (training) or the agent goes on as
     /// recorded until its recording ends (evaluation).
     pub release_at_goal: bool,
+    /// Whether observations carry the route waypoints ([`super::obs::ROUTE_AHEAD_M`]).
+    pub route: bool,
 }
 
 impl Default for SimConfig {
@@ -67,6 +70,7 @@ impl Default for SimConfig {
             goal_radius_m: 3.0,
             end_on_collision: true,
             release_at_goal: true,
+            route: true,
         }
     }
 }
@@ -110,6 +114,11 @@ impl SceneIndex {
     /// tolerance (the one off-road rule of the simulator, the metrics and `prepare`).
     pub fn off_road(&self, p: GroundPoint) -> bool {
         self.grid.off_road(p, self.offroad_tolerance_m)
+    }
+
+    /// The id of one-hot exit `k`.
+    pub fn exit_id(&self, k: usize) -> u32 {
+        self.scene.exits[self.exit_order[k]].id
     }
 
     /// The exit ids in one-hot order.
@@ -273,6 +282,8 @@ struct Slot {
     released: bool,
     /// Its index in `present` this frame.
     at: usize,
+    /// Its route to the goal and its progress on it.
+    route: Option<RouteProgress>,
 }
 
 /// One simulated environment.
@@ -295,6 +306,7 @@ pub struct Env {
     left: Vec<u32>,
     epoch: u32,
     scan_buf: ScanBuffer,
+    routes: Arc<Routes>,
     /// Vehicles that wanted a slot but found none (counted; they are played back instead).
     pub overflow: u64,
 }
@@ -305,7 +317,9 @@ impl Env {
     /// An environment with `slots` controlled-agent slots over a scene and recording.
     pub fn new(scene: Arc<SceneIndex>, rec: Arc<Recording>, cfg: SimConfig, slots: usize) -> Self {
         let cfg = SimConfig { stack: cfg.stack.max(1), ..cfg };
-        let layout = ObsLayout { lidar: cfg.lidar, stack: cfg.stack, exit_ids: scene.exit_ids(), dt: rec.dt };
+        let route_ahead_m = if cfg.route { super::obs::ROUTE_AHEAD_M.to_vec() } else { Vec::new() };
+        let layout =
+            ObsLayout { lidar: cfg.lidar, stack: cfg.stack, exit_ids: scene.exit_ids(), dt: rec.dt, route_ahead_m };
         let most = (rec.first_frame..=rec.last_frame()).map(|f| rec.active(f).len()).max().unwrap_or(0);
         let slot = Slot {
             track: 0,
@@ -318,6 +332,7 @@ impl Env {
             fresh: false,
             released: false,
             at: 0,
+            route: None,
         };
         Self {
             scan_buf: ScanBuffer::new(&cfg.lidar),
@@ -328,6 +343,7 @@ impl Env {
             left: vec![0; rec.tracks.len()],
             epoch: 0,
             slots: vec![slot; slots],
+            routes: Arc::new(Routes::none()),
             layout,
             scene,
             rec,
@@ -336,6 +352,37 @@ impl Env {
             control_vehicles: false,
             overflow: 0,
         }
+    }
+
+    /// Use `routes` for the route waypoints (learnt from the training split: [`Routes::learn`]);
+    /// agents under control now pick their route again. Without routes every agent's waypoints
+    /// lie on the straight line to its goal.
+    pub fn set_routes(&mut self, routes: Arc<Routes>) {
+        self.routes = routes;
+        for k in 0..self.slots.len() {
+            if self.slots[k].active {
+                self.slots[k].route = self.pick_route(k);
+            }
+        }
+    }
+
+    /// The routes in use.
+    pub fn routes(&self) -> &Arc<Routes> {
+        &self.routes
+    }
+
+    /// The route progress of an occupied slot (`None` also when it has no route).
+    pub fn slot_route(&self, slot: usize) -> Option<RouteProgress> {
+        self.slots.get(slot).filter(|s| s.active).and_then(|s| s.route)
+    }
+
+    fn pick_route(&self, k: usize) -> Option<RouteProgress> {
+        let s = &self.slots[k];
+        let (exit, point) = match s.goal {
+            Goal::Exit(e) => (Some(self.scene.exit_id(e)), s.state.position()),
+            Goal::Point(q) => (None, q),
+        };
+        self.routes.pick(exit, point, s.state.position(), s.state.psi)
     }
 
     /// The observation layout.
@@ -453,6 +500,7 @@ impl Env {
         s.head = 0;
         s.active = true;
         s.fresh = true;
+        self.slots[k].route = self.pick_route(k);
     }
 
     fn release(&mut self, k: usize) {
@@ -590,6 +638,7 @@ impl Env {
                 if let Some(next) = self.rec.tracks[s.track].at(self.frame + 1) {
                     s.state = *next;
                 }
+                s.route = s.route.map(|r| self.routes.advance(r, s.state.position()));
                 continue;
             };
             let [f, l] = actions[k];
@@ -602,6 +651,7 @@ impl Env {
             if dx.hypot(dy) > MOVE_EPS {
                 s.state.psi = dy.atan2(dx);
             }
+            s.route = s.route.map(|r| self.routes.advance(r, s.state.position()));
         }
         self.frame += 1;
         for (k, i) in info.iter_mut().enumerate().take(n) {
@@ -665,10 +715,22 @@ impl Env {
         for (o, v) in tail.iter_mut().zip(scalars) {
             *o = v as f32;
         }
-        let hot = &mut tail[SCALARS.len()..];
+        let hot = &mut tail[SCALARS.len()..SCALARS.len() + layout.exit_ids.len()];
         hot.iter_mut().for_each(|v| *v = 0.0);
         if let Goal::Exit(e) = s.goal {
             hot[e] = 1.0;
+        }
+        let route = &mut out[layout.route_offset()..];
+        for (i, &d) in layout.route_ahead_m.iter().enumerate() {
+            let w = match s.route {
+                Some(r) => self.routes.ahead(r, d),
+                // no route: along the straight line to the goal region
+                None if dist > 1e-9 => GroundPoint::new(p.x + gx / dist * d, p.y + gy / dist * d),
+                None => GroundPoint::new(p.x + cs * d, p.y + sn * d),
+            };
+            let (wx, wy) = (w.x - p.x, w.y - p.y);
+            route[2 * i] = (cs * wx + sn * wy) as f32;
+            route[2 * i + 1] = (-sn * wx + cs * wy) as f32;
         }
     }
 }
