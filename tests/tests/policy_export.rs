@@ -7,7 +7,7 @@ use vibe_edge::runtime::{run_single_f32, session_from_bytes};
 use vibe_trainer::learn::export::{policy_onnx, sidecar};
 use vibe_trainer::learn::net::{matrix, seeded, values, NetConfig, Policy, Shape};
 use vibe_trainer::sim::lidar::LidarConfig;
-use vibe_trainer::sim::obs::{ObsLayout, ROUTE_AHEAD_M};
+use vibe_trainer::sim::obs::{Motion, ObsLayout, ROUTE_AHEAD_M};
 use vibe_trainer::sim::routes::{Route, Routes, RoutesFile, ROUTES_VERSION};
 
 #[test]
@@ -18,6 +18,7 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
         exit_ids: vec![1, 2, 3, 4],
         dt: 1.0 / 15.0,
         route_ahead_m: ROUTE_AHEAD_M.to_vec(),
+        motion: Motion::Chord,
     };
     let shape = Shape::of(&layout);
     let mut policy = seeded(21, || Policy::new(shape, &NetConfig::default(), Device::Cpu));

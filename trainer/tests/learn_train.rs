@@ -110,3 +110,22 @@ fn a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one() {
         assert_eq!(strip(&a), strip(&b), "{}: the metrics files differ", alg.name());
     }
 }
+
+#[test]
+fn a_fresh_run_in_a_used_folder_leaves_nothing_of_the_earlier_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bc");
+    std::fs::create_dir_all(out.join("snapshots")).unwrap();
+    std::fs::create_dir_all(out.join("checkpoint")).unwrap();
+    // an earlier run's snapshot at an epoch this run never reaches, and its checkpoint state
+    std::fs::write(out.join("snapshots").join("policy_e00150.ot"), b"stale").unwrap();
+    std::fs::write(out.join("checkpoint").join("state.json"), b"{}").unwrap();
+    train(&small(), &request(Algorithm::Bc, &out)).unwrap();
+    let mut snaps: Vec<String> = std::fs::read_dir(out.join("snapshots"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    snaps.sort();
+    assert_eq!(snaps, ["policy_e00002.ot", "policy_e00004.ot"]);
+    assert_ne!(std::fs::read(out.join("checkpoint").join("state.json")).unwrap(), b"{}");
+}

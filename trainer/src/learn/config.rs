@@ -86,6 +86,9 @@ pub struct SimSection {
     /// Observations carry the waypoints of the route to the goal (routes learnt from the
     /// training split; layout version 2). `false`: layout version 1, goal distance and bearing only.
     pub route: bool,
+    /// How controlled agents move by their actions: `arc` (a kinematic bicycle's arc, curvature
+    /// limited per class) or `chord` (layout version 1: straight to the displaced point).
+    pub motion: crate::sim::obs::Motion,
 }
 
 impl Default for SimSection {
@@ -99,6 +102,7 @@ impl Default for SimSection {
             goal_radius_m: d.goal_radius_m,
             offroad_tolerance_m: crate::sim::world::DEFAULT_OFFROAD_TOLERANCE_M,
             route: d.route,
+            motion: d.motion,
         }
     }
 }
@@ -114,6 +118,7 @@ impl SimSection {
             end_on_collision: true,
             release_at_goal: true,
             route: self.route,
+            motion: self.motion,
         }
     }
 
@@ -132,11 +137,18 @@ pub struct BcConfig {
     pub lr: f64,
     /// Samples per minibatch.
     pub minibatch: usize,
+    /// DART-style noise injection: the expert replay's executed displacement gets Gaussian noise
+    /// of this many metres per step and each label corrects the drift (0: the expert's own
+    /// steps). Used by BC and by the GAIL variants' BC pretraining and BC term; their
+    /// discriminators always see the expert's own pairs.
+    pub noise_m: f64,
+    /// A label corrects the offset from the recording over this many steps.
+    pub correct_steps: f64,
 }
 
 impl Default for BcConfig {
     fn default() -> Self {
-        Self { lr: 1e-3, minibatch: 256 }
+        Self { lr: 1e-3, minibatch: 256, noise_m: 0.05, correct_steps: 5.0 }
     }
 }
 
@@ -268,6 +280,12 @@ impl Validate for TrainConfig {
         }
         check_positive(source, "ppo.lr", self.ppo.lr)?;
         check_positive(source, "bc.lr", self.bc.lr)?;
+        if !(self.bc.noise_m.is_finite() && self.bc.noise_m >= 0.0) {
+            return err("bc.noise_m", "must be a distance (0 or more)");
+        }
+        if !(self.bc.correct_steps.is_finite() && self.bc.correct_steps >= 1.0) {
+            return err("bc.correct_steps", "must be at least 1");
+        }
         if !(0.0..=1.0).contains(&self.ppo.gamma) || !(0.0..=1.0).contains(&self.ppo.gae_lambda) {
             return err("ppo.gamma", "gamma and gae_lambda must be in [0, 1]");
         }
@@ -315,6 +333,7 @@ exit_match_m = 8.0            # a track ending this near an exit has that exit a
 goal_radius_m = 3.0           # goal reached within this distance of the goal region
 offroad_tolerance_m = 1.0     # a vehicle is off-road only this far beyond the drivable surface
 route = true                  # observations carry waypoints of the route to the goal (learnt from the data)
+motion = "chord"              # "chord": to the displaced point, heading along it; "arc": a curvature-limited arc
 
 [net]
 conv1 = 15                    # channels of the first 1x1 convolution (paper: 15)
@@ -338,6 +357,8 @@ bc_coef = 20.0                # weight of a BC loss on expert pairs added to the
 [bc]
 lr = 0.001
 minibatch = 256
+noise_m = 0.05                # DART: noise on the expert replay's steps, m (labels correct the drift; 0: none)
+correct_steps = 5.0           # a label corrects the offset from the recording over this many steps
 
 [gail.disc]
 lr = 0.0003                   # discriminator Adam learning rate

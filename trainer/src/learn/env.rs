@@ -262,6 +262,79 @@ impl VecEnv for SimVecEnv {
 /// Expert observations (flat, `n × obs_len`) and their actions.
 pub type Pairs = (Vec<f32>, Vec<[f64; 2]>);
 
+/// How behaviour cloning's pairs are perturbed (DART-style noise injection): each vehicle track
+/// is replayed with Gaussian noise of `noise_m` metres (per component) added to the executed
+/// displacement, so the replay drifts from the recording as a policy would; each pair's label
+/// is the recorded step plus a correction of `1 / correct_steps` of the current offset from the
+/// recorded position (in the agent's frame), so the policy learns to return to where the expert
+/// drove rather than to continue a mistake. Without noise the labels are the expert's steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Perturbation {
+    /// Standard deviation of the executed displacement's noise, metres per step.
+    pub noise_m: f64,
+    /// Steps over which a label corrects the offset from the recording.
+    pub correct_steps: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+}
+
+/// Behaviour cloning's pairs under a [`Perturbation`] (every `stride`-th step kept).
+pub fn perturbed_pairs(
+    scene: &Arc<SceneIndex>,
+    rec: &Arc<Recording>,
+    routes: &Arc<Routes>,
+    cfg: SimConfig,
+    stride: usize,
+    p: Perturbation,
+) -> anyhow::Result<Pairs> {
+    let tracks = vehicle_tracks(rec);
+    let stride = stride.max(1);
+    let k = p.correct_steps.max(1.0);
+    let parts: Vec<anyhow::Result<Pairs>> = tracks
+        .par_iter()
+        .map(|&(t, _)| {
+            let mut rng = SplitMix64::new(p.seed ^ (t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            let mut env = Env::new(scene.clone(), rec.clone(), cfg, 1);
+            env.set_routes(routes.clone());
+            let track = &rec.tracks[t];
+            env.reset(track.first_frame, &Control::Tracks(vec![track.id]))?;
+            let len = env.layout().len();
+            let (mut obs, mut acts) = (Vec::new(), Vec::new());
+            let mut row = vec![0.0f32; len];
+            let mut info = [StepInfo::default()];
+            let mut n = 0usize;
+            while let (Some(full), Some(s), Some(now)) =
+                (env.expert_action(0), env.slot_state(0), track.at(env.frame()).copied())
+            {
+                // expert_action corrects the whole offset in one step; keep 1/k of it
+                let (sn, cs) = s.psi.sin_cos();
+                let (ox, oy) = (now.x - s.x, now.y - s.y);
+                let off = [cs * ox + sn * oy, -sn * ox + cs * oy];
+                let label = [full[0] - (1.0 - 1.0 / k) * off[0], full[1] - (1.0 - 1.0 / k) * off[1]];
+                if n % stride == 0 {
+                    env.observe(0, &mut row);
+                    obs.extend_from_slice(&row);
+                    acts.push(label);
+                }
+                n += 1;
+                let act = [label[0] + p.noise_m * rng.normal(), label[1] + p.noise_m * rng.normal()];
+                env.step(&[act], &mut info)?;
+                if info[0].done {
+                    break;
+                }
+            }
+            Ok((obs, acts))
+        })
+        .collect();
+    let (mut obs, mut acts) = (Vec::new(), Vec::new());
+    for part in parts {
+        let (o, a) = part?;
+        obs.extend(o);
+        acts.extend(a);
+    }
+    Ok((obs, acts))
+}
+
 /// The expert's pairs: every vehicle track of the recording replayed in the simulator by its own
 /// actions from its first frame, one (observation, action) per step, every `stride`-th kept.
 pub fn expert_pairs(

@@ -15,7 +15,7 @@
 
 use super::adam::Adam;
 use super::config::{Algorithm, DiscConfig, TrainConfig};
-use super::env::{expert_pairs, Episodes, SimVecEnv};
+use super::env::{expert_pairs, perturbed_pairs, Episodes, Perturbation, SimVecEnv};
 use super::net::{matrix, values, Critic, Discriminator, Policy, Shape};
 use super::ppo::{self, VecEnv};
 use crate::sim::record::Recording;
@@ -299,6 +299,7 @@ fn gail_epoch(
     nets: &mut Nets,
     env: &mut SimVecEnv,
     expert: &Expert,
+    bc: &Expert,
     plan: &Plan,
     adv: &Adversarial,
     cfg: &TrainConfig,
@@ -364,7 +365,7 @@ fn gail_epoch(
         &advantage,
         &ret,
         &cfg.ppo,
-        Some((&expert.x, &expert.a)),
+        Some((&bc.x, &bc.a)),
         ppo_rng,
     );
     (m.policy_loss, m.value_loss, m.entropy, m.clip_fraction, m.bc_mse) =
@@ -405,11 +406,23 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     let (expert_obs, expert_act) = expert_pairs(&req.scene, &req.train, &routes, sim_cfg, stride)?;
     anyhow::ensure!(!expert_act.is_empty(), "the training data gives no expert pairs (no vehicle moves)");
     let device = req.device;
-    let expert = Expert {
-        x: matrix(&expert_obs, len, device),
-        a: matrix(&expert_act.iter().flat_map(|a| [a[0] as f32, a[1] as f32]).collect::<Vec<_>>(), 2, device),
-        n: expert_act.len(),
+    let tensors = |obs: &[f32], act: &[[f64; 2]]| Expert {
+        x: matrix(obs, len, device),
+        a: matrix(&act.iter().flat_map(|a| [a[0] as f32, a[1] as f32]).collect::<Vec<_>>(), 2, device),
+        n: act.len(),
     };
+    let expert = tensors(&expert_obs, &expert_act);
+    // behaviour cloning's pairs: the expert's, or perturbed ones (DART) when configured
+    let perturbed = if cfg.bc.noise_m > 0.0 {
+        let p = Perturbation { noise_m: cfg.bc.noise_m, correct_steps: cfg.bc.correct_steps, seed: req.seed ^ 0xDA27 };
+        let (o, a) = perturbed_pairs(&req.scene, &req.train, &routes, sim_cfg, stride, p)?;
+        anyhow::ensure!(!a.is_empty(), "the perturbed replay gives no pairs");
+        Some(tensors(&o, &a))
+    } else {
+        None
+    };
+    drop((expert_obs, expert_act));
+    let bc_pairs = perturbed.as_ref().unwrap_or(&expert);
 
     let mut nets = super::net::seeded(req.seed, || Nets::new(shape, cfg, &plan, device));
     let ckpt = req.out.join("checkpoint");
@@ -449,7 +462,14 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     } else {
         // start the normaliser from the expert's observations
         nets.policy.norm.update(&expert.x);
+        // a fresh run in a used folder: nothing of the earlier run may pass for this one's (model
+        // selection reads every snapshot in the folder)
         let _ = std::fs::remove_file(&metrics_path);
+        for stale in [req.out.join("snapshots"), ckpt.clone()] {
+            if stale.is_dir() {
+                std::fs::remove_dir_all(&stale).with_context(|| format!("removing {}", stale.display()))?;
+            }
+        }
     }
     write_atomic(&req.out.join("config.toml"), toml::to_string(cfg).unwrap_or_default().as_bytes())?;
     write_atomic(&req.out.join("layout.json"), serde_json::to_string_pretty(&layout)?.as_bytes())?;
@@ -479,7 +499,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     let pretrain = if env.is_some() && !req.resume { cfg.ppo.bc_pretrain_epochs } else { 0 };
     let mut pretrain_mse = None;
     for _ in 0..pretrain {
-        pretrain_mse = Some(bc_steps(&mut nets, &expert, cfg.run.interactions_per_epoch, cfg, &mut ppo_rng));
+        pretrain_mse = Some(bc_steps(&mut nets, bc_pairs, cfg.run.interactions_per_epoch, cfg, &mut ppo_rng));
     }
     let mut metrics_file = std::fs::OpenOptions::new()
         .create(true)
@@ -513,7 +533,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
         match &mut env {
             None => {
                 // BC: `interactions_per_epoch` expert samples in minibatches
-                m.bc_mse = bc_steps(&mut nets, &expert, cfg.run.interactions_per_epoch, cfg, &mut ppo_rng);
+                m.bc_mse = bc_steps(&mut nets, bc_pairs, cfg.run.interactions_per_epoch, cfg, &mut ppo_rng);
                 m.update_s = t0.elapsed().as_secs_f64();
                 state.interactions += cfg.run.interactions_per_epoch as u64;
             }
@@ -531,8 +551,17 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
                     }
                 }
                 let adv = *adv;
-                state.interactions +=
-                    gail_epoch(&mut nets, env, &expert, &plan, &adv, cfg, (&mut ppo_rng, &mut disc_rng), &mut m)?;
+                state.interactions += gail_epoch(
+                    &mut nets,
+                    env,
+                    &expert,
+                    bc_pairs,
+                    &plan,
+                    &adv,
+                    cfg,
+                    (&mut ppo_rng, &mut disc_rng),
+                    &mut m,
+                )?;
             }
         }
         state.epoch += 1;

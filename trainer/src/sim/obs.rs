@@ -21,6 +21,56 @@
 use super::lidar::{LidarConfig, CHANNELS, CHANNEL_NAMES};
 use serde::Serialize;
 
+/// How a controlled agent moves by its `(forward, left)` action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Motion {
+    /// The default (and layout version 1's): the agent moves by the displacement and turns to
+    /// its direction (when it is longer than 0.05 m), however sharp the turn and however slow
+    /// the agent.
+    #[default]
+    Chord,
+    /// The agent moves along the circular arc tangent to its heading through the displaced point,
+    /// turning by twice the displacement's angle (a kinematic bicycle's path over one step); an
+    /// arc sharper than the class's curvature limit ([`max_curvature`]) is cut to that limit over
+    /// the displacement's length. A car cannot slide sideways or spin on the spot. (Measured
+    /// worse than `Chord` on tracked data whose first headings are wrong: BENCHMARKS.md.)
+    Arc,
+}
+
+/// The sharpest path a vehicle class can drive, 1/m (a car's turning radius about 4 m).
+pub fn max_curvature(class: vibe_shared::RoadUserClass) -> f64 {
+    use vibe_shared::RoadUserClass as C;
+    match class {
+        C::Bus | C::Truck => 1.0 / 8.0,
+        C::Bicycle => 1.0 / 2.0,
+        C::Pedestrian => f64::INFINITY,
+        _ => 1.0 / 4.0,
+    }
+}
+
+/// One step of [`Motion::Arc`]: the displacement actually driven `(forward, left)` in the agent's
+/// frame at the step's start and the heading change, for the action `(f, l)` and the curvature
+/// limit `kappa_max` (1/m). Reversing (`f < 0`) follows the mirrored arc.
+pub fn arc_step(f: f64, l: f64, kappa_max: f64) -> (f64, f64, f64) {
+    if f < 0.0 {
+        let (a, b, d) = arc_step(-f, -l, kappa_max);
+        return (-a, -b, d);
+    }
+    let d2 = f * f + l * l;
+    if d2 < 1e-18 {
+        return (0.0, 0.0, 0.0);
+    }
+    let kappa = 2.0 * l / d2;
+    if kappa.abs() <= kappa_max {
+        // the arc through (f, l): heading change twice the chord's angle
+        return (f, l, 2.0 * l.atan2(f));
+    }
+    let k = kappa_max.copysign(kappa);
+    let dpsi = k * d2.sqrt();
+    (dpsi.sin() / k, (1.0 - dpsi.cos()) / k, dpsi)
+}
+
 /// The scalar features after the LiDAR stack, with their units.
 pub const SCALARS: [(&str, &str); 6] = [
     ("heading_cos", "cos of the heading in the scene frame"),
@@ -52,6 +102,9 @@ pub struct ObsLayout {
     /// Distances ahead of the route waypoints, metres (empty: none, layout version 1).
     #[serde(default)]
     pub route_ahead_m: Vec<f64>,
+    /// The motion model of the actions (layout version 1: [`Motion::Chord`]).
+    #[serde(default)]
+    pub motion: Motion,
 }
 
 impl ObsLayout {
@@ -154,10 +207,19 @@ impl ObsLayout {
                     SidecarField { name: "forward".into(), meaning: "metres along the heading over one step".into() },
                     SidecarField { name: "left".into(), meaning: "metres across the heading (to the left)".into() },
                 ],
-                motion_model:
-                    "position += rotate(heading) * (forward, left); heading = direction of the \
-                               displacement when it is longer than 0.05 m, else unchanged; velocity = displacement / dt"
+                motion_model: match self.motion {
+                    Motion::Chord => "chord: position += rotate(heading) * (forward, left); heading = direction of \
+                                      the displacement when it is longer than 0.05 m, else unchanged; velocity = \
+                                      displacement / dt"
                         .into(),
+                    Motion::Arc => "arc: the agent drives along the circular arc tangent to its heading through \
+                                    (forward, left) and its heading turns by 2*atan2(left, forward); when that arc's \
+                                    curvature 2*left/(forward^2+left^2) exceeds the class limit (car 0.25 1/m, bus and \
+                                    truck 0.125, bicycle 0.5) it drives hypot(forward, left) metres along the arc of \
+                                    the limit curvature instead; reversing (forward < 0) mirrors this; velocity = \
+                                    displacement / dt"
+                        .into(),
+                },
             },
         }
     }
@@ -239,4 +301,28 @@ pub struct SidecarAction {
 pub struct SidecarField {
     pub name: String,
     pub meaning: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arc_steps_follow_circles_and_respect_the_curvature_limit() {
+        assert_eq!(arc_step(1.0, 0.0, 0.25), (1.0, 0.0, 0.0));
+        // a point on a circle of radius 10 m tangent to the heading: the arc reaches it, turning θ
+        let (r, theta) = (10.0f64, 0.2f64);
+        let (f, l) = (r * theta.sin(), r * (1.0 - theta.cos()));
+        let (a, b, d) = arc_step(f, l, 0.25);
+        assert_eq!((a, b), (f, l));
+        assert!((d - theta).abs() < 1e-12, "{d}");
+        // a sideways creep: cut to the limit, so it cannot spin on the spot
+        let (a, b, d) = arc_step(0.01, 0.01, 0.25);
+        assert!((d - 0.25 * 0.02f64.hypot(0.0) / 2f64.sqrt()).abs() < 1e-12, "{d}");
+        assert!(a > 0.0 && b > 0.0 && b < a);
+        // reversing mirrors
+        let (a, b, d) = arc_step(-f, l, 0.25);
+        assert!((a + f).abs() < 1e-12 && (b - l).abs() < 1e-12 && (d + theta).abs() < 1e-12, "{a} {b} {d}");
+        assert_eq!(arc_step(0.0, 0.0, 0.25), (0.0, 0.0, 0.0));
+    }
 }

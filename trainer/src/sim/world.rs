@@ -1,8 +1,10 @@
 //! The simulator core: one scene, one recording, and the agents under policy control.
 //!
 //! An [`Env`] is reset to any frame of a [`Recording`] with every agent at its recorded state.
-//! Each [`step`](Env::step) advances one frame interval: agents under control move by the linear
-//! motion model from their `(forward, left)` displacement actions (see [`super::obs`]); every
+//! Each [`step`](Env::step) advances one frame interval: agents under control move by their
+//! `(forward, left)` displacement actions under [`SimConfig::motion`] (see [`super::obs::Motion`]:
+//! by default to the displaced point with the heading along the displacement; optionally along a
+//! curvature-limited arc, so a car neither slides sideways nor spins on the spot); every
 //! other agent is played back from the recording, entering and leaving as recorded. After the
 //! move each controlled agent is checked for collisions (its box against every other agent's, its
 //! centre against the drivable surface for vehicles), for reaching its goal (the exit region of
@@ -24,12 +26,16 @@
 //! [`Env::step_replay`] moves every controlled agent to its recorded next state (heading and
 //! velocity too): the expert baseline scores exactly as the data.
 //!
+//! Observations carry the waypoints of each controlled agent's route to its goal
+//! ([`super::routes`], set with [`Env::set_routes`]); its route is picked when it takes control
+//! and its progress along it follows every step.
+//!
 //! After [`Env::new`] and the first reset nothing in `step` or `observe` allocates.
 
 use super::collision::OrientedBox;
 use super::grid::EdgeGrid;
 use super::lidar::{AgentShape, Lidar, LidarConfig, ScanBuffer};
-use super::obs::{ObsLayout, SCALARS};
+use super::obs::{arc_step, max_curvature, Motion, ObsLayout, SCALARS};
 use super::record::{Recording, State};
 use super::routes::{RouteProgress, Routes};
 use std::sync::Arc;
@@ -59,6 +65,8 @@ pub struct SimConfig {
     pub release_at_goal: bool,
     /// Whether observations carry the route waypoints ([`super::obs::ROUTE_AHEAD_M`]).
     pub route: bool,
+    /// The motion model of the actions.
+    pub motion: Motion,
 }
 
 impl Default for SimConfig {
@@ -71,6 +79,7 @@ impl Default for SimConfig {
             end_on_collision: true,
             release_at_goal: true,
             route: true,
+            motion: Motion::Chord,
         }
     }
 }
@@ -318,8 +327,14 @@ impl Env {
     pub fn new(scene: Arc<SceneIndex>, rec: Arc<Recording>, cfg: SimConfig, slots: usize) -> Self {
         let cfg = SimConfig { stack: cfg.stack.max(1), ..cfg };
         let route_ahead_m = if cfg.route { super::obs::ROUTE_AHEAD_M.to_vec() } else { Vec::new() };
-        let layout =
-            ObsLayout { lidar: cfg.lidar, stack: cfg.stack, exit_ids: scene.exit_ids(), dt: rec.dt, route_ahead_m };
+        let layout = ObsLayout {
+            lidar: cfg.lidar,
+            stack: cfg.stack,
+            exit_ids: scene.exit_ids(),
+            dt: rec.dt,
+            route_ahead_m,
+            motion: cfg.motion,
+        };
         let most = (rec.first_frame..=rec.last_frame()).map(|f| rec.active(f).len()).max().unwrap_or(0);
         let slot = Slot {
             track: 0,
@@ -642,14 +657,23 @@ impl Env {
                 continue;
             };
             let [f, l] = actions[k];
+            let (f, l, turn) = match self.cfg.motion {
+                Motion::Chord => (f, l, None),
+                Motion::Arc => {
+                    let (f, l, dpsi) = arc_step(f, l, max_curvature(self.rec.tracks[s.track].class));
+                    (f, l, Some(dpsi))
+                }
+            };
             let (sn, cs) = s.state.psi.sin_cos();
             let (dx, dy) = (cs * f - sn * l, sn * f + cs * l);
             s.state.x += dx;
             s.state.y += dy;
             s.state.vx = dx / dt;
             s.state.vy = dy / dt;
-            if dx.hypot(dy) > MOVE_EPS {
-                s.state.psi = dy.atan2(dx);
+            match turn {
+                Some(dpsi) => s.state.psi = super::path::wrap_angle(s.state.psi + dpsi),
+                None if dx.hypot(dy) > MOVE_EPS => s.state.psi = dy.atan2(dx),
+                None => {}
             }
             s.route = s.route.map(|r| self.routes.advance(r, s.state.position()));
         }
