@@ -278,6 +278,18 @@ pub struct Perturbation {
     pub seed: u64,
 }
 
+/// The expert's pairs: every vehicle track of the recording replayed in the simulator by its own
+/// actions from its first frame, one (observation, action) per step, every `stride`-th kept.
+pub fn expert_pairs(
+    scene: &Arc<SceneIndex>,
+    rec: &Arc<Recording>,
+    routes: &Arc<Routes>,
+    cfg: SimConfig,
+    stride: usize,
+) -> anyhow::Result<Pairs> {
+    replayed_pairs(scene, rec, routes, cfg, stride, None)
+}
+
 /// Behaviour cloning's pairs under a [`Perturbation`] (every `stride`-th step kept).
 pub fn perturbed_pairs(
     scene: &Arc<SceneIndex>,
@@ -287,13 +299,26 @@ pub fn perturbed_pairs(
     stride: usize,
     p: Perturbation,
 ) -> anyhow::Result<Pairs> {
+    replayed_pairs(scene, rec, routes, cfg, stride, Some(p))
+}
+
+/// Every vehicle track replayed from its first frame, exactly by the expert's actions (`None`)
+/// or perturbed.
+fn replayed_pairs(
+    scene: &Arc<SceneIndex>,
+    rec: &Arc<Recording>,
+    routes: &Arc<Routes>,
+    cfg: SimConfig,
+    stride: usize,
+    perturb: Option<Perturbation>,
+) -> anyhow::Result<Pairs> {
     let tracks = vehicle_tracks(rec);
     let stride = stride.max(1);
-    let k = p.correct_steps.max(1.0);
     let parts: Vec<anyhow::Result<Pairs>> = tracks
         .par_iter()
         .map(|&(t, _)| {
-            let mut rng = SplitMix64::new(p.seed ^ (t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            let seed = perturb.map_or(0, |p| p.seed);
+            let mut rng = SplitMix64::new(seed ^ (t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             let mut env = Env::new(scene.clone(), rec.clone(), cfg, 1);
             env.set_routes(routes.clone());
             let track = &rec.tracks[t];
@@ -306,18 +331,24 @@ pub fn perturbed_pairs(
             while let (Some(full), Some(s), Some(now)) =
                 (env.expert_action(0), env.slot_state(0), track.at(env.frame()).copied())
             {
-                // expert_action corrects the whole offset in one step; keep 1/k of it
-                let (sn, cs) = s.psi.sin_cos();
-                let (ox, oy) = (now.x - s.x, now.y - s.y);
-                let off = [cs * ox + sn * oy, -sn * ox + cs * oy];
-                let label = [full[0] - (1.0 - 1.0 / k) * off[0], full[1] - (1.0 - 1.0 / k) * off[1]];
+                let (label, act) = match perturb {
+                    None => (full, full),
+                    Some(p) => {
+                        // expert_action corrects the whole offset in one step; keep 1/k of it
+                        let k = p.correct_steps.max(1.0);
+                        let (sn, cs) = s.psi.sin_cos();
+                        let (ox, oy) = (now.x - s.x, now.y - s.y);
+                        let off = [cs * ox + sn * oy, -sn * ox + cs * oy];
+                        let label = [full[0] - (1.0 - 1.0 / k) * off[0], full[1] - (1.0 - 1.0 / k) * off[1]];
+                        (label, [label[0] + p.noise_m * rng.normal(), label[1] + p.noise_m * rng.normal()])
+                    }
+                };
                 if n % stride == 0 {
                     env.observe(0, &mut row);
                     obs.extend_from_slice(&row);
                     acts.push(label);
                 }
                 n += 1;
-                let act = [label[0] + p.noise_m * rng.normal(), label[1] + p.noise_m * rng.normal()];
                 env.step(&[act], &mut info)?;
                 if info[0].done {
                     break;
@@ -329,53 +360,6 @@ pub fn perturbed_pairs(
     let (mut obs, mut acts) = (Vec::new(), Vec::new());
     for part in parts {
         let (o, a) = part?;
-        obs.extend(o);
-        acts.extend(a);
-    }
-    Ok((obs, acts))
-}
-
-/// The expert's pairs: every vehicle track of the recording replayed in the simulator by its own
-/// actions from its first frame, one (observation, action) per step, every `stride`-th kept.
-pub fn expert_pairs(
-    scene: &Arc<SceneIndex>,
-    rec: &Arc<Recording>,
-    routes: &Arc<Routes>,
-    cfg: SimConfig,
-    stride: usize,
-) -> anyhow::Result<Pairs> {
-    let tracks = vehicle_tracks(rec);
-    let stride = stride.max(1);
-    let parts: Vec<anyhow::Result<Pairs>> = tracks
-        .par_iter()
-        .map(|&(t, _)| {
-            let mut env = Env::new(scene.clone(), rec.clone(), cfg, 1);
-            env.set_routes(routes.clone());
-            let track = &rec.tracks[t];
-            env.reset(track.first_frame, &Control::Tracks(vec![track.id]))?;
-            let len = env.layout().len();
-            let (mut obs, mut acts) = (Vec::new(), Vec::new());
-            let mut row = vec![0.0f32; len];
-            let mut info = [StepInfo::default()];
-            let mut n = 0usize;
-            while let Some(a) = env.expert_action(0) {
-                if n % stride == 0 {
-                    env.observe(0, &mut row);
-                    obs.extend_from_slice(&row);
-                    acts.push(a);
-                }
-                n += 1;
-                env.step(&[a], &mut info)?;
-                if info[0].done {
-                    break;
-                }
-            }
-            Ok((obs, acts))
-        })
-        .collect();
-    let (mut obs, mut acts) = (Vec::new(), Vec::new());
-    for p in parts {
-        let (o, a) = p?;
         obs.extend(o);
         acts.extend(a);
     }
