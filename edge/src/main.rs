@@ -1,7 +1,7 @@
 //! `vibe-edge`: the roadside binary's command line. Thin: every command calls the library.
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -185,10 +185,10 @@ struct TrackArgs {
     /// Which tracker: the ViBe tracker, or one of the baselines.
     #[arg(long, value_enum, default_value_t = TrackerArg::Vibe)]
     tracker: TrackerArg,
-    /// Offline post-processing: fill each track's gaps of up to N missing frames by linear
-    /// interpolation (0: off).
-    #[arg(long, value_name = "N", default_value_t = 0)]
-    interpolate: u32,
+    /// Offline post-processing: fill each track's gaps of up to this many seconds by linear
+    /// interpolation (0: off; converted to frames with the frame rate, see --fps).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.0, value_parser = parse_seconds)]
+    interpolate: f64,
     /// Strictly online output: leave out a track's rows from before its confirmation.
     #[arg(long)]
     online: bool,
@@ -196,10 +196,12 @@ struct TrackArgs {
     /// needs --camera.
     #[arg(long, value_name = "trajectories.csv", requires = "camera")]
     trajectories: Option<PathBuf>,
-    /// Frame rate of the detections, for the trajectories' timestamps and velocities (0.1 to
-    /// 1000 frames per second).
-    #[arg(long, value_name = "HZ", default_value_t = 15.0, value_parser = parse_fps)]
-    fps: f64,
+    /// Frame rate of the detections (0.1 to 1000 frames per second): the tracker's lifetimes
+    /// are seconds and become frames at this rate, and the trajectories' timestamps and
+    /// velocities use it. Default: `frameRate` of a MOTChallenge `seqinfo.ini` beside the
+    /// detections' `det/` folder, else the rate --video declares, else 15 (said on stderr).
+    #[arg(long, value_name = "HZ", value_parser = parse_fps)]
+    fps: Option<f64>,
     /// Appearance model (a file, or a directory with one model per class family as
     /// `vibe-train appearance` writes it): every frame's detections are embedded and the tracker
     /// uses the embeddings (ViBe: stage 1 and the appearance gates; Deep SORT: its appearance
@@ -233,6 +235,43 @@ enum TrackerArg {
     /// Mahalanobis distance, IOU for the rest; n_init 3, max_age 30), with --appearance the same
     /// model as the ViBe tracker's.
     DeepSort,
+}
+
+/// A duration: a finite number of seconds ≥ 0 (at most a day).
+fn parse_seconds(text: &str) -> Result<f64, String> {
+    let s: f64 = text.trim().parse().map_err(|_| format!("not a number of seconds: {text:?}"))?;
+    if !(0.0..=86_400.0).contains(&s) {
+        return Err(format!("{s} s is out of range (0 to 86400 seconds)"));
+    }
+    Ok(s)
+}
+
+/// The frame rate `vibe-edge track` uses, and where it comes from: `--fps`, a MOTChallenge
+/// `seqinfo.ini` beside the detections' folder (`<seq>/det/det.txt` → `<seq>/seqinfo.ini`), the
+/// video's declared rate, else 15 Hz.
+fn track_rate(args: &TrackArgs) -> anyhow::Result<(f64, String)> {
+    if let Some(fps) = args.fps {
+        return Ok((fps, "--fps".into()));
+    }
+    let ini = args.detections.parent().and_then(Path::parent).map(|seq| seq.join("seqinfo.ini"));
+    if let Some(ini) = ini.filter(|p| p.is_file()) {
+        let text = std::fs::read_to_string(&ini).map_err(|e| vibe_shared::FormatError::io(&ini, &e))?;
+        for (n, line) in text.lines().enumerate() {
+            let Some((key, value)) = line.split_once('=') else { continue };
+            if key.trim().eq_ignore_ascii_case("frameRate") {
+                let fps = parse_fps(value)
+                    .map_err(|e| vibe_shared::FormatError::line(&ini, n + 1, format!("frameRate: {e}")))?;
+                return Ok((fps, ini.display().to_string()));
+            }
+        }
+    }
+    if let Some(video) = &args.video {
+        let fps = vibe_edge::source::VideoSource::open(video)?.fps();
+        if fps.is_finite() && (0.1..=1000.0).contains(&fps) {
+            return Ok((fps, video.display().to_string()));
+        }
+    }
+    Ok((15.0, "default; pass --fps for the detections' real rate".into()))
 }
 
 /// A frame rate: a finite number of frames per second in [0.1, 1000].
@@ -361,15 +400,17 @@ fn track(args: &TrackArgs) -> anyhow::Result<()> {
         TrackerArg::Iou => TrackerKind::Iou,
         TrackerArg::DeepSort => TrackerKind::DeepSort,
     };
+    let (fps, fps_from) = track_rate(args)?;
+    eprintln!("frame rate: {fps} Hz ({fps_from})");
     let mut options = RunOptions {
         kind,
         vibe: ViBeConfig {
             backfill: !args.online,
-            frame_rate: args.fps,
+            frame_rate: fps,
             max_cosine: args.max_cosine.unwrap_or(ViBeConfig::default().max_cosine),
             ..ViBeConfig::default()
         },
-        interpolate: args.interpolate,
+        interpolate_s: args.interpolate,
     };
     let terminal = std::io::stderr().is_terminal();
     let progress = |frame: u32, last: u32| {
@@ -446,7 +487,7 @@ fn track(args: &TrackArgs) -> anyhow::Result<()> {
     }
     write_mot(&args.out, &out)?;
     if let Some(path) = &args.trajectories {
-        let points = vibe_edge::track::run::tracks_to_trajectories(&tracks, args.fps);
+        let points = vibe_edge::track::run::tracks_to_trajectories(&tracks, fps);
         vibe_shared::formats::trajectory::write_trajectories(
             path,
             &vibe_shared::formats::trajectory::TrajectoryTable::from_points(points),

@@ -73,3 +73,38 @@ fn a_malformed_line_names_the_file_and_the_line() {
     assert_eq!(missing.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/det.txt"));
 }
+
+#[test]
+fn the_frame_rate_comes_from_fps_or_a_seqinfo_beside_the_detections() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("SEQ");
+    std::fs::create_dir_all(seq.join("det")).unwrap();
+    let det = seq.join("det/det.txt");
+    std::fs::write(&det, two_walkers()).unwrap();
+    let run = |extra: &[&str]| {
+        let out = vibe_edge()
+            .args(["track", "--detections"])
+            .arg(&det)
+            .arg("--out")
+            .arg(dir.path().join("t.txt"))
+            .args(extra)
+            .output()
+            .unwrap();
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let (code, err) = run(&[]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("frame rate: 15 Hz (default; pass --fps"), "{err}");
+    std::fs::write(seq.join("seqinfo.ini"), "[Sequence]\nname=SEQ\nframeRate=7\nseqLength=20\n").unwrap();
+    let (code, err) = run(&[]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("frame rate: 7 Hz (") && err.contains("seqinfo.ini)"), "{err}");
+    let (code, err) = run(&["--fps", "30"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("frame rate: 30 Hz (--fps)"), "{err}");
+    // a bad frameRate names the file, the line and the key
+    std::fs::write(seq.join("seqinfo.ini"), "[Sequence]\nframeRate=fast\n").unwrap();
+    let (code, err) = run(&[]);
+    assert_ne!(code, Some(0), "{err}");
+    assert!(err.contains("seqinfo.ini") && err.contains('2') && err.contains("frameRate"), "{err}");
+}

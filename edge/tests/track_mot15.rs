@@ -18,25 +18,41 @@ use vibe_shared::testdata::require;
 #[path = "common/pets.rs"]
 mod pets;
 
-/// Sequence, and the reference SORT IDF1, MOTA (both %) and ID switches from the data README.
-const SEQUENCES: [(&str, f64, f64, usize); 4] = [
-    ("TUD-Campus", 60.7, 62.7, 6),
-    ("TUD-Stadtmitte", 73.5, 71.7, 10),
-    ("KITTI-17", 71.1, 60.2, 9),
-    ("PETS09-S2L1", 35.1, 61.9, 103),
+/// Sequence, the reference SORT IDF1, MOTA (both %) and ID switches from the data README, and
+/// the sequence's frame rate (MOT15's seqinfo: TUD 25, KITTI 10, PETS09 7 fps).
+const SEQUENCES: [(&str, f64, f64, usize, f64); 4] = [
+    ("TUD-Campus", 60.7, 62.7, 6, 25.0),
+    ("TUD-Stadtmitte", 73.5, 71.7, 10, 25.0),
+    ("KITTI-17", 71.1, 60.2, 9, 10.0),
+    ("PETS09-S2L1", 35.1, 61.9, 103, 7.0),
 ];
 
-/// Metrics per sequence (in `SEQUENCES` order), then overall.
+/// The counts of one tracker run over detections `det` scored against `gt`, at `fps`.
+fn counts(det: &[MotRow], gt: &[MotRow], options: &RunOptions, fps: f64) -> Counts {
+    let options = RunOptions { vibe: ViBeConfig { frame_rate: fps, ..options.vibe }, ..*options };
+    let tracks = track_image_space(&detections_by_frame(det), &options, |_, _| {});
+    let hyp: Vec<MotRow> = tracks.iter().map(MotRow::from_track).collect();
+    evaluate(&IouMatcher::MOTCHALLENGE, &boxes(gt, Some(1.0)), &boxes(&hyp, None)).unwrap()
+}
+
+/// A sequence's detections and ground truth.
+fn load(data: &Path, seq: &str) -> (Vec<MotRow>, Vec<MotRow>) {
+    let dir = data.join(seq);
+    (
+        read_mot(&dir.join("det/det.txt"), MotKind::Detections).unwrap(),
+        read_mot(&dir.join("gt/gt.txt"), MotKind::Tracks).unwrap(),
+    )
+}
+
+/// Metrics per sequence (in `SEQUENCES` order, each at its own frame rate), then overall.
 fn score(data: &Path, options: &RunOptions) -> Vec<Metrics> {
-    let mut all = Vec::new();
-    for (seq, ..) in SEQUENCES {
-        let dir = data.join(seq);
-        let dets = detections_by_frame(&read_mot(&dir.join("det/det.txt"), MotKind::Detections).unwrap());
-        let tracks = track_image_space(&dets, options, |_, _| {});
-        let hyp: Vec<MotRow> = tracks.iter().map(MotRow::from_track).collect();
-        let gt = read_mot(&dir.join("gt/gt.txt"), MotKind::Tracks).unwrap();
-        all.push(evaluate(&IouMatcher::MOTCHALLENGE, &boxes(&gt, Some(1.0)), &boxes(&hyp, None)).unwrap());
-    }
+    let all: Vec<Counts> = SEQUENCES
+        .iter()
+        .map(|&(seq, .., fps)| {
+            let (det, gt) = load(data, seq);
+            counts(&det, &gt, options, fps)
+        })
+        .collect();
     let overall = Counts::merge(&all);
     all.iter().chain([&overall]).map(Metrics::from_counts).collect()
 }
@@ -61,22 +77,22 @@ fn vibe_beats_sort_on_mot15_and_our_sort_reproduces_the_reference() {
     else {
         return;
     };
-    let run = |kind, vibe, interpolate| RunOptions { kind, vibe, interpolate };
+    let run = |kind, vibe, interpolate_s| RunOptions { kind, vibe, interpolate_s };
     let default = ViBeConfig::default();
-    let sort = score(&data, &run(TrackerKind::Sort, default, 0));
-    let vibe = score(&data, &run(TrackerKind::ViBe, default, 0));
+    let sort = score(&data, &run(TrackerKind::Sort, default, 0.0));
+    let vibe = score(&data, &run(TrackerKind::ViBe, default, 0.0));
     println!("| tracker | sequence | IDF1 | IDP | IDR | MOTA | ID sw. | NT |");
     println!("|---|---|---|---|---|---|---|---|");
     print_table("ViBe (ours)", &vibe);
-    print_table("ViBe + interpolation ≤ 10", &score(&data, &run(TrackerKind::ViBe, default, 10)));
+    print_table("ViBe + interpolation ≤ 0.5 s", &score(&data, &run(TrackerKind::ViBe, default, 0.5)));
     print_table(
         "ViBe strictly online",
-        &score(&data, &run(TrackerKind::ViBe, ViBeConfig { backfill: false, ..default }, 0)),
+        &score(&data, &run(TrackerKind::ViBe, ViBeConfig { backfill: false, ..default }, 0.0)),
     );
-    print_table("IOU tracker (ours)", &score(&data, &run(TrackerKind::Iou, default, 0)));
+    print_table("IOU tracker (ours)", &score(&data, &run(TrackerKind::Iou, default, 0.0)));
     print_table("SORT (ours)", &sort);
 
-    for ((seq, idf1, mota, switches), m) in SEQUENCES.iter().zip(&sort) {
+    for ((seq, idf1, mota, switches, _), m) in SEQUENCES.iter().zip(&sort) {
         assert!((100.0 * m.idf1 - idf1).abs() <= 0.5, "{seq}: our SORT IDF1 {:.2} vs reference {idf1}", 100.0 * m.idf1);
         assert!((100.0 * m.mota - mota).abs() <= 0.5, "{seq}: our SORT MOTA {:.2} vs reference {mota}", 100.0 * m.mota);
         assert!(
@@ -107,7 +123,10 @@ fn pets_on_the_ground_plane() {
     let camera = pets::calibrated_camera(&dir);
     let dets = detections_by_frame(&read_mot(&dir.join("det/det.txt"), MotKind::Detections).unwrap());
     let gt = read_mot(&dir.join("gt/gt.txt"), MotKind::Tracks).unwrap();
-    let options = RunOptions::default();
+    let options = RunOptions {
+        vibe: ViBeConfig { frame_rate: SEQUENCES[3].4, ..ViBeConfig::default() },
+        ..RunOptions::default()
+    };
     let in_pixels = track_image_space(&dets, &options, |_, _| {});
     let in_metres = track_detections(&dets, &options, camera_ground(&camera), |_, _| {});
     let ground = GroundMatcher::new(1.0).unwrap();
@@ -147,4 +166,166 @@ fn pets_on_the_ground_plane() {
         image_idf1[1],
         SEQUENCES[3].1
     );
+}
+
+/// The variants every sequence is scored on: as filmed, filmed by a moving camera (the same
+/// seeded pan / zoom applied to detections and ground truth), and at half its frame rate.
+const VARIANTS: [&str; 3] = ["static", "moving camera", "half rate"];
+
+/// Detections, ground truth and frame rate of variant `v` of a sequence.
+fn variant(det: &[MotRow], gt: &[MotRow], fps: f64, v: usize) -> (Vec<MotRow>, Vec<MotRow>, f64) {
+    use vibe_edge::track::variants::{every_kth_frame, extent_centre, CameraMotion, CameraPath};
+    match v {
+        0 => (det.to_vec(), gt.to_vec(), fps),
+        1 => {
+            let frames = gt.iter().chain(det).map(|r| r.frame).max().unwrap_or(0);
+            let path = CameraPath::new(&CameraMotion::default(), fps, frames, extent_centre(gt));
+            (path.apply_rows(det), path.apply_rows(gt), fps)
+        }
+        _ => (every_kth_frame(det, 2), every_kth_frame(gt, 2), fps / 2.0),
+    }
+}
+
+/// The candidate settings of the protocol: coasting time × stage 3's shrinking radius (on or
+/// off), with everything else at its default.
+fn candidates() -> Vec<(String, ViBeConfig)> {
+    let mut out = Vec::new();
+    for lost in [0.5, 1.0, 2.0, 4.0] {
+        for (radius, name) in [(1.0, "shrinking radius"), (f64::INFINITY, "χ² gate only")] {
+            out.push((
+                format!("max_lost_s {lost}, {name}"),
+                ViBeConfig { max_lost_s: lost, nn_radius: radius, ..ViBeConfig::default() },
+            ));
+        }
+    }
+    out
+}
+
+/// Leave one sequence out: for each of the four sequences, the setting with the best
+/// box-weighted IDF1 over the *other three* (all three variants of each) is chosen and reported
+/// on the held-out sequence's variants, beside SORT and beside the session-4 tracker (lifetimes
+/// in frames: confirmed after 5, deleted after 30 missed, at any frame rate; no radius). Chosen
+/// on all four, the protocol must pick `ViBeConfig::default()`: the default is what the
+/// protocol chose, not a value tuned on one sequence.
+#[test]
+fn leave_one_sequence_out() {
+    let Some(data) = require("data/mot15/train", "leave_one_sequence_out") else { return };
+    let cands = candidates();
+    // counts[s][v][c]: sequence s, variant v, candidate c
+    let mut counts_by: Vec<Vec<Vec<Counts>>> = Vec::new();
+    let mut sort_by: Vec<Vec<Counts>> = Vec::new();
+    let mut frames_by: Vec<Vec<Counts>> = Vec::new();
+    for &(seq, .., fps) in &SEQUENCES {
+        let (det, gt) = load(&data, seq);
+        let (mut per_v, mut sort_v, mut frames_v) = (Vec::new(), Vec::new(), Vec::new());
+        for v in 0..VARIANTS.len() {
+            let (d, g, rate) = variant(&det, &gt, fps, v);
+            per_v.push(
+                cands
+                    .iter()
+                    .map(|(_, c)| counts(&d, &g, &RunOptions { vibe: *c, ..RunOptions::default() }, rate))
+                    .collect(),
+            );
+            sort_v.push(counts(&d, &g, &RunOptions { kind: TrackerKind::Sort, ..RunOptions::default() }, rate));
+            // session 4: 5 and 30 frames whatever the rate, no shrinking radius
+            let legacy = ViBeConfig {
+                confirm_s: 5.0 / rate,
+                max_lost_s: 30.0 / rate,
+                nn_radius: f64::INFINITY,
+                ..ViBeConfig::default()
+            };
+            frames_v.push(counts(&d, &g, &RunOptions { vibe: legacy, ..RunOptions::default() }, rate));
+        }
+        counts_by.push(per_v);
+        sort_by.push(sort_v);
+        frames_by.push(frames_v);
+    }
+    let pooled = |seqs: &[usize], c: usize| {
+        let all: Vec<&Counts> = seqs.iter().flat_map(|&s| counts_by[s].iter().map(move |v| &v[c])).collect();
+        Metrics::from_counts(&Counts::merge(all)).idf1
+    };
+    let best = |seqs: &[usize]| {
+        // ties go to the earlier candidate
+        (0..cands.len()).fold(0, |b, c| if pooled(seqs, c) > pooled(seqs, b) + 1e-12 { c } else { b })
+    };
+    println!("| held out | chosen on the other three | variant | ViBe IDF1 | SORT IDF1 | ViBe, lifetimes in frames (session 4) IDF1 | ViBe ID sw. | SORT ID sw. |");
+    println!("|---|---|---|---|---|---|---|---|");
+    let (mut held_vibe, mut held_sort, mut held_frames) = (Vec::new(), Vec::new(), Vec::new());
+    let mut worst_gap = f64::INFINITY;
+    for s in 0..SEQUENCES.len() {
+        let others: Vec<usize> = (0..SEQUENCES.len()).filter(|&o| o != s).collect();
+        let c = best(&others);
+        for v in 0..VARIANTS.len() {
+            let (m, sm, fm) = (
+                Metrics::from_counts(&counts_by[s][v][c]),
+                Metrics::from_counts(&sort_by[s][v]),
+                Metrics::from_counts(&frames_by[s][v]),
+            );
+            worst_gap = worst_gap.min(100.0 * (m.idf1 - sm.idf1));
+            println!(
+                "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {} | {} |",
+                SEQUENCES[s].0,
+                cands[c].0,
+                VARIANTS[v],
+                100.0 * m.idf1,
+                100.0 * sm.idf1,
+                100.0 * fm.idf1,
+                m.num_switches,
+                sm.num_switches
+            );
+            held_vibe.push(counts_by[s][v][c].clone());
+            held_sort.push(sort_by[s][v].clone());
+            held_frames.push(frames_by[s][v].clone());
+        }
+    }
+    let total = |c: &[Counts]| 100.0 * Metrics::from_counts(&Counts::merge(c)).idf1;
+    let (v, so, fr) = (total(&held_vibe), total(&held_sort), total(&held_frames));
+    println!("| all held-out | | every variant | {v:.1} | {so:.1} | {fr:.1} | | |");
+    for (v, name) in VARIANTS.iter().enumerate() {
+        let pick = |all: &[Counts]| all.iter().skip(v).step_by(VARIANTS.len()).cloned().collect::<Vec<_>>();
+        println!(
+            "| all held-out | | {} | {:.1} | {:.1} | {:.1} | | |",
+            name,
+            total(&pick(&held_vibe)),
+            total(&pick(&held_sort)),
+            total(&pick(&held_frames))
+        );
+    }
+    println!("\nPooled IDF1 of every candidate on all four sequences (the choice: all variants; then each variant):");
+    println!("| candidate | all variants | {} |", VARIANTS.join(" | "));
+    println!("|---|---|{}", "---|".repeat(VARIANTS.len()));
+    let all: Vec<usize> = (0..SEQUENCES.len()).collect();
+    let per_variant = |pick: &dyn Fn(usize, usize) -> Counts| {
+        (0..VARIANTS.len())
+            .map(|v| {
+                let c: Vec<Counts> = (0..SEQUENCES.len()).map(|s| pick(s, v)).collect();
+                format!("{:.1}", 100.0 * Metrics::from_counts(&Counts::merge(&c)).idf1)
+            })
+            .collect::<Vec<_>>()
+            .join(" | ")
+    };
+    for (c, (name, _)) in cands.iter().enumerate() {
+        println!("| {name} | {:.1} | {} |", 100.0 * pooled(&all, c), per_variant(&|s, v| counts_by[s][v][c].clone()));
+    }
+    let every = |by: &Vec<Vec<Counts>>| {
+        let c: Vec<&Counts> = by.iter().flatten().collect();
+        100.0 * Metrics::from_counts(&Counts::merge(c)).idf1
+    };
+    println!(
+        "| ViBe, lifetimes in frames (session 4) | {:.1} | {} |",
+        every(&frames_by),
+        per_variant(&|s, v| frames_by[s][v].clone())
+    );
+    println!("| SORT | {:.1} | {} |", every(&sort_by), per_variant(&|s, v| sort_by[s][v].clone()));
+    println!("worst held-out gap to SORT: {worst_gap:+.1} IDF1 points");
+    let chosen = cands[best(&all)].1;
+    let d = ViBeConfig::default();
+    assert!(
+        chosen.max_lost_s == d.max_lost_s && chosen.nn_radius == d.nn_radius,
+        "chosen on all four sequences: {} — the default (max_lost_s {}, nn_radius {}) is not the protocol's choice",
+        cands[best(&all)].0,
+        d.max_lost_s,
+        d.nn_radius
+    );
+    assert!(v > so, "held-out ViBe IDF1 {v:.1} is not above SORT's {so:.1}");
 }

@@ -58,10 +58,11 @@ threads = 2
 # Camera file (vibe's camera TOML) to track on the ground plane in metres; "" = image space
 # (then no trajectory CSV can be written: set export.trajectories = false).
 camera = ""
-# A track is confirmed after more than this many consecutive overlapping matches.
-confirm_after = 5
-# Frames a confirmed track may miss before it is deleted.
-max_missed = 30
+# A track is confirmed after more consecutive overlapping matches than this many seconds hold
+# frames (at the stream's tracker rate: 1/3 s is 5 frames at 15 Hz).
+confirm_s = 0.3333333333333333
+# Seconds a confirmed track may miss before it is deleted.
+max_lost_s = 4.0
 # Report a track's rows from before its confirmation when it is confirmed.
 backfill = true
 
@@ -186,14 +187,15 @@ impl Default for DetectorSection {
 #[serde(deny_unknown_fields, default)]
 pub struct TrackerSection {
     pub camera: String,
-    pub confirm_after: u32,
-    pub max_missed: u32,
+    pub confirm_s: f64,
+    pub max_lost_s: f64,
     pub backfill: bool,
 }
 
 impl Default for TrackerSection {
     fn default() -> Self {
-        Self { camera: String::new(), confirm_after: 5, max_missed: 30, backfill: true }
+        let d = crate::track::ViBeConfig::default();
+        Self { camera: String::new(), confirm_s: d.confirm_s, max_lost_s: d.max_lost_s, backfill: true }
     }
 }
 
@@ -294,6 +296,13 @@ impl Validate for EdgeConfig {
         }
         if self.source.rate_hz != 0.0 {
             check_positive(source, "source.rate_hz", self.source.rate_hz)?;
+        }
+        check_positive(source, "tracker.confirm_s", self.tracker.confirm_s)?;
+        if !(self.tracker.max_lost_s.is_finite() && self.tracker.max_lost_s >= 0.0) {
+            return key(
+                "tracker.max_lost_s",
+                format!("{} must be a finite number of seconds ≥ 0", self.tracker.max_lost_s),
+            );
         }
         if parse_kind(&self.detector.kind).is_none() {
             return key("detector.kind", format!("`{}`: expected \"yolox\" or \"fastestdet\"", self.detector.kind));

@@ -730,12 +730,8 @@ fn fallback_rate(cfg: &Loaded) -> f64 {
 fn tracker(ctx: &StageContext) -> anyhow::Result<()> {
     let cfg = &ctx.config;
     let t = &cfg.config.tracker;
-    let mut vibe = ViBeConfig {
-        confirm_after: t.confirm_after,
-        max_missed: t.max_missed,
-        backfill: t.backfill,
-        ..ViBeConfig::default()
-    };
+    let mut vibe =
+        ViBeConfig { confirm_s: t.confirm_s, max_lost_s: t.max_lost_s, backfill: t.backfill, ..ViBeConfig::default() };
     if let Some(a) = super::appearance_setup(cfg)? {
         vibe.feature_dim = a.dim;
         vibe.max_cosine = a.max_cosine;
@@ -792,7 +788,7 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) -> ViBeTracke
     let (rate, mut tick) = tracker_clock(fallback_fps, cfg.config.source.rate_hz);
     let mut tracker = make(rate);
     // past this many empty frames every track is deleted: more steps change nothing
-    let max_gap_steps = u64::from(cfg.config.tracker.max_missed) + 1;
+    let mut max_gap_steps = u64::from(tracker.config().max_missed()) + 1;
     let mut gaps = Gaps::default();
     let matches = crate::metrics::MATCH_STAGES.map(|s| Metrics::counter(&m.tracker_matches, "stage", s));
     let mut counted = [0u64; 3];
@@ -835,6 +831,7 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) -> ViBeTracke
                 let (rate, t) = tracker_clock(fps, cfg.config.source.rate_hz);
                 tick = t;
                 tracker = make(rate);
+                max_gap_steps = u64::from(tracker.config().max_missed()) + 1;
                 counted = [0; 3];
                 stream = batch.stream;
                 last_frame = None;
@@ -1164,14 +1161,14 @@ mod tests {
     /// As [`walk`], on a tracker clock of `tick` source frames.
     fn walk_ticks(frames: &[u32], speed: f64, step_gaps: bool, tick: f64) -> Vec<(u32, u32)> {
         use vibe_shared::{BBox, Detection};
-        let config = ViBeConfig { max_missed: 10, frame_rate: 10.0, ..ViBeConfig::default() };
+        let config = ViBeConfig { frame_rate: 10.0, ..ViBeConfig::default() }.with_max_missed(10);
         let mut t = ViBeTracker::new(config, ImageSpace);
         let mut ids = Vec::new();
         let mut last: Option<u64> = None;
         for &f in frames {
             let frame = u64::from(f - 1);
             if let (Some(l), true) = (last, step_gaps) {
-                step_over_gap(&mut t, l, frame, tick, u64::from(config.max_missed) + 1);
+                step_over_gap(&mut t, l, frame, tick, u64::from(config.max_missed()) + 1);
             }
             last = Some(frame);
             let b = BBox::new(100.0 + speed * f64::from(f), 200.0, 40.0, 80.0);

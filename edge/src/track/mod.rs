@@ -8,6 +8,7 @@
 //! - [`iou`]: the IOU tracker of Bochinski et al. (greedy IOU, no motion model).
 //! - [`kalman`], [`boxes`], [`assign`]: the constant-velocity filter, the box conversions and the
 //!   assignment (Hungarian, greedy) that the trackers share.
+//! - [`variants`]: moving-camera and lower-frame-rate variants of a sequence (development protocol).
 //! - [`run`]: feeding a whole MOTChallenge detection file through a tracker (with appearance
 //!   features per frame from a [`run::FeatureSource`] for a [`FeatureTracker`]), and offline
 //!   interpolation across short gaps.
@@ -23,6 +24,7 @@ pub mod iou;
 pub mod kalman;
 pub mod run;
 pub mod sort;
+pub mod variants;
 pub mod vibe;
 
 use vibe_shared::{Detection, Track};

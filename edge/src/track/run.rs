@@ -34,8 +34,16 @@ pub struct RunOptions {
     /// The ViBe tracker's configuration (the baselines use their own defaults; Deep SORT takes
     /// its `feature_dim`, `max_cosine` and `backfill`).
     pub vibe: ViBeConfig,
-    /// Offline: fill gaps of up to this many missing frames by interpolation (0: off).
-    pub interpolate: u32,
+    /// Offline: fill gaps of up to this many seconds by interpolation (0: off), converted to
+    /// frames at `vibe.frame_rate` ([`RunOptions::interpolate_frames`]).
+    pub interpolate_s: f64,
+}
+
+impl RunOptions {
+    /// The longest gap interpolation fills, in frames (`interpolate_s` at the frame rate).
+    pub fn interpolate_frames(&self) -> u32 {
+        self.vibe.frames(self.interpolate_s)
+    }
 }
 
 /// Track `detections` (ordered by frame) in image space with the tracker `options` name,
@@ -60,7 +68,7 @@ pub fn track_detections<P: Projector>(
             run_sequence(&mut DeepSortTracker::new(deep_sort_config(options)), detections, progress)
         }
     };
-    interpolate(&mut rows, options.interpolate);
+    interpolate(&mut rows, options.interpolate_frames());
     rows
 }
 
@@ -339,7 +347,7 @@ pub fn track_detections_with_features<P: Projector>(
             anyhow::bail!("appearance features need the ViBe tracker or Deep SORT (SORT and the IOU tracker take none)")
         }
     };
-    interpolate(&mut tracks, options.interpolate);
+    interpolate(&mut tracks, options.interpolate_frames());
     Ok(FeatureRun { tracks, stage_counts })
 }
 

@@ -11,13 +11,14 @@
 //!    the image, for the tracks matched in the previous frame (gated by appearance when there are
 //!    features); Hungarian;
 //! 3. nearest neighbour, confirmed tracks only, by Mahalanobis distance to the prediction, gated
-//!    at the 95% χ² quantile.
+//!    at the 95% χ² quantile and by a radius that shrinks with the time the track has been lost.
 //!
 //! Then the lifecycle: an unmatched detection starts a tentative track; a track is confirmed once
-//! its matches have overlapped its previous box (IoU ≥ `min_iou`) more than `confirm_after` frames
-//! in a row; a tentative track that misses a frame is deleted; a confirmed one is lost while it
-//! misses and deleted after `max_missed` frames. Only confirmed tracks are reported. A track
-//! never takes a detection of another class.
+//! its matches have overlapped its previous box (IoU ≥ `min_iou`) more than `confirm_s` seconds
+//! of frames in a row; a tentative track that misses a frame is deleted; a confirmed one is lost
+//! while it misses and deleted after `max_lost_s` seconds of frames (lifetimes are seconds,
+//! converted with the sequence's frame rate). Only confirmed tracks are reported. A track never
+//! takes a detection of another class.
 //!
 //! Every gate and noise is measured in object heights (the box height in image space, the
 //! class's height in metres on the ground), so one parameter set serves both spaces.
@@ -30,14 +31,20 @@ use super::{remember, FrameTracker, History};
 use vibe_shared::{BBox, Detection, GroundPoint, ImagePoint, RoadUserClass, Track};
 
 /// Every threshold of the ViBe tracker, with its default and where the default comes from.
+///
+/// Lifetimes are in seconds and become frame counts through `frame_rate` (the sequence's rate:
+/// a track that may coast 1 s coasts 7 frames at PETS09's 7 fps and 25 at TUD's 25 fps), so one
+/// parameter set serves videos of any rate ([`confirm_after`](Self::confirm_after),
+/// [`max_missed`](Self::max_missed)).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ViBeConfig {
-    /// A track is confirmed after more than this many consecutive overlapping matches
-    /// (default 5: the paper's "more than five consecutive IOU associations").
-    pub confirm_after: u32,
-    /// Frames a confirmed track may miss before it is deleted (default 30: DeepSORT's
-    /// `max_age`).
-    pub max_missed: u32,
+    /// A track is confirmed after more consecutive overlapping matches than this many seconds
+    /// hold frames (default 1/3 s: the paper's "more than five consecutive IOU associations" at
+    /// the edge's 15 Hz).
+    pub confirm_s: f64,
+    /// Seconds a confirmed track may miss before it is deleted (default 4 s; chosen by leave one
+    /// sequence out on MOT15, see BENCHMARKS.md "Tracker on unseen footage").
+    pub max_lost_s: f64,
     /// Minimum IoU of a stage 2 match and of an overlap that counts towards confirmation
     /// (default 0.3: SORT's threshold).
     pub min_iou: f64,
@@ -55,6 +62,13 @@ pub struct ViBeConfig {
     /// Stage 3 gate on the squared Mahalanobis distance to the prediction (default 5.991: the
     /// 95% quantile of χ² with 2 degrees of freedom).
     pub nn_gate: f64,
+    /// Stage 3's second gate, a radius around the prediction in object heights that *shrinks*
+    /// with the time the track has been lost, linearly from `nn_radius` (lost one frame) to
+    /// `nn_radius / max_missed()` (its last frame before deletion) (default
+    /// 1.0, stage 1's radius). The Mahalanobis gate alone grows as a lost track's covariance
+    /// grows, handing a long-lost track to whoever walks into its predicted spot; infinity turns
+    /// the radius off.
+    pub nn_radius: f64,
     /// Process noise of the position per frame, standard deviation in object heights (default
     /// 1/20: DeepSORT's).
     pub std_position: f64,
@@ -69,9 +83,10 @@ pub struct ViBeConfig {
     /// Features stored per track, the most recent kept (default 100: DeepSORT's budget).
     pub feature_budget: usize,
     /// Report a track's rows from before its confirmation when it is confirmed (default true;
-    /// those rows are up to `confirm_after + 1` frames late; false reports strictly online).
+    /// those rows are up to `confirm_after() + 1` frames late; false reports strictly online).
     pub backfill: bool,
-    /// Input frame rate, to report ground-plane velocities in m/s (default 15 Hz: the edge's).
+    /// Input frame rate (frames per second): converts the lifetimes to frames and reports
+    /// ground-plane velocities in m/s (default 15 Hz: the edge's).
     pub frame_rate: f64,
     /// Tracks and detections per frame the buffers are sized for (more grows them once;
     /// default 64).
@@ -81,13 +96,14 @@ pub struct ViBeConfig {
 impl Default for ViBeConfig {
     fn default() -> Self {
         Self {
-            confirm_after: 5,
-            max_missed: 30,
+            confirm_s: 1.0 / 3.0,
+            max_lost_s: 4.0,
             min_iou: 0.3,
             max_cosine: 0.2,
             appearance_radius: 1.0,
             appearance_gate: 5.991,
             nn_gate: 5.991,
+            nn_radius: 1.0,
             std_position: 1.0 / 20.0,
             std_velocity: 1.0 / 160.0,
             std_measurement: 1.0 / 20.0,
@@ -97,6 +113,57 @@ impl Default for ViBeConfig {
             frame_rate: 15.0,
             capacity: 64,
         }
+    }
+}
+
+impl ViBeConfig {
+    /// The frame rate the lifetimes are converted with (15 Hz when `frame_rate` is not a
+    /// positive finite number).
+    pub fn rate(&self) -> f64 {
+        if self.frame_rate.is_finite() && self.frame_rate > 0.0 {
+            self.frame_rate
+        } else {
+            15.0
+        }
+    }
+
+    /// `seconds` as a whole number of frames at [`rate`](Self::rate) (rounded; 0 for a
+    /// non-positive or non-finite time, saturating at `u32::MAX`).
+    pub fn frames(&self, seconds: f64) -> u32 {
+        let f = (seconds * self.rate()).round();
+        if f.is_finite() && f > 0.0 {
+            f.min(f64::from(u32::MAX)) as u32
+        } else if f == f64::INFINITY {
+            u32::MAX
+        } else {
+            0
+        }
+    }
+
+    /// Consecutive overlapping matches a track must exceed to be confirmed (`confirm_s` in
+    /// frames, at least 1).
+    pub fn confirm_after(&self) -> u32 {
+        self.frames(self.confirm_s).max(1)
+    }
+
+    /// Frames a confirmed track may miss before it is deleted (`max_lost_s` in frames).
+    pub fn max_missed(&self) -> u32 {
+        self.frames(self.max_lost_s)
+    }
+
+    /// With `max_missed` frames of coasting instead of `max_lost_s` (tests and callers that
+    /// think in frames at this rate).
+    pub fn with_max_missed(self, frames: u32) -> Self {
+        Self { max_lost_s: f64::from(frames) / self.rate(), ..self }
+    }
+
+    /// Stage 3's radius (object heights) for a track lost `lost` frames: the full radius for
+    /// a track matched in the last frame or lost one frame, down to `1 / max_missed` of it in a
+    /// track's last frame before deletion.
+    fn nn_radius_after(&self, lost: u32) -> f64 {
+        let max = self.max_missed().max(1);
+        let lost = lost.clamp(1, max);
+        self.nn_radius * f64::from(max + 1 - lost) / f64::from(max)
     }
 }
 
@@ -199,12 +266,12 @@ enum Event {
 /// The lifecycle: the next phase, or `None` when the track is deleted.
 fn next_phase(phase: Phase, event: Event, c: &ViBeConfig) -> Option<Phase> {
     match (phase, event) {
-        (Phase::Tentative, Event::Matched { streak }) if streak > c.confirm_after => Some(Phase::Confirmed),
+        (Phase::Tentative, Event::Matched { streak }) if streak > c.confirm_after() => Some(Phase::Confirmed),
         (Phase::Tentative, Event::Matched { .. }) => Some(Phase::Tentative),
         (Phase::Tentative, Event::Missed) => None,
         (Phase::Confirmed | Phase::Lost(_), Event::Matched { .. }) => Some(Phase::Confirmed),
-        (Phase::Confirmed, Event::Missed) => (c.max_missed >= 1).then_some(Phase::Lost(1)),
-        (Phase::Lost(n), Event::Missed) => (n < c.max_missed).then_some(Phase::Lost(n + 1)),
+        (Phase::Confirmed, Event::Missed) => (c.max_missed() >= 1).then_some(Phase::Lost(1)),
+        (Phase::Lost(n), Event::Missed) => (n < c.max_missed()).then_some(Phase::Lost(n + 1)),
     }
 }
 
@@ -275,7 +342,7 @@ impl<P: Projector> ViBeTracker<P> {
             assigner: Assigner::with_capacity(2 * n),
             gallery: Gallery::new(config.feature_dim, config.feature_budget, 2 * n),
             stage_counts: [0; 3],
-            out: Vec::with_capacity(n * (config.confirm_after as usize + 2)),
+            out: Vec::with_capacity(n * (config.confirm_after().min(super::HISTORY as u32) as usize + 2)),
         }
     }
 
@@ -375,7 +442,10 @@ impl<P: Projector> ViBeTracker<P> {
                     return f64::INFINITY;
                 }
                 let m = t.kf.mahalanobis_sq(&l.position, &noise(&c, t.unit));
-                if m <= c.nn_gate {
+                let lost = if let Phase::Lost(n) = t.phase { n } else { 0 };
+                let p = t.kf.position();
+                let near = (p[0] - l.position[0]).hypot(p[1] - l.position[1]) <= c.nn_radius_after(lost) * t.unit;
+                if m <= c.nn_gate && near {
                     m
                 } else {
                     f64::INFINITY
@@ -551,7 +621,7 @@ mod tests {
 
     #[test]
     fn lifecycle_confirms_after_six_overlaps_backfills_and_deletes_after_max_missed() {
-        let config = ViBeConfig { max_missed: 3, ..ViBeConfig::default() };
+        let config = ViBeConfig::default().with_max_missed(3);
         let mut t = ViBeTracker::new(config, ImageSpace);
         for f in 1..=6 {
             assert!(t.update(f, &[det(f, 2.0 * f as f64, 0.0, None)]).is_empty(), "frame {f}: still tentative");
@@ -616,7 +686,7 @@ mod tests {
 
     #[test]
     fn a_skipped_frame_keeps_tentative_tracks_and_counts_a_miss_for_confirmed_ones() {
-        let config = ViBeConfig { max_missed: 3, ..ViBeConfig::default() };
+        let config = ViBeConfig::default().with_max_missed(3);
         let det = walker;
         // tentative after 3 frames; a skipped frame keeps it, an empty update deletes it
         let (mut skipped, mut emptied) = (ViBeTracker::new(config, ImageSpace), ViBeTracker::new(config, ImageSpace));
