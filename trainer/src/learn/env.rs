@@ -6,8 +6,15 @@
 //!   moment and acts for `H` steps (then the episode is cut and its return bootstraps);
 //! - PS-GAIL: several vehicles of one moment share the policy, for at most a number of steps.
 //!
-//! Every episode ends early at the goal and at a collision (with an agent or the scene). The end
-//! of the agent's recording is treated as terminal: the expert's data stops there too.
+//! Every episode ends early at the goal and at a collision (with an agent or the scene). A
+//! collision (or leaving the road) is terminal: the agent loses the rewards it would have earned.
+//! Reaching the goal is *not* terminal for the learner: the return bootstraps from the critic at
+//! the observation before the goal step (the slot is released, so there is none after it).
+//! With GAIL's positive reward −log D a terminal goal would make every step short of the goal
+//! worth more than arriving (a survival bias that teaches the policy to dawdle; Kostrikov et al.
+//! 2019 on absorbing states); bootstrapping makes arriving neither better nor worse than driving
+//! on like the expert. The end of the agent's recording is treated as terminal: the expert's data
+//! stops there too.
 
 use super::ppo::{Outcome, VecEnv};
 use crate::sim::record::Recording;
@@ -55,6 +62,8 @@ pub struct SimVecEnv {
     rng: SplitMix64,
     info: Vec<StepInfo>,
     after: Vec<f32>,
+    /// The observations before the step (the bootstrap of an episode that reached its goal).
+    before: Vec<f32>,
     /// Episodes started.
     pub episodes_started: u64,
     /// Per-step outcome counts since the last [`take_counts`](Self::take_counts): goals,
@@ -96,6 +105,7 @@ impl SimVecEnv {
             rng: SplitMix64::new(seed),
             info: vec![StepInfo::default(); rows],
             after: vec![0.0; rows * len],
+            before: vec![0.0; rows * len],
             episodes_started: 0,
             counts: [0; 4],
         };
@@ -222,6 +232,7 @@ impl VecEnv for SimVecEnv {
         let len = self.batch.layout().len();
         let was: Vec<bool> =
             self.batch.envs().iter().flat_map(|env| (0..slots).map(move |k| env.slot_track(k).is_some())).collect();
+        self.batch.observe(&mut self.before);
         self.batch.step(actions, &mut self.info, &mut self.after)?;
         reward.iter_mut().for_each(|r| *r = 0.0);
         for e in 0..self.steps.len() {
@@ -237,6 +248,10 @@ impl VecEnv for SimVecEnv {
                 let i = self.info[row];
                 outcome[row] = if !was[row] {
                     Outcome::Idle
+                } else if i.done && i.goal && !i.collided_agent && !i.offroad && !i.timeout {
+                    self.counts[0] += 1;
+                    boot[row * len..(row + 1) * len].copy_from_slice(&self.before[row * len..(row + 1) * len]);
+                    Outcome::Truncated
                 } else if i.done {
                     self.counts[0] += i.goal as u64;
                     self.counts[1] += i.collided_agent as u64;
