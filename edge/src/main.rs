@@ -235,6 +235,9 @@ enum TrackerArg {
     /// Mahalanobis distance, IOU for the rest; n_init 3, max_age 30), with --appearance the same
     /// model as the ViBe tracker's.
     DeepSort,
+    /// ByteTrack (Zhang et al. 2022, its MOT17 settings: high score > 0.6, low > 0.1 continues
+    /// tracks in a second association, new tracks from ≥ 0.7, lost tracks kept 30 frames at 30 fps).
+    ByteTrack,
 }
 
 /// A duration: a finite number of seconds ≥ 0 (at most a day).
@@ -399,6 +402,7 @@ fn track(args: &TrackArgs) -> anyhow::Result<()> {
         TrackerArg::Sort => TrackerKind::Sort,
         TrackerArg::Iou => TrackerKind::Iou,
         TrackerArg::DeepSort => TrackerKind::DeepSort,
+        TrackerArg::ByteTrack => TrackerKind::ByteTrack,
     };
     let (fps, fps_from) = track_rate(args)?;
     eprintln!("frame rate: {fps} Hz ({fps_from})");
@@ -436,7 +440,7 @@ fn track(args: &TrackArgs) -> anyhow::Result<()> {
         (Some(model), Some(video)) => {
             if !matches!(kind, TrackerKind::ViBe | TrackerKind::DeepSort) {
                 anyhow::bail!(
-                    "--appearance works with --tracker vibe or deep-sort (SORT and the IOU tracker take none)"
+                    "--appearance works with --tracker vibe or deep-sort (SORT, ByteTrack and the IOU tracker take none)"
                 );
             }
             let embedder = vibe_edge::appearance::Embedder::load(model, args.threads.max(1), 64)?;

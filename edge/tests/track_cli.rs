@@ -18,7 +18,7 @@ fn help_describes_the_command() {
     let out = vibe_edge().args(["track", "--help"]).output().unwrap();
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    for word in ["--detections", "--out", "--tracker", "--interpolate", "--online", "sort", "iou"] {
+    for word in ["--detections", "--out", "--tracker", "--interpolate", "--online", "sort", "iou", "byte-track"] {
         assert!(text.contains(word), "{word} missing from:\n{text}");
     }
     let top = vibe_edge().arg("--help").output().unwrap();
@@ -30,7 +30,7 @@ fn tracks_a_file_with_every_tracker() {
     let dir = tempfile::tempdir().unwrap();
     let det = dir.path().join("det.txt");
     std::fs::write(&det, two_walkers()).unwrap();
-    for tracker in ["vibe", "sort", "iou"] {
+    for tracker in ["vibe", "sort", "iou", "byte-track"] {
         let out_path = dir.path().join(format!("{tracker}.txt"));
         let out = vibe_edge()
             .args(["track", "--detections"])

@@ -91,6 +91,7 @@ fn vibe_beats_sort_on_mot15_and_our_sort_reproduces_the_reference() {
     );
     print_table("IOU tracker (ours)", &score(&data, &run(TrackerKind::Iou, default, 0.0)));
     print_table("SORT (ours)", &sort);
+    print_table("ByteTrack (ours, its MOT17 settings)", &score(&data, &run(TrackerKind::ByteTrack, default, 0.0)));
 
     for ((seq, idf1, mota, switches, _), m) in SEQUENCES.iter().zip(&sort) {
         assert!((100.0 * m.idf1 - idf1).abs() <= 0.5, "{seq}: our SORT IDF1 {:.2} vs reference {idf1}", 100.0 * m.idf1);
@@ -186,16 +187,20 @@ fn variant(det: &[MotRow], gt: &[MotRow], fps: f64, v: usize) -> (Vec<MotRow>, V
     }
 }
 
-/// The candidate settings of the protocol: coasting time × stage 3's shrinking radius (on or
-/// off), with everything else at its default.
+/// The candidate settings of the protocol: BYTE's low-score association (off, or below
+/// ByteTrack's 0.6) × coasting time × stage 3's shrinking radius (on or off), with everything
+/// else at its default.
 fn candidates() -> Vec<(String, ViBeConfig)> {
     let mut out = Vec::new();
-    for lost in [0.5, 1.0, 2.0, 4.0] {
-        for (radius, name) in [(1.0, "shrinking radius"), (f64::INFINITY, "χ² gate only")] {
-            out.push((
-                format!("max_lost_s {lost}, {name}"),
-                ViBeConfig { max_lost_s: lost, nn_radius: radius, ..ViBeConfig::default() },
-            ));
+    for low_score in [0.0, 0.6] {
+        for lost in [0.5, 1.0, 2.0, 4.0] {
+            for (radius, name) in [(1.0, "shrinking radius"), (f64::INFINITY, "χ² gate only")] {
+                let byte = if low_score > 0.0 { format!(", BYTE < {low_score}") } else { String::new() };
+                out.push((
+                    format!("max_lost_s {lost}, {name}{byte}"),
+                    ViBeConfig { max_lost_s: lost, nn_radius: radius, low_score, ..ViBeConfig::default() },
+                ));
+            }
         }
     }
     out
@@ -215,9 +220,10 @@ fn leave_one_sequence_out() {
     let mut counts_by: Vec<Vec<Vec<Counts>>> = Vec::new();
     let mut sort_by: Vec<Vec<Counts>> = Vec::new();
     let mut frames_by: Vec<Vec<Counts>> = Vec::new();
+    let mut byte_by: Vec<Vec<Counts>> = Vec::new();
     for &(seq, .., fps) in &SEQUENCES {
         let (det, gt) = load(&data, seq);
-        let (mut per_v, mut sort_v, mut frames_v) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut per_v, mut sort_v, mut frames_v, mut byte_v) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for v in 0..VARIANTS.len() {
             let (d, g, rate) = variant(&det, &gt, fps, v);
             per_v.push(
@@ -227,11 +233,13 @@ fn leave_one_sequence_out() {
                     .collect(),
             );
             sort_v.push(counts(&d, &g, &RunOptions { kind: TrackerKind::Sort, ..RunOptions::default() }, rate));
-            // session 4: 5 and 30 frames whatever the rate, no shrinking radius
+            byte_v.push(counts(&d, &g, &RunOptions { kind: TrackerKind::ByteTrack, ..RunOptions::default() }, rate));
+            // session 4: 5 and 30 frames whatever the rate, no shrinking radius, no BYTE stage
             let legacy = ViBeConfig {
                 confirm_s: 5.0 / rate,
                 max_lost_s: 30.0 / rate,
                 nn_radius: f64::INFINITY,
+                low_score: 0.0,
                 ..ViBeConfig::default()
             };
             frames_v.push(counts(&d, &g, &RunOptions { vibe: legacy, ..RunOptions::default() }, rate));
@@ -239,6 +247,7 @@ fn leave_one_sequence_out() {
         counts_by.push(per_v);
         sort_by.push(sort_v);
         frames_by.push(frames_v);
+        byte_by.push(byte_v);
     }
     let pooled = |seqs: &[usize], c: usize| {
         let all: Vec<&Counts> = seqs.iter().flat_map(|&s| counts_by[s].iter().map(move |v| &v[c])).collect();
@@ -248,47 +257,52 @@ fn leave_one_sequence_out() {
         // ties go to the earlier candidate
         (0..cands.len()).fold(0, |b, c| if pooled(seqs, c) > pooled(seqs, b) + 1e-12 { c } else { b })
     };
-    println!("| held out | chosen on the other three | variant | ViBe IDF1 | SORT IDF1 | ViBe, lifetimes in frames (session 4) IDF1 | ViBe ID sw. | SORT ID sw. |");
-    println!("|---|---|---|---|---|---|---|---|");
-    let (mut held_vibe, mut held_sort, mut held_frames) = (Vec::new(), Vec::new(), Vec::new());
+    println!("| held out | chosen on the other three | variant | ViBe IDF1 | SORT IDF1 | ViBe, lifetimes in frames (session 4) IDF1 | ByteTrack IDF1 | ViBe ID sw. | SORT ID sw. |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let (mut held_vibe, mut held_sort, mut held_frames, mut held_byte) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut worst_gap = f64::INFINITY;
     for s in 0..SEQUENCES.len() {
         let others: Vec<usize> = (0..SEQUENCES.len()).filter(|&o| o != s).collect();
         let c = best(&others);
         for v in 0..VARIANTS.len() {
-            let (m, sm, fm) = (
+            let (m, sm, fm, bm) = (
                 Metrics::from_counts(&counts_by[s][v][c]),
                 Metrics::from_counts(&sort_by[s][v]),
                 Metrics::from_counts(&frames_by[s][v]),
+                Metrics::from_counts(&byte_by[s][v]),
             );
             worst_gap = worst_gap.min(100.0 * (m.idf1 - sm.idf1));
             println!(
-                "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {} | {} |",
+                "| {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |",
                 SEQUENCES[s].0,
                 cands[c].0,
                 VARIANTS[v],
                 100.0 * m.idf1,
                 100.0 * sm.idf1,
                 100.0 * fm.idf1,
+                100.0 * bm.idf1,
                 m.num_switches,
                 sm.num_switches
             );
             held_vibe.push(counts_by[s][v][c].clone());
             held_sort.push(sort_by[s][v].clone());
             held_frames.push(frames_by[s][v].clone());
+            held_byte.push(byte_by[s][v].clone());
         }
     }
     let total = |c: &[Counts]| 100.0 * Metrics::from_counts(&Counts::merge(c)).idf1;
-    let (v, so, fr) = (total(&held_vibe), total(&held_sort), total(&held_frames));
-    println!("| all held-out | | every variant | {v:.1} | {so:.1} | {fr:.1} | | |");
+    let (v, so, fr, by) = (total(&held_vibe), total(&held_sort), total(&held_frames), total(&held_byte));
+    println!("| all held-out | | every variant | {v:.1} | {so:.1} | {fr:.1} | {by:.1} | | |");
     for (v, name) in VARIANTS.iter().enumerate() {
         let pick = |all: &[Counts]| all.iter().skip(v).step_by(VARIANTS.len()).cloned().collect::<Vec<_>>();
         println!(
-            "| all held-out | | {} | {:.1} | {:.1} | {:.1} | | |",
+            "| all held-out | | {} | {:.1} | {:.1} | {:.1} | {:.1} | | |",
             name,
             total(&pick(&held_vibe)),
             total(&pick(&held_sort)),
-            total(&pick(&held_frames))
+            total(&pick(&held_frames)),
+            total(&pick(&held_byte))
         );
     }
     println!("\nPooled IDF1 of every candidate on all four sequences (the choice: all variants; then each variant):");
@@ -317,15 +331,17 @@ fn leave_one_sequence_out() {
         per_variant(&|s, v| frames_by[s][v].clone())
     );
     println!("| SORT | {:.1} | {} |", every(&sort_by), per_variant(&|s, v| sort_by[s][v].clone()));
+    println!("| ByteTrack | {:.1} | {} |", every(&byte_by), per_variant(&|s, v| byte_by[s][v].clone()));
     println!("worst held-out gap to SORT: {worst_gap:+.1} IDF1 points");
     let chosen = cands[best(&all)].1;
     let d = ViBeConfig::default();
     assert!(
-        chosen.max_lost_s == d.max_lost_s && chosen.nn_radius == d.nn_radius,
-        "chosen on all four sequences: {} — the default (max_lost_s {}, nn_radius {}) is not the protocol's choice",
+        chosen.max_lost_s == d.max_lost_s && chosen.nn_radius == d.nn_radius && chosen.low_score == d.low_score,
+        "chosen on all four sequences: {} — the default (max_lost_s {}, nn_radius {}, low_score {}) is not the protocol's choice",
         cands[best(&all)].0,
         d.max_lost_s,
-        d.nn_radius
+        d.nn_radius,
+        d.low_score
     );
     assert!(v > so, "held-out ViBe IDF1 {v:.1} is not above SORT's {so:.1}");
 }

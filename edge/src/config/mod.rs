@@ -63,6 +63,9 @@ camera = ""
 confirm_s = 0.3333333333333333
 # Seconds a confirmed track may miss before it is deleted.
 max_lost_s = 4.0
+# Detections scoring below this only continue a confirmed track (ByteTrack's second association,
+# IoU >= 0.5) and never start one; 0 = every detection may start a track.
+low_score = 0.6
 # Report a track's rows from before its confirmation when it is confirmed.
 backfill = true
 
@@ -189,13 +192,20 @@ pub struct TrackerSection {
     pub camera: String,
     pub confirm_s: f64,
     pub max_lost_s: f64,
+    pub low_score: f64,
     pub backfill: bool,
 }
 
 impl Default for TrackerSection {
     fn default() -> Self {
         let d = crate::track::ViBeConfig::default();
-        Self { camera: String::new(), confirm_s: d.confirm_s, max_lost_s: d.max_lost_s, backfill: true }
+        Self {
+            camera: String::new(),
+            confirm_s: d.confirm_s,
+            max_lost_s: d.max_lost_s,
+            low_score: d.low_score,
+            backfill: true,
+        }
     }
 }
 
@@ -303,6 +313,9 @@ impl Validate for EdgeConfig {
                 "tracker.max_lost_s",
                 format!("{} must be a finite number of seconds ≥ 0", self.tracker.max_lost_s),
             );
+        }
+        if !(self.tracker.low_score.is_finite() && (0.0..=1.0).contains(&self.tracker.low_score)) {
+            return key("tracker.low_score", format!("{} must be a score in [0, 1]", self.tracker.low_score));
         }
         if parse_kind(&self.detector.kind).is_none() {
             return key("detector.kind", format!("`{}`: expected \"yolox\" or \"fastestdet\"", self.detector.kind));

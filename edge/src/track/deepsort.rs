@@ -131,13 +131,13 @@ impl Default for DeepSortConfig {
 
 /// A box as Deep SORT's measurement (`to_xyah`): centre x, centre y, aspect w / h, height.
 /// `None` for a box with no positive, finite size.
-fn to_xyah(b: &BBox) -> Option<[f64; 4]> {
+pub(super) fn to_xyah(b: &BBox) -> Option<[f64; 4]> {
     let z = [b.x + 0.5 * b.w, b.y + 0.5 * b.h, b.w / b.h, b.h];
     (b.w > 0.0 && b.h > 0.0 && z.iter().all(|v| v.is_finite())).then_some(z)
 }
 
 /// The box of a state (x, y, a, h) (`to_tlwh`); `None` when it is no box.
-fn from_xyah([x, y, a, h]: [f64; 4]) -> Option<BBox> {
+pub(super) fn from_xyah([x, y, a, h]: [f64; 4]) -> Option<BBox> {
     let w = a * h;
     (w > 0.0 && h > 0.0 && w.is_finite() && h.is_finite() && x.is_finite() && y.is_finite())
         .then(|| BBox::new(x - 0.5 * w, y - 0.5 * h, w, h))
@@ -145,7 +145,7 @@ fn from_xyah([x, y, a, h]: [f64; 4]) -> Option<BBox> {
 
 /// The noise of a track whose estimated height is `h`: process noise for `predict` and the
 /// measurement noise of `project` (`kalman_filter.py`).
-fn noise(c: &DeepSortConfig, h: f64) -> [AxisNoise; 4] {
+pub(super) fn noise(c: &DeepSortConfig, h: f64) -> [AxisNoise; 4] {
     let (p, v) = (c.std_weight_position, c.std_weight_velocity);
     let xyh = AxisNoise::from_std(p, v, p, h);
     let a = AxisNoise::from_std(ASPECT_PROCESS.0, ASPECT_PROCESS.1, ASPECT_MEASUREMENT, 1.0);
@@ -153,7 +153,7 @@ fn noise(c: &DeepSortConfig, h: f64) -> [AxisNoise; 4] {
 }
 
 /// The initial covariance of a track born at measurement `z` (`KalmanFilter.initiate`).
-fn initial_variance(c: &DeepSortConfig, z: &[f64; 4]) -> [(f64, f64); 4] {
+pub(super) fn initial_variance(c: &DeepSortConfig, z: &[f64; 4]) -> [(f64, f64); 4] {
     let h = z[3];
     let xyh = ((2.0 * c.std_weight_position * h).powi(2), (10.0 * c.std_weight_velocity * h).powi(2));
     [xyh, xyh, (ASPECT_INITIAL.0.powi(2), ASPECT_INITIAL.1.powi(2)), xyh]

@@ -5,6 +5,8 @@
 //!   tentative → confirmed → lost → deleted lifecycle, classes apart. It runs in image space or
 //!   on the ground plane through one [`vibe::Projector`].
 //! - [`sort`]: SORT, as `abewley/sort` runs it (image space, IOU + Hungarian).
+//! - [`bytetrack`]: ByteTrack, as its repository runs it on MOT17 (image space, BYTE's second
+//!   association with low-score detections).
 //! - [`iou`]: the IOU tracker of Bochinski et al. (greedy IOU, no motion model).
 //! - [`kalman`], [`boxes`], [`assign`]: the constant-velocity filter, the box conversions and the
 //!   assignment (Hungarian, greedy) that the trackers share.
@@ -18,6 +20,7 @@
 
 pub mod assign;
 pub mod boxes;
+pub mod bytetrack;
 pub mod deepsort;
 mod gallery;
 pub mod iou;

@@ -1,5 +1,6 @@
 //! Running a tracker over a whole detection file, and offline interpolation across gaps.
 
+use super::bytetrack::{ByteTrackConfig, ByteTracker};
 use super::deepsort::{DeepSortConfig, DeepSortTracker};
 use super::vibe::Located;
 use super::{
@@ -24,6 +25,8 @@ pub enum TrackerKind {
     /// Deep SORT (image space; with appearance features when given), the baseline with the
     /// same appearance model.
     DeepSort,
+    /// ByteTrack (image space, its MOT17 settings, the lost-track buffer at the sequence's rate).
+    ByteTrack,
 }
 
 /// How to run a tracker over a file.
@@ -67,9 +70,15 @@ pub fn track_detections<P: Projector>(
         TrackerKind::DeepSort => {
             run_sequence(&mut DeepSortTracker::new(deep_sort_config(options)), detections, progress)
         }
+        TrackerKind::ByteTrack => run_sequence(&mut ByteTracker::new(byte_track_config(options)), detections, progress),
     };
     interpolate(&mut rows, options.interpolate_frames());
     rows
+}
+
+/// ByteTrack's MOT17 settings at the options' frame rate (`vibe.frame_rate`).
+pub fn byte_track_config(options: &RunOptions) -> ByteTrackConfig {
+    ByteTrackConfig { frame_rate: options.vibe.rate(), ..ByteTrackConfig::default() }
 }
 
 /// Deep SORT's defaults with the options' feature length, appearance threshold and backfill (so
@@ -343,8 +352,10 @@ pub fn track_detections_with_features<P: Projector>(
             let [a, b] = tracker.match_counts();
             (tracks, [a, b, 0])
         }
-        TrackerKind::Sort | TrackerKind::Iou => {
-            anyhow::bail!("appearance features need the ViBe tracker or Deep SORT (SORT and the IOU tracker take none)")
+        TrackerKind::Sort | TrackerKind::Iou | TrackerKind::ByteTrack => {
+            anyhow::bail!(
+                "appearance features need the ViBe tracker or Deep SORT (SORT, ByteTrack and the IOU tracker take none)"
+            )
         }
     };
     interpolate(&mut tracks, options.interpolate_frames());

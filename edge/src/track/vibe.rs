@@ -69,6 +69,15 @@ pub struct ViBeConfig {
     /// grows, handing a long-lost track to whoever walks into its predicted spot; infinity turns
     /// the radius off.
     pub nn_radius: f64,
+    /// ByteTrack's second association: a detection scoring below this only continues a track —
+    /// after the three stages, the confirmed tracks matched in the last frame and left unmatched
+    /// take such detections by IoU ≥ `low_iou` (Hungarian), and a low detection left over starts
+    /// no track (default 0.6, ByteTrack's `track_thresh`, chosen over 0 — the stage off — by the
+    /// leave-one-out protocol, BENCHMARKS.md "Tracker on unseen footage"; the edge's detector
+    /// keeps boxes from its own confidence threshold up, so a lower detector threshold feeds it).
+    pub low_score: f64,
+    /// Minimum IoU of a low-score match (default 0.5: ByteTrack's second association).
+    pub low_iou: f64,
     /// Process noise of the position per frame, standard deviation in object heights (default
     /// 1/20: DeepSORT's).
     pub std_position: f64,
@@ -104,6 +113,8 @@ impl Default for ViBeConfig {
             appearance_gate: 5.991,
             nn_gate: 5.991,
             nn_radius: 1.0,
+            low_score: 0.6,
+            low_iou: 0.5,
             std_position: 1.0 / 20.0,
             std_velocity: 1.0 / 160.0,
             std_measurement: 1.0 / 20.0,
@@ -311,6 +322,8 @@ pub struct ViBeTracker<P> {
     // per-frame buffers, sized once
     located: Vec<Option<Located>>,
     det_free: Vec<bool>,
+    /// Detections below `low_score`, not yet taken (BYTE's second association).
+    det_low: Vec<bool>,
     assigned: Vec<Option<(usize, Stage)>>,
     rows: Vec<usize>,
     cols: Vec<usize>,
@@ -334,6 +347,7 @@ impl<P: Projector> ViBeTracker<P> {
             next_id: 1,
             located: Vec::with_capacity(n),
             det_free: Vec::with_capacity(n),
+            det_low: Vec::with_capacity(n),
             assigned: Vec::with_capacity(2 * n),
             rows: Vec::with_capacity(2 * n),
             cols: Vec::with_capacity(n),
@@ -369,7 +383,11 @@ impl<P: Projector> ViBeTracker<P> {
         self.located.clear();
         self.located.extend(detections.iter().map(|d| self.projector.locate(d)));
         self.det_free.clear();
-        self.det_free.extend(self.located.iter().map(Option::is_some));
+        // a NaN score counts as high (the file's fault, not a reason to lose the detection)
+        let low = |d: &Detection| d.score < c.low_score;
+        self.det_free.extend(self.located.iter().zip(detections).map(|(l, d)| l.is_some() && !low(d)));
+        self.det_low.clear();
+        self.det_low.extend(self.located.iter().zip(detections).map(|(l, d)| l.is_some() && low(d)));
         for t in &mut self.tracks {
             t.kf.predict(&noise(&c, t.unit));
         }
@@ -454,6 +472,37 @@ impl<P: Projector> ViBeTracker<P> {
         }
         let pairs = self.assigner.greedy(&self.cost, f64::INFINITY);
         mark(pairs, &self.rows, &self.cols, &mut self.assigned, &mut self.det_free, |d| (d, Stage::Nearest));
+
+        // BYTE: confirmed tracks matched in the last frame and still free take low-score
+        // detections by overlap with where they are expected (counted as IOU matches)
+        if self.det_low.iter().any(|&l| l) {
+            self.rows.clear();
+            for (i, t) in self.tracks.iter().enumerate() {
+                if self.assigned[i].is_none() && t.phase == Phase::Confirmed {
+                    self.rows.push(i);
+                }
+            }
+            self.cols.clear();
+            self.cols.extend(self.det_low.iter().enumerate().filter(|(_, &f)| f).map(|(d, _)| d));
+            self.expected.clear();
+            for &i in &self.rows {
+                let t = &self.tracks[i];
+                self.expected.push(self.projector.place(&t.last_box, t.kf.position(), t.class));
+            }
+            let (tracks, dets, rows, cols, expected) =
+                (&self.tracks, detections, &self.rows, &self.cols, &self.expected);
+            self.cost.fill(rows.len(), cols.len(), |r, k| {
+                let (t, d) = (&tracks[rows[r]], cols[k]);
+                let iou = expected[r].iou(&dets[d].bbox);
+                if t.class != dets[d].class || iou.is_nan() || iou < c.low_iou {
+                    f64::INFINITY
+                } else {
+                    1.0 - iou
+                }
+            });
+            let pairs = self.assigner.hungarian(&self.cost, f64::INFINITY);
+            mark(pairs, &self.rows, &self.cols, &mut self.assigned, &mut self.det_low, |d| (d, Stage::Iou));
+        }
 
         // lifecycle
         for i in 0..self.tracks.len() {
@@ -657,6 +706,29 @@ mod tests {
         }
         let out = t.update(9, &[det(9, 0.0, 0.0, None)]).to_vec();
         assert_eq!(out.iter().map(|r| r.frame).collect::<Vec<_>>(), [9]);
+    }
+
+    #[test]
+    fn a_low_score_detection_continues_a_confirmed_track_but_starts_none() {
+        let config = ViBeConfig { low_score: 0.6, ..ViBeConfig::default() }.with_max_missed(3);
+        let scored = |f: u32, x: f64, score: f64| Detection { score, ..det(f, x, 0.0, None) };
+        let mut t = ViBeTracker::new(config, ImageSpace);
+        for f in 1..=7 {
+            t.update(f, &[scored(f, 2.0 * f as f64, 0.9)]);
+        }
+        let id = t.update(8, &[scored(8, 16.0, 0.9)])[0].id;
+        let before = t.stage_counts();
+        for f in 9..=12 {
+            let out = t.update(f, &[scored(f, 2.0 * f as f64, 0.55)]);
+            assert_eq!(out.iter().map(|r| r.id).collect::<Vec<_>>(), [id], "frame {f}");
+        }
+        assert_eq!(t.stage_counts()[1] - before[1], 4, "counted as overlap matches");
+        // low detections alone start nothing
+        let mut fresh = ViBeTracker::new(config, ImageSpace);
+        for f in 1..=10 {
+            assert!(fresh.update(f, &[scored(f, 300.0, 0.55)]).is_empty());
+        }
+        assert!(fresh.tracks.is_empty());
     }
 
     #[test]
