@@ -68,3 +68,22 @@ fn leaving_the_road_is_terminal() {
     assert!(!ends.is_empty(), "driving straight on leaves the road");
     assert!(ends.iter().all(|&o| o == Outcome::Terminal), "{ends:?}");
 }
+
+#[test]
+fn the_ablation_switch_makes_the_goal_terminal_again() {
+    let mut env = env(4);
+    env.set_goal_terminal(true);
+    let (rows, len) = (env.rows(), env.obs_len());
+    let (mut obs, mut active) = (vec![0.0f32; rows * len], vec![false; rows]);
+    let mut actions = vec![[0.0f64; 2]; rows];
+    let (mut outcome, mut reward, mut boot) = (vec![Outcome::Idle; rows], vec![0.0f32; rows], vec![0.0f32; rows * len]);
+    let mut goals = 0;
+    for _ in 0..3000 {
+        env.observe(&mut obs, &mut active);
+        env.batch().expert_actions(&mut actions);
+        env.step(&actions, &mut outcome, &mut reward, &mut boot).unwrap();
+        goals += env.take_counts()[0];
+        assert!(outcome.iter().all(|&o| o != Outcome::Truncated), "Episodes::Full and terminal goals: no truncation");
+    }
+    assert!(goals >= 5, "the expert's actions reach goals ({goals})");
+}

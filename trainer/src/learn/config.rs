@@ -353,6 +353,7 @@ epochs = 4                    # passes over each rollout
 minibatch = 256
 bc_pretrain_epochs = 1000     # epochs of BC before the first adversarial epoch (0: none)
 bc_coef = 20.0                # weight of a BC loss on expert pairs added to the PPO loss (0: none)
+goal_terminal = false         # true: reaching the goal ends the return (survival bias under GAIL; ablation only)
 
 [bc]
 lr = 0.001

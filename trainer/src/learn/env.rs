@@ -64,6 +64,8 @@ pub struct SimVecEnv {
     after: Vec<f32>,
     /// The observations before the step (the bootstrap of an episode that reached its goal).
     before: Vec<f32>,
+    /// Whether the goal ends the return (an ablation; false by default).
+    goal_terminal: bool,
     /// Episodes started.
     pub episodes_started: u64,
     /// Per-step outcome counts since the last [`take_counts`](Self::take_counts): goals,
@@ -106,6 +108,7 @@ impl SimVecEnv {
             info: vec![StepInfo::default(); rows],
             after: vec![0.0; rows * len],
             before: vec![0.0; rows * len],
+            goal_terminal: false,
             episodes_started: 0,
             counts: [0; 4],
         };
@@ -113,6 +116,12 @@ impl SimVecEnv {
             me.restart(e)?;
         }
         Ok(me)
+    }
+
+    /// Make reaching the goal end the return (true: the behaviour before session 5, for the
+    /// ablation) or bootstrap from the observation before it (false, the default).
+    pub fn set_goal_terminal(&mut self, terminal: bool) {
+        self.goal_terminal = terminal;
     }
 
     /// Use `routes` for the route waypoints of every environment (agents under control now
@@ -248,7 +257,7 @@ impl VecEnv for SimVecEnv {
                 let i = self.info[row];
                 outcome[row] = if !was[row] {
                     Outcome::Idle
-                } else if i.done && i.goal && !i.collided_agent && !i.offroad && !i.timeout {
+                } else if i.done && i.goal && !i.collided_agent && !i.offroad && !i.timeout && !self.goal_terminal {
                     self.counts[0] += 1;
                     boot[row * len..(row + 1) * len].copy_from_slice(&self.before[row * len..(row + 1) * len]);
                     Outcome::Truncated

@@ -78,6 +78,9 @@ pub struct PpoConfig {
     /// Weight of a behaviour-cloning loss (mean squared displacement error on as many expert
     /// pairs as each minibatch has samples) added to the PPO loss (0: none).
     pub bc_coef: f64,
+    /// Reaching the goal ends the return (the behaviour before session 5, kept for the
+    /// ablation); false: it bootstraps from the critic, no survival bias ([`super::env`]).
+    pub goal_terminal: bool,
 }
 
 impl Default for PpoConfig {
@@ -94,6 +97,7 @@ impl Default for PpoConfig {
             minibatch: 256,
             bc_pretrain_epochs: 1000,
             bc_coef: 20.0,
+            goal_terminal: false,
         }
     }
 }

@@ -488,6 +488,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
                 state.env_rng,
             )?;
             e.set_routes(&routes);
+            e.set_goal_terminal(cfg.ppo.goal_terminal);
             e.restart_all(state.env_rng)?;
             Some((e, adv))
         }
