@@ -1,4 +1,4 @@
-//! Tracker-only speed: frames per second of the ViBe tracker and the two baselines on the four
+//! Tracker-only speed: frames per second of the ViBe tracker and the SORT, ByteTrack and IOU baselines on the four
 //! MOT15 detection files (when ../shared/data is there) and on synthetic crowds of 10, 100 and
 //! 500 objects per frame. Detections are read and split by frame before timing; one iteration
 //! tracks a whole sequence with a fresh tracker.
@@ -9,6 +9,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use vibe_edge::track::bytetrack::{ByteTrackConfig, ByteTracker};
 use vibe_edge::track::run::{detections_by_frame, split_by_frame, synthetic_crowd};
 use vibe_edge::track::{
     FrameTracker, ImageSpace, IouConfig, IouTracker, SortConfig, SortTracker, ViBeConfig, ViBeTracker,
@@ -35,6 +36,11 @@ fn bench_frames(c: &mut Criterion, group: &str, name: &str, frames: &[Vec<Detect
     });
     g.bench_function(format!("sort/{name}"), |b| {
         b.iter(|| track(&mut SortTracker::new(SortConfig { capacity, ..SortConfig::default() }), black_box(frames)))
+    });
+    g.bench_function(format!("bytetrack/{name}"), |b| {
+        b.iter(|| {
+            track(&mut ByteTracker::new(ByteTrackConfig { capacity, ..ByteTrackConfig::default() }), black_box(frames))
+        })
     });
     g.bench_function(format!("iou/{name}"), |b| {
         b.iter(|| track(&mut IouTracker::new(IouConfig { capacity, ..IouConfig::default() }), black_box(frames)))

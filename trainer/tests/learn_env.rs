@@ -20,21 +20,32 @@ fn env(envs: usize) -> SimVecEnv {
     SimVecEnv::new(scene, rec, SimConfig::default(), envs, 1, Episodes::Full, 9).unwrap()
 }
 
-#[test]
-fn reaching_the_goal_bootstraps_from_the_observation_before_it() {
-    let mut env = env(4);
+/// Drive `env` by the expert's own actions for `steps` steps; after each, `check(obs, outcome,
+/// boot, counts)` with the observations before the step. Returns the goals counted.
+fn drive_expert(env: &mut SimVecEnv, steps: usize, mut check: impl FnMut(&[f32], &[Outcome], &[f32], [u64; 4])) -> u64 {
     let (rows, len) = (env.rows(), env.obs_len());
     let (mut obs, mut active) = (vec![0.0f32; rows * len], vec![false; rows]);
     let mut actions = vec![[0.0f64; 2]; rows];
     let (mut outcome, mut reward, mut boot) = (vec![Outcome::Idle; rows], vec![0.0f32; rows], vec![0.0f32; rows * len]);
     let mut goals = 0;
-    for _ in 0..3000 {
+    for _ in 0..steps {
         env.observe(&mut obs, &mut active);
         env.batch().expert_actions(&mut actions);
         env.step(&actions, &mut outcome, &mut reward, &mut boot).unwrap();
         let counts = env.take_counts();
-        for r in 0..rows {
-            if outcome[r] == Outcome::Truncated {
+        goals += counts[0];
+        check(&obs, &outcome, &boot, counts);
+    }
+    goals
+}
+
+#[test]
+fn reaching_the_goal_bootstraps_from_the_observation_before_it() {
+    let mut env = env(4);
+    let len = env.obs_len();
+    let goals = drive_expert(&mut env, 3000, |obs, outcome, boot, counts| {
+        for (r, o) in outcome.iter().enumerate() {
+            if *o == Outcome::Truncated {
                 // Episodes::Full is never cut: a truncation here is a goal
                 assert_eq!(&boot[r * len..(r + 1) * len], &obs[r * len..(r + 1) * len], "row {r}");
                 assert!(obs[r * len..(r + 1) * len].iter().any(|&v| v != 0.0));
@@ -42,8 +53,7 @@ fn reaching_the_goal_bootstraps_from_the_observation_before_it() {
         }
         let truncated = outcome.iter().filter(|&&o| o == Outcome::Truncated).count() as u64;
         assert_eq!(truncated, counts[0], "every goal is a truncation and every truncation a goal");
-        goals += truncated;
-    }
+    });
     assert!(goals >= 5, "the expert's actions reach goals ({goals})");
 }
 
@@ -73,17 +83,8 @@ fn leaving_the_road_is_terminal() {
 fn the_ablation_switch_makes_the_goal_terminal_again() {
     let mut env = env(4);
     env.set_goal_terminal(true);
-    let (rows, len) = (env.rows(), env.obs_len());
-    let (mut obs, mut active) = (vec![0.0f32; rows * len], vec![false; rows]);
-    let mut actions = vec![[0.0f64; 2]; rows];
-    let (mut outcome, mut reward, mut boot) = (vec![Outcome::Idle; rows], vec![0.0f32; rows], vec![0.0f32; rows * len]);
-    let mut goals = 0;
-    for _ in 0..3000 {
-        env.observe(&mut obs, &mut active);
-        env.batch().expert_actions(&mut actions);
-        env.step(&actions, &mut outcome, &mut reward, &mut boot).unwrap();
-        goals += env.take_counts()[0];
+    let goals = drive_expert(&mut env, 3000, |_, outcome, _, _| {
         assert!(outcome.iter().all(|&o| o != Outcome::Truncated), "Episodes::Full and terminal goals: no truncation");
-    }
+    });
     assert!(goals >= 5, "the expert's actions reach goals ({goals})");
 }

@@ -424,11 +424,7 @@ impl<P: Projector> ViBeTracker<P> {
         // stage 2: IOU against the last matched box, for the tracks matched in the last frame
         // (DeepSORT's rule: a lost track's box says little), gated by appearance
         self.select(|t| !matches!(t.phase, Phase::Lost(_)));
-        self.expected.clear();
-        for &i in &self.rows {
-            let t = &self.tracks[i];
-            self.expected.push(self.projector.place(&t.last_box, t.kf.position(), t.class));
-        }
+        self.place_rows();
         {
             let (tracks, dets, rows, cols, expected) =
                 (&self.tracks, detections, &self.rows, &self.cols, &self.expected);
@@ -484,11 +480,7 @@ impl<P: Projector> ViBeTracker<P> {
             }
             self.cols.clear();
             self.cols.extend(self.det_low.iter().enumerate().filter(|(_, &f)| f).map(|(d, _)| d));
-            self.expected.clear();
-            for &i in &self.rows {
-                let t = &self.tracks[i];
-                self.expected.push(self.projector.place(&t.last_box, t.kf.position(), t.class));
-            }
+            self.place_rows();
             let (tracks, dets, rows, cols, expected) =
                 (&self.tracks, detections, &self.rows, &self.cols, &self.expected);
             self.cost.fill(rows.len(), cols.len(), |r, k| {
@@ -545,6 +537,16 @@ impl<P: Projector> ViBeTracker<P> {
             }
         }
         self.remove_deleted();
+    }
+
+    /// Fill `expected` with where each track of `rows` is expected in the image: its last box
+    /// moved to its prediction (stage 2 and BYTE compare detections with these).
+    fn place_rows(&mut self) {
+        self.expected.clear();
+        for &i in &self.rows {
+            let t = &self.tracks[i];
+            self.expected.push(self.projector.place(&t.last_box, t.kf.position(), t.class));
+        }
     }
 
     /// Drop the tracks the lifecycle deleted, freeing their gallery slots.
