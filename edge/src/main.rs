@@ -270,17 +270,20 @@ fn track_rate(args: &TrackArgs) -> anyhow::Result<(f64, String)> {
     }
     if let Some(video) = &args.video {
         let fps = vibe_edge::source::VideoSource::open(video)?.fps();
-        if fps.is_finite() && (0.1..=1000.0).contains(&fps) {
+        if FPS_RANGE.contains(&fps) {
             return Ok((fps, video.display().to_string()));
         }
     }
     Ok((15.0, "default; pass --fps for the detections' real rate".into()))
 }
 
+/// The frame rates `vibe-edge track` accepts, frames per second.
+const FPS_RANGE: std::ops::RangeInclusive<f64> = 0.1..=1000.0;
+
 /// A frame rate: a finite number of frames per second in [0.1, 1000].
 fn parse_fps(text: &str) -> Result<f64, String> {
     let fps: f64 = text.trim().parse().map_err(|_| format!("not a number: {text:?}"))?;
-    if !(0.1..=1000.0).contains(&fps) {
+    if !FPS_RANGE.contains(&fps) {
         return Err(format!("{text} is not a frame rate between 0.1 and 1000 frames per second"));
     }
     Ok(fps)
