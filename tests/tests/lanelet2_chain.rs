@@ -106,6 +106,7 @@ fn a_lanelet2_map_and_interaction_csv_go_through_prepare_train_and_eval() {
             device: Device::Cpu,
             stop_after: None,
             progress: false,
+            init_from: None,
         };
         let done = train(&cfg, &req).expect("train");
         assert_eq!(done.epochs, 2);

@@ -43,6 +43,7 @@ fn request(alg: Algorithm, out: &Path) -> TrainRequest {
         device: Device::Cpu,
         stop_after: None,
         progress: false,
+        init_from: None,
     }
 }
 
@@ -128,4 +129,43 @@ fn a_fresh_run_in_a_used_folder_leaves_nothing_of_the_earlier_run() {
     snaps.sort();
     assert_eq!(snaps, ["policy_e00002.ot", "policy_e00004.ot"]);
     assert_ne!(std::fs::read(out.join("checkpoint").join("state.json")).unwrap(), b"{}");
+}
+
+#[test]
+fn a_gail_variant_can_start_from_a_bc_run_and_refuses_another_layout() {
+    let dir = tempfile::tempdir().unwrap();
+    let bc_out = dir.path().join("bc");
+    let bc = train(&small(), &request(Algorithm::Bc, &bc_out)).unwrap();
+    // no adversarial epoch: what the GAIL run holds is what it loaded, and its own BC pretraining
+    // (configured, and weight-changing) did not run
+    let mut cfg = small();
+    cfg.run.epochs = 0;
+    assert!(cfg.ppo.bc_pretrain_epochs > 0);
+    let out = dir.path().join("gail");
+    let init = TrainRequest { init_from: Some(bc_out.clone()), ..request(Algorithm::Gail, &out) };
+    let gail = train(&cfg, &init).unwrap();
+    assert!(weights(&gail.policy) == weights(&bc.policy), "the GAIL run did not start from the BC run's weights");
+    // without --init-from the same run pretrains and ends elsewhere
+    let fresh = train(&cfg, &request(Algorithm::Gail, &dir.path().join("gail-fresh"))).unwrap();
+    assert!(weights(&fresh.policy) != weights(&bc.policy));
+
+    // a run from another layout is refused, naming the file
+    let other = dir.path().join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    for f in ["policy.ot", "routes.json"] {
+        std::fs::copy(bc_out.join(f), other.join(f)).unwrap();
+    }
+    let layout = std::fs::read_to_string(bc_out.join("layout.json")).unwrap();
+    std::fs::write(other.join("layout.json"), layout.replacen("\"stack\": 4", "\"stack\": 3", 1)).unwrap();
+    assert_ne!(std::fs::read_to_string(other.join("layout.json")).unwrap(), layout, "the test's edit missed");
+    let req = TrainRequest { init_from: Some(other.clone()), ..request(Algorithm::Gail, &dir.path().join("g2")) };
+    let e = format!("{:#}", train(&cfg, &req).unwrap_err());
+    assert!(e.contains("layout.json") && e.contains("another observation layout"), "{e}");
+    // and a folder that is no run
+    let req = TrainRequest {
+        init_from: Some(dir.path().join("nothing")),
+        ..request(Algorithm::Gail, &dir.path().join("g3"))
+    };
+    let e = format!("{:#}", train(&cfg, &req).unwrap_err());
+    assert!(e.contains("is ") && e.contains("a training run"), "{e}");
 }

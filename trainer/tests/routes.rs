@@ -112,6 +112,7 @@ fn a_bc_policy_stays_on_the_road_in_closed_loop_on_held_out_traffic() {
         device: Device::Cpu,
         stop_after: None,
         progress: false,
+        init_from: None,
     };
     let done = train(&cfg, &req).unwrap();
     let layout: vibe_trainer::sim::obs::ObsLayout =

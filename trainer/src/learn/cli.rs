@@ -48,6 +48,11 @@ pub struct TrainArgs {
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Start the policy from an earlier run's final weights (e.g. a BC run's folder) instead of
+    /// the configuration's BC pretraining (`[ppo] bc_pretrain_epochs`); the run must come from the
+    /// same scene, training split and network. Lets GAIL, PS-GAIL and Horizon GAIL share one BC run.
+    #[arg(long, value_name = "RUN", conflicts_with = "resume")]
+    pub init_from: Option<PathBuf>,
 }
 
 fn recording(path: &Path, scene: &SceneIndex) -> Result<Recording> {
@@ -91,6 +96,7 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         device,
         stop_after: None,
         progress: true,
+        init_from: a.init_from.clone(),
     };
     let done = train(&cfg, &req)?;
     let val = match &a.val {
@@ -101,6 +107,7 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
     let summary = serde_json::json!({
         "algorithm": a.algo.name(),
         "seed": a.seed,
+        "init_from": a.init_from.as_ref().map(|p| p.display().to_string()),
         "epochs": done.epochs,
         "interactions": done.interactions,
         "seconds_this_process": done.seconds,

@@ -121,6 +121,11 @@ pub struct TrainRequest {
     pub stop_after: Option<usize>,
     /// Show a progress bar.
     pub progress: bool,
+    /// Start the policy (weights and observation normaliser) from this earlier run's final
+    /// `policy.ot` instead of `[ppo] bc_pretrain_epochs` of behaviour cloning: the GAIL variants of
+    /// one comparison can share one BC run. The run must have the same observation layout, routes
+    /// and network. Ignored on resume (the checkpoint holds the weights).
+    pub init_from: Option<PathBuf>,
 }
 
 /// The result of a run.
@@ -380,6 +385,39 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(vibe_shared::output::write_atomic(path, bytes)?)
 }
 
+/// Load `run`'s final policy into `policy`, after checking that `run` was trained on the same
+/// observation layout and routes (`layout.json`, `routes.json`); the network's shape is checked by
+/// the load itself.
+fn init_policy(policy: &mut Policy, run: &Path, layout: &crate::sim::obs::ObsLayout, routes: &Routes) -> Result<()> {
+    // compared as written (text): a float read back may differ in its last bit
+    let same = |name: &str, ours: String, what: &str| -> Result<()> {
+        let path = run.join(name);
+        let theirs = std::fs::read_to_string(&path).with_context(|| {
+            format!("--init-from: reading {} (is {} a training run?)", path.display(), run.display())
+        })?;
+        anyhow::ensure!(theirs == ours, "--init-from: {} holds {what}", path.display());
+        Ok(())
+    };
+    same(
+        "layout.json",
+        serde_json::to_string_pretty(layout)?,
+        "another observation layout than this scene and data give",
+    )?;
+    if !layout.route_ahead_m.is_empty() {
+        same(
+            "routes.json",
+            serde_json::to_string(&routes.to_file())?,
+            "other routes than this training split gives (another scene or split?)",
+        )?;
+    }
+    let weights = run.join("policy.ot");
+    policy
+        .vs
+        .load(&weights)
+        .with_context(|| format!("--init-from: loading {} (another [net] configuration?)", weights.display()))?;
+    Ok(())
+}
+
 /// Train one run. Resuming reads `out/checkpoint` and continues the metrics file.
 pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     let alg = req.algorithm;
@@ -459,9 +497,13 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
                 .collect();
             write_atomic(&metrics_path, kept.as_bytes())?;
         }
+    } else if let Some(init) = &req.init_from {
+        init_policy(&mut nets.policy, init, &layout, &routes)?;
     } else {
         // start the normaliser from the expert's observations
         nets.policy.norm.update(&expert.x);
+    }
+    if !req.resume {
         // a fresh run in a used folder: nothing of the earlier run may pass for this one's (model
         // selection reads every snapshot in the folder)
         let _ = std::fs::remove_file(&metrics_path);
@@ -497,7 +539,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     let mut disc_rng = SplitMix64::from_state(state.disc_rng);
     // the adversarial algorithms may start from behaviour cloning (not on resume: the
     // checkpoint holds the pretrained weights)
-    let pretrain = if env.is_some() && !req.resume { cfg.ppo.bc_pretrain_epochs } else { 0 };
+    let pretrain = if env.is_some() && !req.resume && req.init_from.is_none() { cfg.ppo.bc_pretrain_epochs } else { 0 };
     let mut pretrain_mse = None;
     for _ in 0..pretrain {
         pretrain_mse = Some(bc_steps(&mut nets, bc_pairs, cfg.run.interactions_per_epoch, cfg, &mut ppo_rng));
