@@ -41,7 +41,15 @@ pub fn methods() -> Vec<Method> {
             name: "LM + clarabel, all params, priors",
             options: SolveOptions { refine_params: RefineParams::AllWithPriors, ..d },
         },
-        Method { name: "LM + clarabel, chosen by leave-one-out (default)", options: d },
+        Method {
+            name: "LM + clarabel, chosen by leave-one-out, no model choice",
+            options: SolveOptions { select_model: false, ..d },
+        },
+        Method {
+            name: "plane (the plain homography as a camera)",
+            options: SolveOptions { model: LensModel::Plane, refinement: Refinement::None, ..d },
+        },
+        Method { name: "model chosen against the plane (default)", options: d },
     ]
 }
 
@@ -268,6 +276,141 @@ pub fn spread_boxes(
         }
     }
     chosen
+}
+
+/// Ground errors (metres) of every box not in `skip`, its bottom centre mapped to the ground by
+/// `map`; a box whose pixel does not reach the ground counts as an infinite error.
+pub fn box_errors(
+    boxes: &[GroundTruthBox],
+    skip: &[usize],
+    map: impl Fn(vibe_shared::ImagePoint) -> Option<vibe_shared::GroundPoint>,
+) -> Vec<f64> {
+    (0..boxes.len())
+        .filter(|i| !skip.contains(i))
+        .map(|i| map(boxes[i].bbox.bottom_centre()).map_or(f64::INFINITY, |g| g.distance(boxes[i].ground)))
+        .collect()
+}
+
+/// A seeded landmark subset of `count` boxes with a spread of its own: a random window of the
+/// image (each side a random `min_window`–100 % of the image's; 1.0: the whole frame), boxes
+/// fully inside the image whose feet fall in it, drawn at random with feet at least 20 px apart
+/// (closer allowed only when the window runs out).
+pub fn random_subset(
+    boxes: &[GroundTruthBox],
+    image: vibe_shared::formats::camera::ImageSize,
+    count: usize,
+    seed: u64,
+    min_window: f64,
+) -> Vec<usize> {
+    let (w, h) = (image.width as f64, image.height as f64);
+    let mut rng = SplitMix64::new(seed);
+    let lo = min_window.clamp(0.05, 1.0);
+    let (fw, fh) = (rng.range(lo, 1.0), rng.range(lo, 1.0));
+    let (u0, v0) = (rng.range(0.0, 1.0 - fw) * w, rng.range(0.0, 1.0 - fh) * h);
+    let inside = |i: usize| {
+        let b = &boxes[i].bbox;
+        let f = b.bottom_centre();
+        b.x >= 0.0
+            && b.y >= 0.0
+            && b.x + b.w <= w
+            && b.y + b.h <= h
+            && (u0..=u0 + fw * w).contains(&f.u)
+            && (v0..=v0 + fh * h).contains(&f.v)
+    };
+    let cand: Vec<usize> = (0..boxes.len()).filter(|&i| inside(i)).collect();
+    let foot = |i: usize| boxes[i].bbox.bottom_centre();
+    let mut chosen: Vec<usize> = Vec::new();
+    for min_px in [20.0f64, 10.0, 0.0] {
+        for _ in 0..20 * count {
+            if chosen.len() >= count || cand.is_empty() {
+                break;
+            }
+            let c = cand[rng.below(cand.len())];
+            let far = chosen.iter().all(|&o| (foot(c).u - foot(o).u).hypot(foot(c).v - foot(o).v) > min_px.max(1e-6));
+            if far {
+                chosen.push(c);
+            }
+        }
+    }
+    chosen
+}
+
+/// One landmark subset of a ground truth, solved every way and scored on every other box.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SubsetResult {
+    /// Landmarks asked for.
+    pub count: usize,
+    /// Seed of the subset.
+    pub seed: u64,
+    /// The plain image → ground homography from the same landmarks (median, p95), metres.
+    pub homography: (f64, f64),
+    /// The default solve (median, p95), metres, and the model it chose.
+    pub chosen: (f64, f64),
+    /// The model the default solve chose.
+    pub chosen_model: String,
+    /// The lens model alone, without the model choice (median, p95), metres.
+    pub lens: (f64, f64),
+    /// The plane model as a camera (median, p95), metres.
+    pub plane: (f64, f64),
+    /// The default solve's predicted p95 over the scored boxes (from its covariance at its own
+    /// residual σ), metres.
+    pub predicted_p95: f64,
+}
+
+fn median_p95(mut v: Vec<f64>) -> (f64, f64) {
+    (quantile(&mut v.clone(), 0.5), quantile(&mut v, 0.95))
+}
+
+/// Solves subset `seed` of `count` landmarks of `boxes` (see [`random_subset`], `min_window`)
+/// with the homography, the default solve, the lens model alone and the plane, and scores each
+/// on every other box by its bottom centre on the ground.
+pub fn subset_result(
+    boxes: &[GroundTruthBox],
+    image: vibe_shared::formats::camera::ImageSize,
+    count: usize,
+    seed: u64,
+    min_window: f64,
+) -> Result<SubsetResult, crate::solve::SolveError> {
+    use nalgebra::Vector2;
+    let chosen = random_subset(boxes, image, count, seed, min_window);
+    let landmarks: Vec<_> = chosen
+        .iter()
+        .map(|&i| vibe_shared::formats::landmarks::Landmark {
+            name: format!("f{}-id{}", boxes[i].frame, boxes[i].id),
+            image: boxes[i].bbox.bottom_centre(),
+            ground: boxes[i].ground,
+        })
+        .collect();
+    let px: Vec<Vector2<f64>> = landmarks.iter().map(|l| Vector2::new(l.image.u, l.image.v)).collect();
+    let gr: Vec<Vector2<f64>> = landmarks.iter().map(|l| Vector2::new(l.ground.x, l.ground.y)).collect();
+    let h = crate::homography::fit_transfer(&px, &gr)
+        .ok_or_else(|| crate::solve::SolveError::NoSolution("no homography from these landmarks".into()))?;
+    let homography = median_p95(box_errors(boxes, &chosen, |p| {
+        crate::homography::transfer(&h, &Vector2::new(p.u, p.v)).map(|g| vibe_shared::GroundPoint::new(g.x, g.y))
+    }));
+    let d = SolveOptions::default();
+    let by_camera = |opts: &SolveOptions| -> Result<(f64, f64, crate::solve::Calibration), crate::solve::SolveError> {
+        let cal = solve(&landmarks, image, opts)?;
+        let (m, p) = median_p95(box_errors(boxes, &chosen, |p| cal.camera.pixel_to_ground(p, 0.0).ok()));
+        Ok((m, p, cal))
+    };
+    let (cm, cp, cal) = by_camera(&d)?;
+    let (lm, lp, _) = by_camera(&SolveOptions { select_model: false, ..d })?;
+    let (pm, pp, _) =
+        by_camera(&SolveOptions { model: LensModel::Plane, refinement: Refinement::None, select_model: false, ..d })?;
+    let scored: Vec<vibe_shared::GroundPoint> =
+        (0..boxes.len()).filter(|i| !chosen.contains(i)).map(|i| boxes[i].ground).collect();
+    let predicted_p95 = cal.predicted_quantile(&scored, cal.sigma_px(), 0.95).unwrap_or(f64::NAN);
+    Ok(SubsetResult {
+        count,
+        seed,
+        homography,
+        chosen: (cm, cp),
+        chosen_model: cal.model.name(),
+        lens: (lm, lp),
+        plane: (pm, pp),
+        predicted_p95,
+    })
 }
 
 /// The real-footage result: calibrate from chosen boxes' feet, score every other box.

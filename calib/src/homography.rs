@@ -68,6 +68,37 @@ pub fn dlt(from: &[Vector2<f64>], to: &[Vector2<f64>]) -> Option<Homography> {
     hm.iter().all(|v| v.is_finite()).then_some(hm)
 }
 
+/// The least-squares homography mapping each `from[i]` to `to[i]` as OpenCV's
+/// `findHomography(from, to)` with all points (method 0) fits it: the normalised DLT, then
+/// Levenberg–Marquardt on the transfer error measured in the `to` plane. `None` for degenerate
+/// input. With `from` pixels and `to` ground points this is the plain image → ground homography,
+/// the baseline of the calibration's model choice.
+pub fn fit_transfer(from: &[Vector2<f64>], to: &[Vector2<f64>]) -> Option<Homography> {
+    use crate::lm::{minimise, LmOptions};
+    use nalgebra::DVector;
+    let h0 = dlt(from, to)?;
+    let x0 = DVector::from_column_slice(h0.as_slice());
+    // the overall scale is free: hold the largest entry
+    let (fixed, big) = x0.iter().enumerate().max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))?;
+    let mut free = [true; 9];
+    free[fixed] = false;
+    let steps = DVector::from_iterator(9, x0.iter().map(|v| 1e-7 * (v.abs() + 1e-3 * big.abs())));
+    let f = |x: &DVector<f64>| {
+        let h = Matrix3::from_column_slice(x.as_slice());
+        let mut r = DVector::zeros(2 * from.len());
+        for (i, (p, q)) in from.iter().zip(to).enumerate() {
+            let t = transfer(&h, p)?;
+            r[2 * i] = t.x - q.x;
+            r[2 * i + 1] = t.y - q.y;
+        }
+        Some(r)
+    };
+    let res = minimise(f, &x0, &free, &steps, &LmOptions::default())?;
+    let h = Matrix3::from_column_slice(res.x.as_slice());
+    let h = h / h.norm();
+    h.iter().all(|v| v.is_finite()).then_some(h)
+}
+
 /// The focal length (pixels, square pixels) implied by a ground→pixel homography with the
 /// principal point at `pp`, from the two constraints r1ᵀr2 = 0 and |r1| = |r2|; `None` when
 /// they give no positive answer (e.g. a camera looking straight down).
@@ -151,6 +182,31 @@ mod tests {
         let (r2, t2) = pose_from_homography(&h, &k, ground[0]).unwrap();
         assert!((r2.matrix() - r.matrix()).abs().max() < 1e-9);
         assert!((t2 - t).norm() < 1e-7);
+    }
+
+    #[test]
+    fn fit_transfer_is_exact_on_exact_points_and_least_squares_on_noisy_ones() {
+        let h_true = Matrix3::new(0.02, 0.001, -5.0, -0.0005, 0.03, -8.0, 0.0001, 0.002, 1.0);
+        let pix: Vec<Vector2<f64>> =
+            (0..12).map(|i| Vector2::new(50.0 + 53.0 * (i % 4) as f64, 100.0 + 97.0 * (i / 4) as f64)).collect();
+        let ground: Vec<Vector2<f64>> = pix.iter().map(|p| transfer(&h_true, p).unwrap()).collect();
+        let h = fit_transfer(&pix, &ground).unwrap();
+        for (p, g) in pix.iter().zip(&ground) {
+            assert!((transfer(&h, p).unwrap() - g).norm() < 1e-9);
+        }
+        // noisy ground: LM lowers the transfer error below the DLT's (the DLT minimises an
+        // algebraic error, not this one)
+        let noisy: Vec<Vector2<f64>> = ground
+            .iter()
+            .enumerate()
+            .map(|(i, g)| g + Vector2::new(0.05 * ((i * 7 % 5) as f64 - 2.0), 0.04 * ((i * 3 % 5) as f64 - 2.0)))
+            .collect();
+        let cost = |h: &Homography| {
+            pix.iter().zip(&noisy).map(|(p, g)| (transfer(h, p).unwrap() - g).norm_squared()).sum::<f64>()
+        };
+        let lm = fit_transfer(&pix, &noisy).unwrap();
+        let d = dlt(&pix, &noisy).unwrap();
+        assert!(cost(&lm) <= cost(&d) * (1.0 + 1e-12), "{} > {}", cost(&lm), cost(&d));
     }
 
     #[test]

@@ -22,5 +22,6 @@ pub mod synthetic;
 
 pub use camera::{BoxAnchor, Camera, CameraError};
 pub use solve::{
-    leave_one_out, solve, Calibration, LensModel, RefineParams, Refinement, Residual, SolveError, SolveOptions,
+    leave_one_out, solve, Calibration, Candidate, ChoiceRow, LensModel, RefineParams, Refinement, Residual, SolveError,
+    SolveOptions, Suggestion,
 };

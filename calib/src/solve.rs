@@ -21,7 +21,7 @@ use crate::rng::SplitMix64;
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector2, Vector3};
 use vibe_shared::formats::camera::{CalibrationReport, Distortion, ImageSize, Intrinsics, LandmarkResidual};
 use vibe_shared::formats::landmarks::Landmark;
-use vibe_shared::GroundPoint;
+use vibe_shared::{GroundPoint, ImagePoint};
 
 /// Number of camera parameters: rotation (3), centre (3), f, aspect, cx, cy, k1, k2, p1, p2, k3.
 pub const NPARAM: usize = 15;
@@ -46,6 +46,24 @@ pub const K3: usize = 14;
 
 /// Fewest inliers for which the refinement may free all parameters (24 residuals for 14).
 pub const MIN_FULL_MODEL: usize = 12;
+
+/// A lens model that is no refinement of the plane ([`Candidate::may_replace_plane`]) may still
+/// replace it where the plane's leave-one-out RMS is at least this many times its own: a lens so
+/// strong that the homography misses the landmarks themselves (synthetic wide-angle cameras with
+/// the principal point at the centre, where the homography's p95 is metres). Below
+/// [`MIN_FULL_MODEL`] inliers (where the left-out errors are noisy) the plane must also fail to
+/// fit the landmarks within the pixel noise.
+pub const CLEAR_LENS: f64 = 2.0;
+
+/// The least pixel noise (1σ per axis) assumed of a landmark's image position when the plane's
+/// fit is tested against it ([`CLEAR_LENS`] below [`MIN_FULL_MODEL`] inliers): a point clicked
+/// or read from a box is not placed better than a pixel, whatever a fit of a few landmarks says.
+pub const CLICK_SIGMA_PX: f64 = 1.0;
+
+/// Fewest inliers from which the model choice may leave the plane: every leave-one-out fit then
+/// has at least 7 landmarks (14 residuals for the plane's 8 degrees of freedom); with fewer the
+/// left-out errors say more about the fit's exactness than about the model.
+pub const MIN_CHOICE: usize = 8;
 
 /// Fewest landmarks the solve accepts (a homography needs four).
 pub const MIN_LANDMARKS: usize = 4;
@@ -123,6 +141,12 @@ pub enum LensModel {
     Radial,
     /// LM over all 15 parameters, unconstrained (the comparison that shows what bounds buy).
     Full,
+    /// The plain image → ground homography as a camera: no distortion, pose, focal, aspect and
+    /// principal point free (eight degrees of freedom on the plane, the rest a flat family held by
+    /// a negligible prior), fitted to the *ground* error of the landmarks as OpenCV's
+    /// `findHomography(image, ground)` fits it. The model a user fits in three lines, and the
+    /// reference every other model must beat ([`SolveOptions::select_model`]).
+    Plane,
 }
 
 /// Settings of [`solve`].
@@ -147,6 +171,10 @@ pub struct SolveOptions {
     pub refinement: Refinement,
     /// Which parameters the refinement frees.
     pub refine_params: RefineParams,
+    /// Choose the final model among the plane (the plain homography), the pinhole without
+    /// distortion and the lens models by leave-one-out ground error, the plane unless another is
+    /// better by its evidence margin ([`choose`]).
+    pub select_model: bool,
 }
 
 /// The parameters the clarabel refinement frees.
@@ -178,8 +206,74 @@ impl Default for SolveOptions {
             k2_from: 16,
             refinement: Refinement::Clarabel,
             refine_params: RefineParams::ByLeaveOneOut,
+            select_model: true,
         }
     }
+}
+
+/// A model the solve may end with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Candidate {
+    /// [`LensModel::Plane`]: the plain homography as a camera.
+    Plane,
+    /// [`LensModel::Pinhole`]: pose and focal, principal point at the centre, no distortion.
+    Pinhole,
+    /// The LM stage's model (`opts.model`), then the clarabel refinement with these parameters.
+    Lens(Option<RefineParams>),
+}
+
+impl Candidate {
+    /// Whether the candidate may replace the plane (`model` is the LM stage's): only a model
+    /// that frees the principal point, i.e. a refinement of the plane with lens terms added.
+    /// The pinhole and the lens model with the principal point held at the image centre are
+    /// other 7- and 8-parameter families: on PETS09-S2L1 their lower variance won leave-one-out
+    /// (even by two standard errors) where their bias away from the landmarks then cost up to
+    /// 1.9× the homography's p95 (BENCHMARKS.md, calibration model choice).
+    pub fn may_replace_plane(self, model: LensModel) -> bool {
+        match self {
+            Self::Plane => true,
+            Self::Pinhole | Self::Lens(Some(RefineParams::SameAsLm)) => false,
+            Self::Lens(Some(_)) => true,
+            Self::Lens(None) => model == LensModel::Full,
+        }
+    }
+
+    /// A short name for reports.
+    pub fn name(self) -> String {
+        match self {
+            Self::Plane => "plane (homography)".into(),
+            Self::Pinhole => "pinhole".into(),
+            Self::Lens(None) => "lens (LM)".into(),
+            Self::Lens(Some(w)) => format!("lens ({w:?})"),
+        }
+    }
+}
+
+/// Where one more landmark would help most ([`Calibration::suggest`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Suggestion {
+    /// The grid cell (row-major index).
+    pub cell: usize,
+    /// The cell's centre in the image, pixels.
+    pub image: ImagePoint,
+    /// Where the solved camera puts that pixel on the ground, metres.
+    pub ground: GroundPoint,
+    /// The predicted RMS ground error over the view (1σ, the parameters' part) once this and
+    /// the earlier suggestions are added, metres.
+    pub rms_after_m: f64,
+}
+
+/// One candidate of the model choice: its leave-one-out ground errors against the plane's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChoiceRow {
+    /// The candidate.
+    pub candidate: Candidate,
+    /// RMS of its leave-one-out ground errors, metres (∞ where a left-out landmark did not
+    /// reach the ground).
+    pub loo_rms_m: f64,
+    /// Mean over the landmarks of (its squared leave-one-out error − the plane's), m², and the
+    /// standard error of that mean: a candidate may replace the plane only when mean + SE < 0.
+    pub vs_plane: (f64, f64),
 }
 
 /// The residual of one landmark under the solved camera.
@@ -217,6 +311,10 @@ pub struct Calibration {
     pub note: String,
     /// The refinement's parameter set, if the clarabel refinement ran.
     pub refined_with: Option<RefineParams>,
+    /// The model of the answer.
+    pub model: Candidate,
+    /// The model choice, candidate by candidate (empty when no choice was made).
+    pub choice: Vec<ChoiceRow>,
 }
 
 impl Calibration {
@@ -244,13 +342,60 @@ impl Calibration {
         }
     }
 
+    /// The pixel noise the covariance was computed with: the inliers' reprojection residual,
+    /// corrected for the degrees of freedom, at least 0.5 px (pixels, 1σ per axis).
+    pub fn sigma_px(&self) -> f64 {
+        let inl: Vec<f64> = self.residuals.iter().filter(|r| r.inlier).map(|r| r.px).collect();
+        let free = (0..NPARAM).filter(|&i| self.covariance[(i, i)] != 0.0).count();
+        let dof = (2 * inl.len()).saturating_sub(free).max(1) as f64;
+        (inl.iter().map(|e| e * e).sum::<f64>() / dof).max(0.25).sqrt()
+    }
+
+    /// The predicted `q`-quantile of the ground error over `points` (metres): each point's error
+    /// taken as an isotropic 2-D Gaussian with its [`expected_ground_error`](Self::expected_ground_error)
+    /// at `pixel_sigma`, the quantile of their mixture. Points out of view are left out; `None`
+    /// when none is in view.
+    pub fn predicted_quantile(&self, points: &[GroundPoint], pixel_sigma: f64, q: f64) -> Option<f64> {
+        // per-axis σ of each point: the 1σ radius is √(σx² + σy²) = √2 σ
+        let s: Vec<f64> = points
+            .iter()
+            .filter_map(|&g| self.expected_ground_error(g, pixel_sigma))
+            .map(|e| e / std::f64::consts::SQRT_2)
+            .filter(|s| *s > 0.0)
+            .collect();
+        if s.is_empty() {
+            return None;
+        }
+        // P(r > x) = exp(−x² / 2σ²) for a Rayleigh radius; bisection on the mixture's tail
+        let tail = |x: f64| s.iter().map(|&si| (-(x * x) / (2.0 * si * si)).exp()).sum::<f64>() / s.len() as f64;
+        let (mut lo, mut hi) = (0.0, 10.0 * s.iter().fold(0.0f64, |a, &b| a.max(b)));
+        for _ in 0..100 {
+            let mid = 0.5 * (lo + hi);
+            if tail(mid) > 1.0 - q {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        Some(0.5 * (lo + hi))
+    }
+
     /// Expected ground error (metres, 1σ radius) at a ground point, from the parameters'
     /// covariance and `pixel_sigma` of a point measured in the image; `None` out of view.
     pub fn expected_ground_error(&self, g: GroundPoint, pixel_sigma: f64) -> Option<f64> {
+        let (ai, b) = self.ground_sensitivity(g)?;
+        let m = &ai * &b;
+        let cov = &m * &self.covariance * m.transpose() + &ai * ai.transpose() * pixel_sigma.powi(2);
+        let tr = cov[(0, 0)] + cov[(1, 1)];
+        (tr.is_finite() && tr >= 0.0).then(|| tr.sqrt())
+    }
+
+    /// At ground point `g`: the inverse of ∂pixel/∂ground (2×2) and ∂pixel/∂θ (2×15, zero for
+    /// parameters held fixed); `None` out of view.
+    fn ground_sensitivity(&self, g: GroundPoint) -> Option<(DMatrix<f64>, DMatrix<f64>)> {
         let world = Vector3::new(g.x, g.y, 0.0);
         let cam = |p: &DVector<f64>| camera_of(p, &self.reference_rotation, self.camera.image);
         let proj = |p: &DVector<f64>, w: &Vector3<f64>| cam(p).project(w).ok().map(|q| Vector2::new(q.u, q.v));
-        // ∂pixel/∂ground (2×2) and ∂pixel/∂θ (2×15).
         let h = 1e-4;
         let mut a = nalgebra::Matrix2::zeros();
         for k in 0..2 {
@@ -276,11 +421,67 @@ impl Calibration {
             pp[i] = self.params[i];
             b.set_column(i, &((up - um) / (2.0 * steps[i])));
         }
-        let ai = DMatrix::from_column_slice(2, 2, ainv.as_slice());
-        let m = &ai * &b;
-        let cov = &m * &self.covariance * m.transpose() + &ai * ai.transpose() * pixel_sigma.powi(2);
-        let tr = cov[(0, 0)] + cov[(1, 1)];
-        (tr.is_finite() && tr >= 0.0).then(|| tr.sqrt())
+        Some((DMatrix::from_column_slice(2, 2, ainv.as_slice()), b))
+    }
+
+    /// The landmark advisor: where in the image `n` more landmarks would most reduce the
+    /// predicted ground error over the view. The view is a grid of image points whose ground
+    /// point lies within `max_range_m` of the camera's foot (where detections will be); each
+    /// candidate is a cell centre of the same grid; greedily, the candidate whose landmark (two
+    /// pixel measurements at [`sigma_px`](Self::sigma_px), at the ground point the solved camera
+    /// gives it) lowers the mean predicted parameter variance over the view most is taken, its
+    /// information added, and the next chosen. Returns the suggestions in order, each with the
+    /// predicted RMS ground error over the view (1σ, the parameters' part) after it, and that
+    /// RMS before any as the second value.
+    pub fn suggest(&self, n: usize, grid: (usize, usize), max_range_m: f64) -> (Vec<Suggestion>, f64) {
+        let (w, h) = (f64::from(self.camera.image.width), f64::from(self.camera.image.height));
+        let (gx, gy) = (grid.0.max(2), grid.1.max(2));
+        let foot = self.camera.centre();
+        let free: Vec<usize> = (0..NPARAM).filter(|&i| self.covariance[(i, i)] != 0.0).collect();
+        // per cell: its pixel, its ground point, ∂ground/∂θ and ∂pixel/∂θ over the free parameters
+        let cells: Vec<(ImagePoint, GroundPoint, DMatrix<f64>, DMatrix<f64>)> = (0..gx * gy)
+            .filter_map(|k| {
+                let u = ((k % gx) as f64 + 0.5) * w / gx as f64;
+                let v = ((k / gx) as f64 + 0.5) * h / gy as f64;
+                let p = ImagePoint::new(u, v);
+                let g = self.camera.pixel_to_ground(p, 0.0).ok()?;
+                if (g.x - foot.x).hypot(g.y - foot.y) > max_range_m {
+                    return None;
+                }
+                let (ai, b) = self.ground_sensitivity(g)?;
+                let b = b.select_columns(&free);
+                Some((p, g, &ai * &b, b))
+            })
+            .collect();
+        let cov = DMatrix::from_fn(free.len(), free.len(), |a, b| self.covariance[(free[a], free[b])]);
+        let eps = 1e-12 * cov.norm().max(f64::MIN_POSITIVE);
+        let Ok(mut info) = cov.clone().pseudo_inverse(eps) else { return (Vec::new(), f64::NAN) };
+        let spread = |c: &DMatrix<f64>| -> f64 {
+            let t: f64 = cells.iter().map(|(_, _, m, _)| (m * c * m.transpose()).trace()).sum();
+            (t / cells.len().max(1) as f64).max(0.0).sqrt()
+        };
+        let before = spread(&cov);
+        let s2 = self.sigma_px().powi(2);
+        let mut out: Vec<Suggestion> = Vec::new();
+        for _ in 0..n {
+            let mut best: Option<(f64, usize, DMatrix<f64>)> = None;
+            for (k, (_, _, _, b)) in cells.iter().enumerate() {
+                if out.iter().any(|s| s.cell == k) {
+                    continue;
+                }
+                let with = &info + b.transpose() * b / s2;
+                let e = 1e-12 * with.norm().max(f64::MIN_POSITIVE);
+                let Ok(c) = with.clone().pseudo_inverse(e) else { continue };
+                let r = spread(&c);
+                if r.is_finite() && best.as_ref().is_none_or(|x| r < x.0) {
+                    best = Some((r, k, with));
+                }
+            }
+            let Some((r, k, with)) = best else { break };
+            info = with;
+            out.push(Suggestion { cell: k, image: cells[k].0, ground: cells[k].1, rms_after_m: r });
+        }
+        (out, before)
     }
 }
 
@@ -342,6 +543,26 @@ fn residuals(cam: &Camera, lms: &[Landmark], idx: &[usize]) -> Option<DVector<f6
         r[2 * k] = p.u - l.image.u;
         r[2 * k + 1] = p.v - l.image.v;
     }
+    Some(r)
+}
+
+/// Ground residuals (x, y per landmark, metres: image point cast to the ground minus the map
+/// position) of `idx`, plus the plane model's negligible prior on aspect and principal point
+/// (which pins its flat family without moving the fit); `None` if a pixel misses the ground.
+fn ground_residuals(cam: &Camera, lms: &[Landmark], idx: &[usize]) -> Option<DVector<f64>> {
+    let mut r = DVector::zeros(2 * idx.len() + 3);
+    for (k, &i) in idx.iter().enumerate() {
+        let l = &lms[i];
+        let g = cam.pixel_to_ground(l.image, 0.0).ok()?;
+        r[2 * k] = g.x - l.ground.x;
+        r[2 * k + 1] = g.y - l.ground.y;
+    }
+    let (w, h) = (cam.image.width as f64, cam.image.height as f64);
+    let n = 2 * idx.len();
+    let k = &cam.intrinsics;
+    r[n] = 1e-6 * (k.fy / k.fx - 1.0);
+    r[n + 1] = 1e-6 * (k.cx - (0.5 * w - 0.5)) / w;
+    r[n + 2] = 1e-6 * (k.cy - (0.5 * h - 0.5)) / h;
     Some(r)
 }
 
@@ -471,6 +692,11 @@ fn lm_free(model: LensModel, n: usize, k2_from: usize) -> [bool; NPARAM] {
     free[F] = true;
     match model {
         LensModel::Pinhole => {}
+        LensModel::Plane => {
+            free[ASPECT] = true;
+            free[CX] = true;
+            free[CY] = true;
+        }
         LensModel::Radial => {
             free[K1] = n >= 5;
             free[K2] = n >= k2_from;
@@ -482,11 +708,32 @@ fn lm_free(model: LensModel, n: usize, k2_from: usize) -> [bool; NPARAM] {
     free
 }
 
-/// LM from absolute params `p` over `free` on landmarks `idx`; returns absolute params.
-fn fit(lms: &[Landmark], idx: &[usize], image: ImageSize, p: &DVector<f64>, free: &[bool]) -> Option<DVector<f64>> {
-    let (q, r) = split(p);
-    let res =
-        minimise(|x| residuals(&camera_of(x, &r, image), lms, idx), &q, free, &diff_steps(&q), &LmOptions::default())?;
+/// LM from absolute params `p` over `free` on landmarks `idx`; returns absolute params. The plane
+/// model is fitted to the ground error (with no distortion), every other to the reprojection error.
+fn fit(
+    lms: &[Landmark],
+    idx: &[usize],
+    image: ImageSize,
+    p: &DVector<f64>,
+    free: &[bool],
+    model: LensModel,
+) -> Option<DVector<f64>> {
+    let (mut q, r) = split(p);
+    let res = if model == LensModel::Plane {
+        q.rows_mut(K1, NPARAM - K1).fill(0.0);
+        minimise(
+            |x| ground_residuals(&camera_of(x, &r, image), lms, idx),
+            &q,
+            free,
+            &diff_steps(&q),
+            &LmOptions::default(),
+        )?
+    } else {
+        if model == LensModel::Pinhole {
+            q.rows_mut(K1, NPARAM - K1).fill(0.0);
+        }
+        minimise(|x| residuals(&camera_of(x, &r, image), lms, idx), &q, free, &diff_steps(&q), &LmOptions::default())?
+    };
     Some(rebase(&res.x, &r, image))
 }
 
@@ -572,7 +819,7 @@ fn robust_fit(
     let mut last: Vec<usize> = Vec::new();
     for _round in 0..6 {
         let free = lm_free(opts.model, inliers.len(), opts.k2_from);
-        p = fit(lms, &inliers, image, &p, &free)?;
+        p = fit(lms, &inliers, image, &p, &free, opts.model)?;
         if !opts.robust || inliers == last {
             break;
         }
@@ -619,102 +866,274 @@ pub fn solve(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) -> Result<
     // 3. The clarabel refinement.
     let mut note = format!("normalised DLT + LM ({:?})", opts.model);
     let mut used = None;
-    let mut cov_free = free.clone();
-    let mut cov_prior: Vec<(usize, f64)> = Vec::new();
-    if opts.refinement == Refinement::Clarabel && opts.model != LensModel::Pinhole {
-        let which = match opts.refine_params {
-            RefineParams::ByLeaveOneOut => {
-                let mut best = (f64::INFINITY, RefineParams::SameAsLm);
-                let mut tried = Vec::new();
-                // The 14-parameter candidates only from MIN_FULL_MODEL inliers on: below that
-                // the leave-one-out estimate itself is too noisy to trust (benchmark: 9 inliers).
-                let candidates: &[RefineParams] = if inliers.len() >= MIN_FULL_MODEL {
-                    &[RefineParams::SameAsLm, RefineParams::AllWithPriors, RefineParams::AllBounded]
-                } else {
-                    &[RefineParams::SameAsLm]
-                };
-                for &c in candidates {
-                    if candidates.len() == 1 {
-                        break;
-                    }
-                    let e = loo_errors(lms, &inliers, image, &p, opts, c);
-                    let rms = (e.iter().map(|v| v.unwrap_or(f64::INFINITY).powi(2)).sum::<f64>()
-                        / e.len().max(1) as f64)
-                        .sqrt();
-                    tried.push(format!("{c:?} {rms:.3} m"));
-                    if rms < best.0 {
-                        best = (rms, c);
-                    }
-                }
-                note.push_str(&format!(" + clarabel refinement chosen by leave-one-out RMS ({})", tried.join(", ")));
-                best.1
-            }
-            c => c,
+    let p_lm = p.clone();
+    let lens_model = matches!(opts.model, LensModel::Radial | LensModel::Full);
+    // the refinement's candidates: the 14-parameter ones only from MIN_FULL_MODEL inliers on
+    // (below that the leave-one-out estimate itself is too noisy to trust; benchmark: 9 inliers)
+    let refinements: Vec<RefineParams> = match opts.refine_params {
+        RefineParams::ByLeaveOneOut if inliers.len() >= MIN_FULL_MODEL => {
+            vec![RefineParams::SameAsLm, RefineParams::AllWithPriors, RefineParams::AllBounded]
+        }
+        RefineParams::ByLeaveOneOut => vec![RefineParams::SameAsLm],
+        c => vec![c],
+    };
+    let refined: Vec<(RefineParams, Result<DVector<f64>, String>)> =
+        if opts.refinement == Refinement::Clarabel && lens_model {
+            refinements
+                .iter()
+                .map(|&w| {
+                    (
+                        w,
+                        refine(lms, &inliers, image, &p_lm, &refine_free(w, &free), &priors(w, image))
+                            .map_err(|e| e.to_string()),
+                    )
+                })
+                .collect()
+        } else {
+            Vec::new()
         };
-        let rf = refine_free(which, &free);
-        match refine(lms, &inliers, image, &p, &rf, &priors(which, image)) {
-            Ok(q) => {
-                // The covariance of the refined model: the parameters beyond LM's carry their
-                // prior, or their bounds as a uniform prior (σ = width / √12).
-                let (lo, hi) = bounds(image, &p);
-                let pri = priors(which, image);
-                for i in (0..NPARAM).filter(|&i| rf[i] && !free[i]) {
-                    let from_bounds = (hi[i] - lo[i]) / 12f64.sqrt();
-                    let from_prior = pri.iter().find(|x| x.0 == i).map_or(f64::INFINITY, |x| x.2);
-                    cov_prior.push((i, from_bounds.min(from_prior)));
-                }
-                cov_free = rf.to_vec();
-                p = q;
-                used = Some(which);
-                note.push_str(&format!(" + clarabel bounded trust-region refinement ({which:?})"));
-            }
-            Err(e) => note.push_str(&format!(" (clarabel refinement skipped: {e})")),
+    let mut lenses: Vec<(Candidate, DVector<f64>)> =
+        refined.iter().filter_map(|(w, r)| r.as_ref().ok().map(|q| (Candidate::Lens(Some(*w)), q.clone()))).collect();
+    for (w, r) in &refined {
+        if let Err(e) = r {
+            note.push_str(&format!(" (clarabel refinement {w:?} skipped: {e})"));
         }
     }
+    if lenses.is_empty() {
+        lenses.push((Candidate::Lens(None), p_lm.clone()));
+    }
+    let mut model = match opts.model {
+        LensModel::Plane => Candidate::Plane,
+        LensModel::Pinhole => Candidate::Pinhole,
+        LensModel::Radial | LensModel::Full => lenses[0].0,
+    };
+    let mut choice = Vec::new();
+    if opts.select_model && lens_model {
+        let (winner, rows) = choose(lms, &inliers, image, lenses, opts);
+        if let Some((c, q)) = winner {
+            model = c;
+            p = q;
+        }
+        let rows_text: Vec<String> = rows
+            .iter()
+            .map(|r| {
+                format!(
+                    "{} {:.3} m (vs plane {:+.4} ± {:.4} m²)",
+                    r.candidate.name(),
+                    r.loo_rms_m,
+                    r.vs_plane.0,
+                    r.vs_plane.1
+                )
+            })
+            .collect();
+        note.push_str(&format!(
+            "; model chosen by leave-one-out ground error: the plain homography unless a model that frees the principal point beats it by more than one standard error (from {MIN_CHOICE} inliers), then the lowest RMS: {} → {}",
+            rows_text.join(", "),
+            model.name()
+        ));
+        choice = rows;
+    } else if lens_model && lenses.len() > 1 {
+        // no model choice: the refinement with the lowest leave-one-out RMS
+        let mut tried = Vec::new();
+        let mut best: Option<(f64, usize)> = None;
+        for (k, (c, q)) in lenses.iter().enumerate() {
+            let e = loo(lms, &inliers, image, q, opts, *c);
+            let rms =
+                (e.iter().map(|v| v.unwrap_or(f64::INFINITY).powi(2)).sum::<f64>() / e.len().max(1) as f64).sqrt();
+            tried.push(format!("{} {rms:.3} m", c.name()));
+            if best.is_none_or(|b| rms < b.0) {
+                best = Some((rms, k));
+            }
+        }
+        let k = best.map_or(0, |b| b.1);
+        note.push_str(&format!(" + clarabel refinement chosen by leave-one-out RMS ({})", tried.join(", ")));
+        (model, p) = lenses[k].clone();
+    } else if lens_model {
+        (model, p) = lenses[0].clone();
+    }
+    if let Candidate::Lens(Some(w)) = model {
+        used = Some(w);
+        note.push_str(&format!(" + clarabel bounded trust-region refinement ({w:?})"));
+    }
+    let (cov_free, cov_prior) = covariance_setup(model, inliers.len(), image, &p_lm, opts);
     if opts.robust {
         note.push_str(" + RANSAC / re-classification");
     }
     let mut cal = finish(lms, image, p, inliers, &cov_free, &cov_prior, &note)?;
     cal.refined_with = used;
+    cal.model = model;
+    cal.choice = choice;
     Ok(cal)
 }
 
-/// LM (the model's parameters) then, where asked, the clarabel refinement with `which`, on the
-/// landmarks `idx` from absolute params `start`.
+/// The free parameters and the priors (parameter, σ) of candidate `c`'s covariance on `n`
+/// inliers; `p_lm` is the LM stage's answer (the refinement's bounds are around it). The
+/// parameters the refinement frees beyond LM's carry their prior, or their bounds as a uniform
+/// prior (σ = width / √12).
+fn covariance_setup(
+    c: Candidate,
+    n: usize,
+    image: ImageSize,
+    p_lm: &DVector<f64>,
+    opts: &SolveOptions,
+) -> (Vec<bool>, Vec<(usize, f64)>) {
+    let model = match c {
+        Candidate::Plane => LensModel::Plane,
+        Candidate::Pinhole => LensModel::Pinhole,
+        Candidate::Lens(_) => opts.model,
+    };
+    let free = lm_free(model, n, opts.k2_from);
+    let Candidate::Lens(Some(which)) = c else { return (free.to_vec(), Vec::new()) };
+    let rf = refine_free(which, &free);
+    let (lo, hi) = bounds(image, p_lm);
+    let pri = priors(which, image);
+    let prior = (0..NPARAM)
+        .filter(|&i| rf[i] && !free[i])
+        .map(|i| {
+            let from_bounds = (hi[i] - lo[i]) / 12f64.sqrt();
+            let from_prior = pri.iter().find(|x| x.0 == i).map_or(f64::INFINITY, |x| x.2);
+            (i, from_bounds.min(from_prior))
+        })
+        .collect();
+    (rf.to_vec(), prior)
+}
+
+/// The model choice on the inliers: the plane (the plain homography as a camera), the pinhole
+/// and the lens models (`lenses`: the refinements tried, with their absolute params), each fitted
+/// and scored by its leave-one-out ground errors. The plane is the default; another candidate
+/// replaces it only when its mean squared leave-one-out error is below the plane's by more than
+/// one standard error of the paired difference (the one-standard-error rule of cross-validated
+/// model choice: the estimate from a dozen landmarks is noisy), only if it may
+/// ([`Candidate::may_replace_plane`]) and only from [`MIN_CHOICE`] inliers; among those that
+/// qualify the lowest wins. Returns the winner (`None`: no plane fit) and the table.
+fn choose(
+    lms: &[Landmark],
+    idx: &[usize],
+    image: ImageSize,
+    lenses: Vec<(Candidate, DVector<f64>)>,
+    opts: &SolveOptions,
+) -> (Option<(Candidate, DVector<f64>)>, Vec<ChoiceRow>) {
+    let Some(start) = lenses.first().map(|l| l.1.clone()) else { return (None, Vec::new()) };
+    let pin_free = lm_free(LensModel::Pinhole, idx.len(), opts.k2_from);
+    let plane_free = lm_free(LensModel::Plane, idx.len(), opts.k2_from);
+    let Some(pinhole) = fit(lms, idx, image, &start, &pin_free, LensModel::Pinhole) else {
+        return (None, Vec::new());
+    };
+    let Some(plane) = fit(lms, idx, image, &pinhole, &plane_free, LensModel::Plane) else {
+        return (None, Vec::new());
+    };
+    let mut cands = vec![(Candidate::Plane, plane), (Candidate::Pinhole, pinhole)];
+    cands.extend(lenses);
+    let errs: Vec<Vec<f64>> = cands
+        .iter()
+        .map(|(c, p)| loo(lms, idx, image, p, opts, *c).iter().map(|e| e.map_or(f64::INFINITY, |v| v * v)).collect())
+        .collect();
+    let n = idx.len().max(1) as f64;
+    let errs_plane = errs[0].iter().sum::<f64>() / n;
+    let mut rows = Vec::new();
+    let mut best: Option<(f64, usize)> = None;
+    for (k, (c, _)) in cands.iter().enumerate() {
+        let mse = errs[k].iter().sum::<f64>() / n;
+        let d: Vec<f64> = errs[k].iter().zip(&errs[0]).map(|(a, b)| a - b).collect();
+        let d_mean = d.iter().sum::<f64>() / n;
+        let var = d.iter().map(|v| (v - d_mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+        let se = (var / n).sqrt();
+        rows.push(ChoiceRow { candidate: *c, loo_rms_m: mse.sqrt(), vs_plane: (d_mean, se) });
+        // and per landmark the log of the ratio of the two errors: scale-free, where squared
+        // ground errors are heavy-tailed (one far landmark's metres decide their mean and its
+        // standard error, so that test alone cannot see a homography metres off)
+        let r: Vec<f64> = errs[k].iter().zip(&errs[0]).map(|(a, b)| 0.5 * (a.max(1e-12) / b.max(1e-12)).ln()).collect();
+        let r_mean = r.iter().sum::<f64>() / n;
+        let r_se = (r.iter().map(|v| (v - r_mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0) / n).sqrt();
+        let beats = |m: f64, se: f64| m.is_finite() && se.is_finite() && m + se < 0.0;
+        let eligible = k == 0
+            || (((idx.len() >= MIN_CHOICE && c.may_replace_plane(opts.model))
+                || (matches!(c, Candidate::Lens(_))
+                    && mse * CLEAR_LENS.powi(2) <= errs_plane
+                    && (idx.len() >= MIN_FULL_MODEL
+                        || plane_misfits(lms, idx, image, &cands[0].1, &cands[k].1, opts))))
+                && (beats(d_mean, se) || beats(r_mean, r_se)));
+        if eligible && mse.is_finite() && best.is_none_or(|b| mse < b.0) {
+            best = Some((mse, k));
+        }
+    }
+    let k = best.map_or(0, |b| b.1);
+    (Some(cands[k].clone()), rows)
+}
+
+/// Whether the plane (params `plane`) fails to fit the landmarks `idx` themselves: its
+/// reprojection residuals are beyond the pixel noise at the 1 % level (χ² with 2n − 8 degrees of
+/// freedom), the noise taken from the lens fit `lens` (corrected for its free parameters) and at
+/// least [`CLICK_SIGMA_PX`]. With fewer than [`MIN_FULL_MODEL`] landmarks the left-out errors
+/// alone cannot tell a lens from a lens model fitted to the noise (a lens fit of 8 landmarks
+/// with 8 parameters is exact to a fraction of a pixel); a lens the homography cannot follow
+/// shows in the landmarks themselves.
+fn plane_misfits(
+    lms: &[Landmark],
+    idx: &[usize],
+    image: ImageSize,
+    plane: &DVector<f64>,
+    lens: &DVector<f64>,
+    opts: &SolveOptions,
+) -> bool {
+    let rss = |p: &DVector<f64>| {
+        let e = errors(lms, image, p);
+        idx.iter().map(|&i| e[i] * e[i]).sum::<f64>()
+    };
+    let n2 = 2 * idx.len();
+    let lens_free = lm_free(opts.model, idx.len(), opts.k2_from).iter().filter(|f| **f).count();
+    let var = (rss(lens) / n2.saturating_sub(lens_free).max(1) as f64).max(CLICK_SIGMA_PX.powi(2));
+    let dof = n2.saturating_sub(8).max(1) as f64;
+    // the 99 % quantile of χ²(dof), Wilson–Hilferty
+    let a = 2.0 / (9.0 * dof);
+    let q99 = dof * (1.0 - a + 2.326 * a.sqrt()).powi(3);
+    let stat = rss(plane) / var;
+    stat.is_finite() && stat > q99
+}
+
+/// The fit of candidate `c` on the landmarks `idx` from absolute params `start`: for the lens
+/// model LM (the model's parameters) then, where asked, the clarabel refinement.
 fn stage(
     lms: &[Landmark],
     idx: &[usize],
     image: ImageSize,
     start: &DVector<f64>,
     opts: &SolveOptions,
-    which: Option<RefineParams>,
+    c: Candidate,
 ) -> Option<DVector<f64>> {
-    let free = lm_free(opts.model, idx.len(), opts.k2_from);
-    let p = fit(lms, idx, image, start, &free)?;
-    match which {
-        Some(w) => refine(lms, idx, image, &p, &refine_free(w, &free), &priors(w, image)).ok(),
-        None => Some(p),
+    let model = match c {
+        Candidate::Plane => LensModel::Plane,
+        Candidate::Pinhole => LensModel::Pinhole,
+        Candidate::Lens(_) => opts.model,
+    };
+    let free = lm_free(model, idx.len(), opts.k2_from);
+    let p = fit(lms, idx, image, start, &free, model)?;
+    match c {
+        // where the refinement fails the LM answer stands, as in the solve itself
+        Candidate::Lens(Some(w)) => {
+            refine(lms, idx, image, &p, &refine_free(w, &free), &priors(w, image)).ok().or(Some(p))
+        }
+        _ => Some(p),
     }
 }
 
-/// Ground error of each landmark of `idx` when solved without it (`None`: did not reach the ground).
-fn loo_errors(
+/// Ground error of each landmark of `idx` when candidate `c` is fitted without it, from `start`
+/// (`None`: its pixel did not reach the ground, or the fit failed).
+fn loo(
     lms: &[Landmark],
     idx: &[usize],
     image: ImageSize,
     start: &DVector<f64>,
     opts: &SolveOptions,
-    which: RefineParams,
+    c: Candidate,
 ) -> Vec<Option<f64>> {
     idx.iter()
         .map(|&out| {
             let rest: Vec<usize> = idx.iter().copied().filter(|&i| i != out).collect();
-            stage(lms, &rest, image, start, opts, Some(which))
-                .and_then(|p| {
-                    let (q, r) = split(&p);
-                    camera_of(&q, &r, image).pixel_to_ground(lms[out].image, 0.0).ok()
-                })
-                .map(|g| g.distance(lms[out].ground))
+            let p = stage(lms, &rest, image, start, opts, c)?;
+            let (q, r) = split(&p);
+            let l = &lms[out];
+            camera_of(&q, &r, image).pixel_to_ground(l.image, 0.0).ok().map(|g| g.distance(l.ground))
         })
         .collect()
 }
@@ -978,6 +1397,8 @@ fn finish(
         reference_rotation: r,
         note: note.to_string(),
         refined_with: None,
+        model: Candidate::Lens(None),
+        choice: Vec::new(),
     })
 }
 
@@ -987,18 +1408,8 @@ pub fn leave_one_out(lms: &[Landmark], cal: &Calibration, opts: &SolveOptions) -
     let inl: Vec<usize> = (0..lms.len()).filter(|&i| cal.residuals.get(i).is_some_and(|r| r.inlier)).collect();
     let start = rebase(&cal.params, &cal.reference_rotation, cal.camera.image);
     let image = cal.camera.image;
-    inl.iter()
-        .map(|&out| {
-            let rest: Vec<usize> = inl.iter().copied().filter(|&i| i != out).collect();
-            let err = stage(lms, &rest, image, &start, opts, cal.refined_with)
-                .and_then(|p| {
-                    let (q, r) = split(&p);
-                    camera_of(&q, &r, image).pixel_to_ground(lms[out].image, 0.0).ok()
-                })
-                .map(|g| g.distance(lms[out].ground));
-            (lms[out].name.clone(), err)
-        })
-        .collect()
+    let errs = loo(lms, &inl, image, &start, opts, cal.model);
+    inl.iter().zip(errs).map(|(&i, e)| (lms[i].name.clone(), e)).collect()
 }
 
 #[cfg(test)]

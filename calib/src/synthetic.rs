@@ -89,13 +89,27 @@ fn random_pixel(rng: &mut SplitMix64, image: ImageSize) -> ImagePoint {
 
 /// Builds the scene of a spec.
 pub fn scene(spec: &SceneSpec) -> Scene {
+    scene_in_window(spec, (0.0, 0.0, 1.0, 1.0))
+}
+
+/// Builds the scene of a spec with its landmarks only inside a window of the image
+/// (`(u0, v0, u1, v1)` as fractions of its width and height): landmarks clicked in one part of
+/// the view, the rest of it left to extrapolation. Test points cover the whole view as in
+/// [`scene`].
+pub fn scene_in_window(spec: &SceneSpec, window: (f64, f64, f64, f64)) -> Scene {
     let truth = truth_camera(spec);
     let mut rng = SplitMix64::new(spec.seed);
     let mut landmarks = Vec::new();
     let mut tries = 0;
+    let (w, h) = (spec.image.width as f64, spec.image.height as f64);
+    let inside =
+        |p: ImagePoint| (window.0 * w..=window.2 * w).contains(&p.u) && (window.1 * h..=window.3 * h).contains(&p.v);
     while landmarks.len() < spec.landmarks && tries < 100_000 {
         tries += 1;
         let p = random_pixel(&mut rng, spec.image);
+        if !inside(p) {
+            continue;
+        }
         let Some(g) = seen(&truth, p) else { continue };
         let noisy = ImagePoint::new(p.u + spec.noise_px * rng.normal(), p.v + spec.noise_px * rng.normal());
         landmarks.push(Landmark { name: format!("L{:02}", landmarks.len() + 1), image: noisy, ground: g });

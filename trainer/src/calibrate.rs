@@ -5,7 +5,7 @@
 use anyhow::{bail, Context, Result};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use vibe_calib::{leave_one_out, solve, Calibration, SolveOptions};
+use vibe_calib::{leave_one_out, solve, Calibration, SolveOptions, Suggestion};
 use vibe_shared::formats::camera::{write_camera, ImageSize};
 use vibe_shared::formats::landmarks::{read_landmarks, read_landmarks_satellite, Landmark, SatelliteFrame};
 use vibe_shared::GroundPoint;
@@ -28,6 +28,8 @@ pub struct CalibrateRequest {
     pub report_png: Option<PathBuf>,
     /// The solve's settings (seed included).
     pub options: SolveOptions,
+    /// How many more landmarks to suggest (0: none).
+    pub suggest: usize,
 }
 
 /// What the command produced.
@@ -39,7 +41,18 @@ pub struct CalibrateOutcome {
     pub leave_one_out: Vec<(String, Option<f64>)>,
     /// The table printed to the user.
     pub table: String,
+    /// Where more landmarks would help most, best first ([`vibe_calib::Calibration::suggest`]),
+    /// and the predicted RMS ground error over the view before them.
+    pub suggestions: (Vec<Suggestion>, f64),
 }
+
+/// The advisor's grid over the image (columns, rows): its cells are both the candidate places
+/// and the view over which the predicted error is averaged.
+pub const SUGGEST_GRID: (usize, usize) = (16, 12);
+
+/// The advisor's view ends this far from the camera's foot, metres (beyond, the ground is too
+/// foreshortened for tracking and would dominate the average).
+pub const SUGGEST_RANGE_M: f64 = 80.0;
 
 /// The largest image side `calibrate` accepts, pixels (beyond any camera's sensor).
 pub const MAX_IMAGE_SIDE: u32 = 16_384;
@@ -140,11 +153,43 @@ pub fn run(req: &CalibrateRequest) -> Result<CalibrateOutcome> {
     }
     file.report = Some(report);
     write_camera(&req.out, &file)?;
+    let suggestions =
+        if req.suggest > 0 { cal.suggest(req.suggest, SUGGEST_GRID, SUGGEST_RANGE_M) } else { (Vec::new(), f64::NAN) };
     if let Some(png) = &req.report_png {
-        vibe_shared::output::write_via_path(png, |tmp| map::draw(tmp, &lms, &cal))?;
+        vibe_shared::output::write_via_path(png, |tmp| map::draw(tmp, &lms, &cal, &suggestions.0))?;
     }
-    let table = table(&lms, &cal, &loo);
-    Ok(CalibrateOutcome { calibration: cal, leave_one_out: loo, table })
+    let mut table = table(&lms, &cal, &loo);
+    if req.suggest > 0 {
+        table.push_str(&suggestion_table(&suggestions));
+    }
+    Ok(CalibrateOutcome { calibration: cal, leave_one_out: loo, table, suggestions })
+}
+
+/// The advisor's answer as text: one line per suggested landmark.
+pub fn suggestion_table((list, before): &(Vec<Suggestion>, f64)) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "where {} more landmark{} would help most (predicted RMS ground error over the view within {SUGGEST_RANGE_M:.0} m, parameters' part, now {before:.3} m):",
+        list.len(),
+        if list.len() == 1 { "" } else { "s" }
+    );
+    if list.is_empty() {
+        let _ = writeln!(s, "  none: the view has no cell the solved camera maps to the ground");
+    }
+    for (k, g) in list.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "  {}. near pixel ({:.0}, {:.0}), on the ground near ({:.1}, {:.1}) m: predicted {:.3} m after it",
+            k + 1,
+            g.image.u,
+            g.image.v,
+            g.ground.x,
+            g.ground.y,
+            g.rms_after_m
+        );
+    }
+    s
 }
 
 fn rms(v: impl Iterator<Item = f64>) -> f64 {
@@ -253,6 +298,7 @@ mod tests {
             out,
             report_png: None,
             options: SolveOptions::default(),
+            suggest: 0,
         }
     }
 
@@ -344,6 +390,7 @@ mod tests {
             out: dir.path().join("camera.toml"),
             report_png: Some(dir.path().join("map.png")),
             options: SolveOptions::default(),
+            suggest: 3,
         };
         let out = run(&req).unwrap();
         let cam = read_camera(&req.out).unwrap();
@@ -352,6 +399,8 @@ mod tests {
         let rejected: Vec<_> = rep.landmarks.iter().filter(|l| !l.inlier).map(|l| l.name.clone()).collect();
         assert_eq!(rejected, s.wrong);
         assert!(out.table.contains("REJECTED"));
+        assert_eq!(out.suggestions.0.len(), 3);
+        assert!(out.table.contains("where 3 more landmarks would help most"), "{}", out.table);
         assert!(std::fs::metadata(dir.path().join("map.png")).unwrap().len() > 1000);
         // the satellite form: pixels of a 0.05 m/px image (y down), converted on load
         let sat = dir.path().join("sat.csv");

@@ -133,6 +133,10 @@ struct CalibrateArgs {
     /// Where to write the camera TOML.
     #[arg(long)]
     out: std::path::PathBuf,
+    /// Also name the image regions where N more landmarks would reduce the predicted ground
+    /// error most (printed, and drawn on the --report-png map as green stars).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    suggest: usize,
     /// Where to draw the map PNG (landmarks, reprojections, expected ground error heat map).
     #[arg(long)]
     report_png: Option<std::path::PathBuf>,
@@ -254,6 +258,7 @@ fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
         out: a.out,
         report_png: a.report_png,
         options: vibe_calib::SolveOptions { seed: a.seed, ..vibe_calib::SolveOptions::default() },
+        suggest: a.suggest,
     };
     let out = run(&req)?;
     vibe_shared::out!("{}", out.table)?;

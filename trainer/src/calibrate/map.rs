@@ -10,7 +10,7 @@ use anyhow::{anyhow, Result};
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::OnceLock;
-use vibe_calib::Calibration;
+use vibe_calib::{Calibration, Suggestion};
 use vibe_shared::formats::landmarks::Landmark;
 use vibe_shared::GroundPoint;
 
@@ -48,8 +48,9 @@ fn ramp(e: f64, max: f64) -> RGBColor {
     RGBColor((255.0 * r) as u8, (200.0 * g) as u8, 60)
 }
 
-/// Draws the map PNG of a calibration to `path` (900×700 pixels).
-pub fn draw(path: &Path, lms: &[Landmark], cal: &Calibration) -> Result<()> {
+/// Draws the map PNG of a calibration to `path` (900×700 pixels), with the advisor's suggested
+/// landmarks (if any) as numbered green stars.
+pub fn draw(path: &Path, lms: &[Landmark], cal: &Calibration, suggested: &[Suggestion]) -> Result<()> {
     let text = font_available();
     let err = |e: &dyn std::fmt::Display| anyhow!("{e}");
     // Extent: map positions and landed points, 25 % margin.
@@ -141,6 +142,27 @@ pub fn draw(path: &Path, lms: &[Landmark], cal: &Calibration) -> Result<()> {
                 .map_err(|e| err(&e))?;
         }
     }
+    for (k, g) in suggested.iter().enumerate() {
+        let (x, y) = (g.ground.x, g.ground.y);
+        if !(x > x0 && x < x1 && y > y0 && y < y1) {
+            continue;
+        }
+        chart
+            .draw_series(std::iter::once(Circle::new((x, y), 7, RGBColor(0, 150, 60).stroke_width(3))))
+            .map_err(|e| err(&e))?;
+        chart
+            .draw_series(std::iter::once(Cross::new((x, y), 4, RGBColor(0, 150, 60).stroke_width(2))))
+            .map_err(|e| err(&e))?;
+        if text {
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("+{}", k + 1),
+                    (x + 0.012 * span, y - 0.012 * span),
+                    ("sans-serif", 14),
+                )))
+                .map_err(|e| err(&e))?;
+        }
+    }
     let foot = cal.camera.centre();
     if foot.x > x0 && foot.x < x1 && foot.y > y0 && foot.y < y1 {
         chart
@@ -169,6 +191,7 @@ pub fn draw(path: &Path, lms: &[Landmark], cal: &Calibration) -> Result<()> {
             "   on the ground",
             "orange: rejected",
             "▲ camera",
+            "green +k: suggested",
         ];
         for (i, s) in lines.iter().enumerate() {
             let y = if i < 2 { 30 + 18 * i as i32 } else { 500 + 18 * i as i32 };
