@@ -927,7 +927,7 @@ pub fn solve(lms: &[Landmark], image: ImageSize, opts: &SolveOptions) -> Result<
             })
             .collect();
         note.push_str(&format!(
-            "; model chosen by leave-one-out ground error: the plain homography unless a model that frees the principal point beats it by more than one standard error (from {MIN_CHOICE} inliers), then the lowest RMS: {} → {}",
+            "; model chosen by leave-one-out ground error: the plain homography unless a model beats it by more than one standard error (one that frees the principal point, from {MIN_CHOICE} inliers; a lens model only at {CLEAR_LENS}× lower RMS and, below {MIN_FULL_MODEL} inliers, where the homography misfits the landmarks beyond {CLICK_SIGMA_PX} px noise), then the lowest RMS: {} → {}",
             rows_text.join(", "),
             model.name()
         ));
