@@ -1,10 +1,10 @@
 //! The calibration benchmark on synthetic cameras with known truth: ground error within 50 m of
 //! the camera and reprojection RMS per method, over scenes drawn from the ranges.
 
-use crate::rng::SplitMix64;
 use crate::solve::{solve, LensModel, RefineParams, Refinement, SolveOptions};
 use crate::synthetic::{quantile, random_spec, rejection_counts, scene, score, SceneSpec};
 use std::time::Instant;
+use vibe_shared::rng::SplitMix64;
 
 /// One way of solving, compared in the benchmark.
 #[derive(Debug, Clone, Copy, PartialEq)]

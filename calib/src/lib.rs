@@ -7,7 +7,6 @@
 //! - [`solve`]: the calibration pipeline (RANSAC, LM, clarabel refinement, report, leave-one-out).
 //! - [`synthetic`]: synthetic cameras and landmarks with known truth (tests and benchmark).
 //! - [`qp`]: least squares under bounds and linear inequalities through `clarabel`.
-//! - [`rng`]: the seeded generator every random choice uses.
 
 #![warn(missing_docs)]
 
@@ -16,7 +15,6 @@ pub mod camera;
 pub mod homography;
 pub mod lm;
 pub mod qp;
-pub mod rng;
 pub mod solve;
 pub mod synthetic;
 

@@ -17,10 +17,10 @@ use crate::camera::{Camera, CameraError};
 use crate::homography::{dlt, focal_from_homography, pose_from_homography, transfer};
 use crate::lm::{jacobian, minimise, LmOptions};
 use crate::qp::{constrained_least_squares, QpError};
-use crate::rng::SplitMix64;
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector2, Vector3};
 use vibe_shared::formats::camera::{CalibrationReport, Distortion, ImageSize, Intrinsics, LandmarkResidual};
 use vibe_shared::formats::landmarks::Landmark;
+use vibe_shared::rng::SplitMix64;
 use vibe_shared::{GroundPoint, ImagePoint};
 
 /// Number of camera parameters: rotation (3), centre (3), f, aspect, cx, cy, k1, k2, p1, p2, k3.
@@ -1575,7 +1575,7 @@ mod uncertainty_tests {
     /// predicted. Measured: ratio 0.49 pooled, 0.36–1.21 per scene (the map is conservative).
     #[test]
     fn expected_ground_error_matches_actual() {
-        let mut rng = crate::rng::SplitMix64::new(99);
+        let mut rng = vibe_shared::rng::SplitMix64::new(99);
         let (mut actual, mut predicted, mut n) = (0.0, 0.0, 0usize);
         let mut per_scene = Vec::new();
         for _ in 0..12 {

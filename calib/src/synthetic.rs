@@ -2,11 +2,11 @@
 //! wrong landmarks): the fixtures of the solve's tests and of the calibration benchmark.
 
 use crate::camera::{look_rotation, Camera};
-use crate::rng::SplitMix64;
 use crate::solve::Calibration;
 use nalgebra::{Vector2, Vector3};
 use vibe_shared::formats::camera::{Distortion, ImageSize, Intrinsics};
 use vibe_shared::formats::landmarks::Landmark;
+use vibe_shared::rng::SplitMix64;
 use vibe_shared::{GroundPoint, ImagePoint};
 
 /// Ground points farther than this from the camera's foot are not used (metres).

@@ -10,6 +10,8 @@
 //! - [`onnx`]: a small writer of ONNX models (the trainer exports policies with it).
 //! - [`output`]: safe output files (temporary file, fsync, rename; devices and inputs refused)
 //!   and a standard output that never panics.
+//! - [`rng`]: the seeded generator (SplitMix64) every random choice uses.
+//! - [`motion`]: the heading of a track from its velocity (one rule for edge and trainer).
 //!
 //! Nothing here knows of ort, opencv, tch or iceoryx2.
 
@@ -20,8 +22,10 @@ pub mod error;
 pub mod formats;
 pub mod geom;
 pub mod metrics;
+pub mod motion;
 pub mod onnx;
 pub mod output;
+pub mod rng;
 pub mod testdata;
 pub mod types;
 

@@ -43,3 +43,52 @@ fn shared_and_calib_know_no_native_stack() {
         assert_free_of(p, &["tch", "torch-sys", "opencv", "ort", "iceoryx2"]);
     }
 }
+
+/// Every `.rs` file under the workspace's crates' `src/` (path relative to the workspace, text).
+fn sources() -> Vec<(String, String)> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut out = Vec::new();
+    let mut stack: Vec<std::path::PathBuf> =
+        ["shared/src", "calib/src", "edge/src", "trainer/src"].iter().map(|d| root.join(d)).collect();
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
+            let path = entry.expect("directory entry").path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                let rel = path.strip_prefix(&root).expect("under the root").to_string_lossy().replace('\\', "/");
+                out.push((rel, std::fs::read_to_string(&path).expect("read a source file")));
+            }
+        }
+    }
+    assert!(out.len() > 50, "found too few sources: {}", out.len());
+    out
+}
+
+/// The heading-from-velocity rule is written once, in `vibe-shared` (edge and trainer must give
+/// the same row the same heading), and so is the seeded generator.
+#[test]
+fn shared_rules_live_once() {
+    let src = sources();
+    let heading_consts: Vec<&str> = src
+        .iter()
+        .filter(|(_, t)| t.lines().any(|l| l.contains("const ") && l.contains("HEADING") && l.contains("SPEED")))
+        .map(|(p, _)| p.as_str())
+        .collect();
+    assert_eq!(heading_consts, ["shared/src/motion.rs"], "the heading speed threshold is defined elsewhere too");
+    let generators: Vec<&str> =
+        src.iter().filter(|(_, t)| t.contains("pub struct SplitMix64")).map(|(p, _)| p.as_str()).collect();
+    assert_eq!(generators, ["shared/src/rng.rs"]);
+    for (p, t) in &src {
+        assert!(!t.contains("vibe_calib::rng"), "{p} takes the generator from the camera crate");
+    }
+}
+
+/// The edge's tracking sits below its exporter: nothing under `edge/src/track/` imports
+/// `crate::export`.
+#[test]
+fn edge_tracking_imports_nothing_above_it() {
+    for (p, t) in sources().iter().filter(|(p, _)| p.starts_with("edge/src/track/")) {
+        assert!(!t.contains("crate::export"), "{p} imports the exporter");
+    }
+}

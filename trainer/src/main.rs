@@ -286,7 +286,7 @@ fn scene_builtin(
     if landmark_noise_px > 0.0 {
         let path = out.join(files::LANDMARKS_FILE);
         let exact = vibe_shared::formats::landmarks::read_landmarks(&path)?;
-        let mut rng = vibe_calib::rng::SplitMix64::new(traffic.seed ^ 0x1A2D_3A4C);
+        let mut rng = vibe_shared::rng::SplitMix64::new(traffic.seed ^ 0x1A2D_3A4C);
         let noisy: Vec<_> = exact
             .into_iter()
             .map(|mut l| {

@@ -1,11 +1,11 @@
 //! The appearance trainer on seeded synthetic identities: pair sampling, the AUC statistic,
 //! reproducible training, a real gain over the untrained network, and the exported ONNX contract.
 
-use vibe_calib::rng::SplitMix64;
 use vibe_shared::formats::crops::CropFamily;
 use vibe_shared::onnx::proto::tensor_proto::DataType;
 use vibe_shared::onnx::proto::tensor_shape_proto::dimension::Value as DimValue;
 use vibe_shared::onnx::proto::{type_proto, ValueInfoProto};
+use vibe_shared::rng::SplitMix64;
 use vibe_trainer::appearance::data::FamilyCrops;
 use vibe_trainer::appearance::export::{embedder_onnx, ExportInfo, INPUT, OUTPUT};
 use vibe_trainer::appearance::metrics::{auc, roc, threshold_at};

@@ -2,7 +2,7 @@
 //! problem, and behaviour cloning reaches near-zero error on a linear expert.
 
 use tch::{Device, Kind, Tensor};
-use vibe_calib::rng::SplitMix64;
+use vibe_shared::rng::SplitMix64;
 use vibe_trainer::learn::adam::Adam;
 use vibe_trainer::learn::net::{matrix, seeded, Critic, NetConfig, Policy, Shape};
 use vibe_trainer::learn::ppo::{advantages, collect, mean_actions, update, Outcome, PpoConfig, VecEnv};

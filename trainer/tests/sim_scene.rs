@@ -2,12 +2,12 @@
 //! camera recovered by the calibration from the landmarks; the edge grid's ray casts and
 //! point-in-road tests against brute force.
 
-use vibe_calib::rng::SplitMix64;
 use vibe_calib::{solve, Camera, SolveOptions};
 use vibe_shared::formats::camera::read_camera;
 use vibe_shared::formats::landmarks::read_landmarks;
 use vibe_shared::formats::scene::read_scene;
 use vibe_shared::formats::trajectory::read_trajectories;
+use vibe_shared::rng::SplitMix64;
 use vibe_shared::GroundPoint;
 use vibe_trainer::sim::builtin;
 use vibe_trainer::sim::expert::ExpertConfig;

@@ -31,6 +31,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use vibe_shared::formats::trajectory::COLUMNS;
+use vibe_shared::motion::HeadingHold;
 use vibe_shared::RoadUserClass;
 
 use crate::pipeline::messages::{DetectionBatch, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE};
@@ -156,38 +157,6 @@ impl Commit {
             rows: f[11].parse().ok()?,
             done: f[12] == "1",
         })
-    }
-}
-
-/// Slowest speed (m/s) at which a track's velocity gives its heading; slower, the heading of
-/// the last faster row is held (a standing agent's velocity direction is noise).
-pub const MIN_HEADING_SPEED: f64 = 0.5;
-
-/// The heading (rad) of one track along its rows, in order: the velocity's direction while the
-/// track moves faster than [`MIN_HEADING_SPEED`], held while it is slower; before it first
-/// moves, `initial` (offline, the first moving heading; online, none is known yet: 0).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct HeadingHold {
-    last: Option<f64>,
-}
-
-impl HeadingHold {
-    /// A track whose rows start now, with the heading to use until it first moves.
-    pub fn new(initial: Option<f64>) -> Self {
-        Self { last: initial }
-    }
-
-    /// The heading of a velocity's direction, if the velocity is fast enough to have one.
-    pub fn moving(vx: f64, vy: f64) -> Option<f64> {
-        (vx.is_finite() && vy.is_finite() && vx.hypot(vy) > MIN_HEADING_SPEED).then(|| vy.atan2(vx))
-    }
-
-    /// The heading of the next row, whose velocity is (`vx`, `vy`) m/s.
-    pub fn update(&mut self, vx: f64, vy: f64) -> f64 {
-        if let Some(h) = Self::moving(vx, vy) {
-            self.last = Some(h);
-        }
-        self.last.unwrap_or(0.0)
     }
 }
 
@@ -807,8 +776,6 @@ mod tests {
         // tracks are apart; a new track in the same slot starts afresh
         assert_eq!(h.update(8, 0.0, 0.0), 0.0);
         assert_eq!(h.update(7 + HEADING_SLOTS as u32, 0.0, 0.0), 0.0);
-        // offline, the first moving heading is known before the track moves
-        assert_eq!(HeadingHold::new(Some(1.5)).update(0.0, 0.0), 1.5);
     }
 
     #[test]

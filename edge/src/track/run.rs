@@ -7,9 +7,9 @@ use super::{
     FeatureTracker, FrameTracker, ImageSpace, IouConfig, IouTracker, Projector, SortConfig, SortTracker, ViBeConfig,
     ViBeTracker,
 };
-use crate::export::HeadingHold;
 use vibe_calib::{BoxAnchor, Camera};
 use vibe_shared::formats::mot::MotRow;
+use vibe_shared::motion::HeadingHold;
 use vibe_shared::{BBox, Detection, GroundPoint, RoadUserClass, Track};
 
 /// Which tracker to run over a file.
@@ -160,7 +160,7 @@ pub fn camera_ground(camera: &Camera) -> CameraGround<'_> {
 /// Ground-plane tracks as trajectory rows (INTERACTION columns) at `fps` frames per second:
 /// positions in metres; velocity from the tracker (or, where it has none, from the neighbouring
 /// rows); heading along the velocity while the agent moves faster than
-/// [`MIN_HEADING_SPEED`](crate::export::MIN_HEADING_SPEED) and held while it is slower (the first
+/// [`MIN_HEADING_SPEED`](vibe_shared::motion::MIN_HEADING_SPEED) and held while it is slower (the first
 /// moving heading before that: [`HeadingHold`], as the exporter does); the class's footprint as length × width.
 /// Rows without a ground point are left out. Sorted by track, then frame.
 pub fn tracks_to_trajectories(tracks: &[Track], fps: f64) -> Vec<vibe_shared::TrajectoryPoint> {

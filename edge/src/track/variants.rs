@@ -8,8 +8,8 @@
 //! and detections move together); a tracker whose predictions assume a still camera, or whose
 //! lifetimes are frame counts, does not.
 
-use vibe_calib::rng::SplitMix64;
 use vibe_shared::formats::mot::MotRow;
+use vibe_shared::rng::SplitMix64;
 use vibe_shared::BBox;
 
 /// A camera's motion as a seeded random process, in units per second so that the same motion is

@@ -16,7 +16,7 @@
 
 use super::data::FamilyCrops;
 use std::collections::BTreeMap;
-use vibe_calib::rng::SplitMix64;
+use vibe_shared::rng::SplitMix64;
 
 /// Default for [`PairRule::negative_gap`], in frames: 50 frames are 2 s at 25 fps (TUD) and 5 s
 /// at 10 fps (the PETS video), longer than the occlusions and detector dropouts that break an IOU

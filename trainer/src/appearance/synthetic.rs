@@ -5,8 +5,8 @@
 //! broken into tracklets by short gaps, as an IOU tracker breaks real tracks.
 
 use super::data::{CropInfo, FamilyCrops};
-use vibe_calib::rng::SplitMix64;
 use vibe_shared::formats::crops::CropFamily;
+use vibe_shared::rng::SplitMix64;
 
 /// What to generate.
 #[derive(Debug, Clone, PartialEq)]

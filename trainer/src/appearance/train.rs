@@ -17,7 +17,7 @@ use serde::Serialize;
 use std::time::Instant;
 use tch::nn::OptimizerConfig;
 use tch::{Kind, Tensor};
-use vibe_calib::rng::SplitMix64;
+use vibe_shared::rng::SplitMix64;
 
 /// Default contrastive margin on the cosine distance.
 pub const DEFAULT_MARGIN: f64 = 0.5;

@@ -42,9 +42,9 @@ use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use vibe_calib::rng::SplitMix64;
 use vibe_shared::formats::scene::Bounds;
 use vibe_shared::formats::trajectory::{write_trajectories, TrajectoryRow, TrajectoryTable};
+use vibe_shared::rng::SplitMix64;
 use vibe_shared::TrajectoryPoint;
 
 /// The paper's window length, steps (frames).

@@ -23,7 +23,7 @@ use crate::sim::world::{Control, Env, SceneIndex, SimConfig, StepInfo};
 use crate::sim::Batch;
 use rayon::prelude::*;
 use std::sync::Arc;
-use vibe_calib::rng::SplitMix64;
+use vibe_shared::rng::SplitMix64;
 
 /// How an environment's episodes start and end.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

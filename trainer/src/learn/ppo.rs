@@ -12,7 +12,7 @@ use super::adam::Adam;
 use super::net::{matrix, values, Critic, Policy};
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
-use vibe_calib::rng::SplitMix64;
+use vibe_shared::rng::SplitMix64;
 
 /// How a row's step ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -28,7 +28,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 use tch::{Device, Kind, Tensor};
-use vibe_calib::rng::SplitMix64;
+use vibe_shared::rng::SplitMix64;
 
 /// One epoch's line of `metrics.jsonl`.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]

@@ -426,7 +426,7 @@ mod tests {
 
     #[test]
     fn noise_of_a_few_centimetres_is_not_jerk() {
-        let mut rng = vibe_calib::rng::SplitMix64::new(3);
+        let mut rng = vibe_shared::rng::SplitMix64::new(3);
         let rows: Vec<_> = (0..200u32)
             .map(|f| row(1, f, 1.0 * f as f64 + 0.05 * rng.normal(), 0.05 * rng.normal()))
             .map(|mut p| {

@@ -2,6 +2,7 @@
 //! positions.
 
 use serde::Serialize;
+use vibe_shared::motion::HeadingHold;
 use vibe_shared::TrajectoryPoint;
 
 /// How positions are smoothed.
@@ -88,12 +89,8 @@ pub fn smooth(rows: &mut [TrajectoryPoint], how: Smoothing) {
     recompute_motion(rows);
 }
 
-/// Below this speed (m/s) the heading is held from the last moving row: a standing agent's
-/// velocity direction is noise.
-const HEADING_MIN_SPEED: f64 = 0.5;
-
 /// vx, vy from central differences of the positions over the timestamps (one-sided at the ends),
-/// psi_rad from the velocity while moving, held while standing.
+/// psi_rad from the velocity while moving, held while standing ([`HeadingHold`]).
 pub fn recompute_motion(rows: &mut [TrajectoryPoint]) {
     let n = rows.len();
     if n < 2 {
@@ -110,19 +107,14 @@ pub fn recompute_motion(rows: &mut [TrajectoryPoint]) {
             }
         })
         .collect();
-    // the heading of a track that starts standing is its first moving heading (or as recorded)
-    let first_moving = v.iter().position(|q| q.0.hypot(q.1) >= HEADING_MIN_SPEED);
-    let mut psi = match first_moving {
-        Some(i) => v[i].1.atan2(v[i].0),
-        None => rows[0].psi_rad,
-    };
+    // the heading of a track that starts standing is its first moving heading (or as recorded);
+    // the rule is the edge exporter's, so a row gets the same heading on both sides
+    let first = v.iter().find_map(|q| HeadingHold::moving(q.0, q.1)).unwrap_or(rows[0].psi_rad);
+    let mut heading = HeadingHold::new(Some(first));
     for (row, q) in rows.iter_mut().zip(v) {
-        if q.0.hypot(q.1) >= HEADING_MIN_SPEED {
-            psi = q.1.atan2(q.0);
-        }
         row.vx = q.0;
         row.vy = q.1;
-        row.psi_rad = psi;
+        row.psi_rad = heading.update(q.0, q.1);
     }
 }
 
@@ -209,7 +201,7 @@ mod tests {
 
     #[test]
     fn smoothing_reduces_noise() {
-        let mut rng = vibe_calib::rng::SplitMix64::new(9);
+        let mut rng = vibe_shared::rng::SplitMix64::new(9);
         let clean = track(|t| (8.0 * t, 0.0), 200, 15.0);
         let mut noisy = clean.clone();
         for p in &mut noisy {

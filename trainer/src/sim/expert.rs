@@ -8,7 +8,7 @@
 use super::builtin::{
     self, ring_length, Route, Segment, ARMS, CROSSWALK_AT, CROSSWALK_WIDTH, LANE_WIDTH, SIDEWALK_OFFSET,
 };
-use vibe_calib::rng::SplitMix64;
+use vibe_shared::rng::SplitMix64;
 use vibe_shared::{RoadUserClass, TrajectoryPoint};
 
 /// Frames per second of the expert's output (the paper's video rate).

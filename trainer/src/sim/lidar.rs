@@ -319,7 +319,7 @@ mod tests {
     use super::*;
     use crate::sim::builtin;
     use crate::sim::collision::OrientedBox;
-    use vibe_calib::rng::SplitMix64;
+    use vibe_shared::rng::SplitMix64;
 
     fn shape(b: &OrientedBox, vx: f64, vy: f64) -> AgentShape {
         AgentShape { centre: b.centre, radius: b.radius(), corners: b.corners(), vx, vy }

@@ -35,11 +35,11 @@ use nalgebra::{Vector2, Vector3};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use vibe_calib::camera::monotonic_radius;
-use vibe_calib::rng::SplitMix64;
 use vibe_calib::Camera;
 use vibe_shared::formats::camera::read_camera;
 use vibe_shared::formats::mot::{write_mot, MotRow, NONE};
 use vibe_shared::formats::trajectory::{read_trajectories, write_trajectories, TrajectoryTable};
+use vibe_shared::rng::SplitMix64;
 use vibe_shared::{BBox, GroundPoint, ImagePoint, RoadUserClass, TrajectoryPoint};
 
 /// Default [`Faults::jitter`]: 3 % of the box size per edge (a good detector's localisation

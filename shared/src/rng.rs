@@ -1,5 +1,5 @@
-//! A small seeded random generator (SplitMix64): every random choice in the calibration (RANSAC
-//! samples, synthetic scenes) takes a seed, so runs repeat exactly.
+//! A small seeded random generator (SplitMix64): every random choice in the project (RANSAC
+//! samples, synthetic scenes, simulator traffic, training batches) takes a seed, so runs repeat exactly.
 
 /// SplitMix64: fast, 64-bit state, good enough for sampling (not for cryptography).
 #[derive(Debug, Clone)]
