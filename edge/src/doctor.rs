@@ -12,8 +12,8 @@ pub use vibe_shared::doctor::Check;
 use vibe_shared::onnx::{Dim, ElemType, GraphBuilder, Model};
 use vibe_shared::{BBox, RoadUserClass};
 
-use crate::pipeline::messages::{DetectionBatch, DetectionMsg};
 use crate::runtime;
+use crate::wire::{DetectionBatch, DetectionMsg};
 
 /// Runs every check; never panics, each failure becomes a failed line.
 pub fn run_checks() -> Vec<Check> {

@@ -3,7 +3,9 @@
 //!
 //! - [`runtime`]: loading ONNX Runtime (dynamically, from the library `scripts/setup` installs)
 //!   with one clear line when it is missing.
-//! - [`pipeline`]: the iceoryx2 message layouts that join the stages.
+//! - [`wire`]: the fixed-capacity `#[repr(C)]` messages the stages exchange over iceoryx2 (the
+//!   bottom floor: the exporter and the tracker read them, the pipeline carries them).
+//! - [`pipeline`]: the stage loops and the iceoryx2 services that join them.
 //! - [`doctor`]: a self-check of the native stack on this host.
 //! - [`track`]: the ViBe tracker and its SORT, Deep SORT and IOU-tracker baselines.
 //! - [`appearance`]: the appearance model's crops (one cutting function for training data and
@@ -24,3 +26,4 @@ pub mod runtime;
 pub mod source;
 pub mod supervisor;
 pub mod track;
+pub mod wire;

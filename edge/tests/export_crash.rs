@@ -11,7 +11,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use vibe_edge::export::{read_watermark, ExportOptions, Exporter, JOURNAL, PARTIAL};
-use vibe_edge::pipeline::messages::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg, FLAG_END};
+use vibe_edge::wire::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg, FLAG_END};
 use vibe_shared::formats::mot::{read_mot, MotKind};
 use vibe_shared::formats::trajectory::read_trajectories;
 
@@ -231,7 +231,7 @@ fn a_restarted_tracker_gets_fresh_ids() {
 
 #[test]
 fn live_hours_are_named_by_utc_date_and_the_journal_stays_small() {
-    use vibe_edge::pipeline::messages::FLAG_LIVE;
+    use vibe_edge::wire::FLAG_LIVE;
     let dir = tempfile::tempdir().unwrap();
     let options = ExportOptions {
         trajectories: true,

@@ -7,7 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
-use vibe_edge::pipeline::messages::{DetectionBatch, DetectionMsg, MAX_DETECTIONS};
+use vibe_edge::wire::{DetectionBatch, DetectionMsg, MAX_DETECTIONS};
 use vibe_shared::{BBox, RoadUserClass};
 
 const CHILD_ENV: &str = "VIBE_IPC_TEST_SERVICE";

@@ -30,9 +30,9 @@ use std::time::Duration;
 
 use vibe_edge::export::{ExportOptions, Exporter};
 use vibe_edge::metrics::{Metrics, StageState};
-use vibe_edge::pipeline::messages::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg};
 use vibe_edge::pipeline::stages::{ground_point, step_over_gap};
 use vibe_edge::track::{FrameTracker, ImageSpace, ViBeConfig, ViBeTracker};
+use vibe_edge::wire::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg};
 use vibe_shared::{BBox, Detection, RoadUserClass};
 
 use std::sync::atomic::AtomicBool;
@@ -293,7 +293,7 @@ fn stage_loops_with_appearance_allocate_only_inside_ort() {
     let Some(video) = vibe_shared::testdata::require("data/video/vtest.avi", test) else { return };
     let Some(model) = vibe_shared::testdata::require("models/yolox_nano.onnx", test) else { return };
     let dir = tempfile::tempdir().unwrap();
-    let dim = vibe_edge::pipeline::messages::MAX_EMBEDDING_DIM;
+    let dim = vibe_edge::wire::MAX_EMBEDDING_DIM;
     let weights: Vec<f32> = (0..3 * dim).map(|i| ((i as f32 + 1.0) * 0.9).sin()).collect();
     let person = dir.path().join("person.onnx");
     let family = vibe_shared::formats::crops::CropFamily::Person;

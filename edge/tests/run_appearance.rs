@@ -128,7 +128,7 @@ fn bad_appearance_models_are_one_line_naming_the_key() {
         return;
     };
     // longer embeddings than a detection batch carries
-    let long = person_model(dir.path(), vibe_edge::pipeline::messages::MAX_EMBEDDING_DIM + 1);
+    let long = person_model(dir.path(), vibe_edge::wire::MAX_EMBEDDING_DIM + 1);
     let config = write_config(dir.path(), "app-bad", &video, 10, &appearance(&long));
     fails_naming(&config, &["edge.toml", "appearance.model", "129-float", "MAX_EMBEDDING_DIM"]);
     // a file that is not an appearance model (the detector's): its metadata is named

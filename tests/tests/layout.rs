@@ -84,11 +84,20 @@ fn shared_rules_live_once() {
     }
 }
 
-/// The edge's tracking sits below its exporter: nothing under `edge/src/track/` imports
-/// `crate::export`.
+/// The edge's floors, bottom up: the wire types (`wire.rs`), detection and tracking, the
+/// exporter, then the pipeline that joins them. Nothing imports a floor above its own.
 #[test]
-fn edge_tracking_imports_nothing_above_it() {
-    for (p, t) in sources().iter().filter(|(p, _)| p.starts_with("edge/src/track/")) {
-        assert!(!t.contains("crate::export"), "{p} imports the exporter");
-    }
+fn edge_modules_import_nothing_above_them() {
+    let src = sources();
+    let check = |floor: &str, above: &[&str]| {
+        for (p, t) in src.iter().filter(|(p, _)| p.starts_with(floor)) {
+            for a in above {
+                assert!(!t.contains(&format!("crate::{a}")), "{p} imports crate::{a}, a floor above it");
+            }
+        }
+    };
+    check("edge/src/wire.rs", &["track", "detect", "export", "pipeline", "supervisor"]);
+    check("edge/src/track/", &["export", "pipeline", "supervisor"]);
+    check("edge/src/detect/", &["export", "pipeline", "supervisor"]);
+    check("edge/src/export/", &["pipeline", "supervisor"]);
 }

@@ -30,7 +30,7 @@ pub struct CropsArgs {
     /// MOTChallenge detections (`frame,-1,x,y,w,h,score[,class,...]`).
     #[arg(long, value_name = "det.txt")]
     pub detections: PathBuf,
-    /// The crops directory to write (crops.json, crops.csv, <family>.u8, contact_sheet.jpg).
+    /// The crops directory to write (`crops.json`, `crops.csv`, `<family>.u8`, `contact_sheet.jpg`).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// MOTChallenge ground truth: each crop gets the identity matched at IoU ≥ 0.5 (Hungarian

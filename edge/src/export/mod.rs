@@ -34,7 +34,7 @@ use vibe_shared::formats::trajectory::COLUMNS;
 use vibe_shared::motion::HeadingHold;
 use vibe_shared::RoadUserClass;
 
-use crate::pipeline::messages::{DetectionBatch, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE};
+use crate::wire::{DetectionBatch, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE};
 
 /// Name of the commit journal in the export folder.
 pub const JOURNAL: &str = "exporter.journal";

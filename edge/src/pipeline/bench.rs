@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use iceoryx2::prelude::*;
 
-use super::messages::FrameHeader;
+use crate::wire::FrameHeader;
 
 /// Arguments of `vibe-edge bench ipc`.
 #[derive(clap::Args, Debug, Clone)]

@@ -3,9 +3,9 @@
 //!
 //! | service | payload |
 //! |---|---|
-//! | `<prefix>/frames` | [`messages::FrameHeader`] + BGR pixel slice, loaned from shared memory |
-//! | `<prefix>/detections` | one [`messages::DetectionBatch`] per frame, with the frame's appearance embeddings when `[appearance]` is set |
-//! | `<prefix>/tracks` | one [`messages::TrackBatch`] per frame |
+//! | `<prefix>/frames` | [`crate::wire::FrameHeader`] + BGR pixel slice, loaned from shared memory |
+//! | `<prefix>/detections` | one [`crate::wire::DetectionBatch`] per frame, with the frame's appearance embeddings when `[appearance]` is set |
+//! | `<prefix>/tracks` | one [`crate::wire::TrackBatch`] per frame |
 //! | `<prefix>/progress` | the detector's last finished frame (`u64`): batch-mode flow control |
 //! | `<prefix>/exported` | the exporter's last written frame (`u64`): batch-mode flow control |
 //!
@@ -19,7 +19,6 @@
 //! `crate::supervisor` runs them as processes.
 
 pub mod bench;
-pub mod messages;
 pub mod stages;
 
 use std::path::PathBuf;
@@ -33,9 +32,9 @@ use stages::{run_stage, Stage, StageContext};
 
 /// Service carrying frames (header + pixels loaned from shared memory).
 pub const FRAMES_SERVICE: &str = "vibe/frames";
-/// Service carrying one [`messages::DetectionBatch`] per frame.
+/// Service carrying one [`crate::wire::DetectionBatch`] per frame.
 pub const DETECTIONS_SERVICE: &str = "vibe/detections";
-/// Service carrying one [`messages::TrackBatch`] per frame.
+/// Service carrying one [`crate::wire::TrackBatch`] per frame.
 pub const TRACKS_SERVICE: &str = "vibe/tracks";
 
 /// What a run did.
@@ -58,7 +57,7 @@ pub struct RunReport {
 pub struct AppearanceSetup {
     /// The model file or folder.
     pub model: PathBuf,
-    /// Floats per embedding (at most [`messages::MAX_EMBEDDING_DIM`]).
+    /// Floats per embedding (at most [`crate::wire::MAX_EMBEDDING_DIM`]).
     pub dim: usize,
     /// The tracker's largest cosine distance of an appearance match.
     pub max_cosine: f32,
@@ -82,13 +81,13 @@ pub fn appearance_setup(config: &Loaded) -> anyhow::Result<Option<AppearanceSetu
     let embedder =
         crate::appearance::Embedder::load(&model, 1, 1).map_err(|e| bad("appearance.model", format!("{e:#}")))?;
     let dim = embedder.dim();
-    if dim > messages::MAX_EMBEDDING_DIM {
+    if dim > crate::wire::MAX_EMBEDDING_DIM {
         return Err(bad(
             "appearance.model",
             format!(
                 "{} gives {dim}-float embeddings; a detection batch carries at most {} (MAX_EMBEDDING_DIM)",
                 model.display(),
-                messages::MAX_EMBEDDING_DIM
+                crate::wire::MAX_EMBEDDING_DIM
             ),
         )
         .into());

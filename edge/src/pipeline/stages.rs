@@ -32,14 +32,12 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSub;
 use opencv::core::{Mat, Size, CV_8UC3};
 use opencv::prelude::*;
 
-use super::messages::{
-    DetectionBatch, DetectionMsg, FrameHeader, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE, MAX_TRACKS,
-};
 use crate::config::Loaded;
 use crate::metrics::{Metrics, StageState, STAGES};
 use crate::source::pace::RatePacer;
 use crate::source::{SourceError, SourceSpec, VideoSource};
 use crate::track::{FrameTracker, ImageSpace, Projector, ViBeConfig, ViBeTracker};
+use crate::wire::{DetectionBatch, DetectionMsg, FrameHeader, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE, MAX_TRACKS};
 use vibe_shared::RoadUserClass;
 
 /// Set (by SIGUSR1 in a stage process, see `supervisor`) when the stage before this one has
@@ -551,14 +549,14 @@ fn detector(ctx: &StageContext) -> anyhow::Result<()> {
     let mut embedder = match cfg.appearance_model() {
         Some(path) => {
             let threads = cfg.config.appearance.threads.max(1);
-            let e = crate::appearance::Embedder::load(&path, threads, super::messages::MAX_DETECTIONS)
+            let e = crate::appearance::Embedder::load(&path, threads, crate::wire::MAX_DETECTIONS)
                 .map_err(|e| vibe_shared::FormatError::key(&cfg.path, "appearance.model", format!("{e:#}")))?;
-            if e.dim() > super::messages::MAX_EMBEDDING_DIM {
+            if e.dim() > crate::wire::MAX_EMBEDDING_DIM {
                 anyhow::bail!(
                     "{}: appearance.model gives {}-float embeddings, a batch carries at most {}",
                     cfg.path.display(),
                     e.dim(),
-                    super::messages::MAX_EMBEDDING_DIM
+                    crate::wire::MAX_EMBEDDING_DIM
                 );
             }
             let families: Vec<&str> = e.models().map(|m| m.family.name()).collect();
@@ -567,7 +565,7 @@ fn detector(ctx: &StageContext) -> anyhow::Result<()> {
         }
         None => None,
     };
-    let mut to_embed: Vec<vibe_shared::Detection> = Vec::with_capacity(super::messages::MAX_DETECTIONS);
+    let mut to_embed: Vec<vibe_shared::Detection> = Vec::with_capacity(crate::wire::MAX_DETECTIONS);
     let mut embed_times = crate::appearance::EmbedTimes::default();
     let mut embed_failed = false;
     let node = node("detector")?;
@@ -793,7 +791,7 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) -> ViBeTracke
     let matches = crate::metrics::MATCH_STAGES.map(|s| Metrics::counter(&m.tracker_matches, "stage", s));
     let mut counted = [0u64; 3];
     let mut told_mismatch = false;
-    let mut detections: Vec<vibe_shared::Detection> = Vec::with_capacity(super::messages::MAX_DETECTIONS);
+    let mut detections: Vec<vibe_shared::Detection> = Vec::with_capacity(crate::wire::MAX_DETECTIONS);
     // capture times of recent frames, for the rows a track had before its confirmation
     let mut times = [(u64::MAX, 0u64); 128];
     let mut stream = 0u64;
@@ -887,7 +885,7 @@ fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) -> ViBeTracke
                 let v = r.velocity.map_or([f32::NAN; 2], |(x, y)| [x as f32, y as f32]);
                 tb.push(TrackMsg {
                     id: r.id,
-                    class: r.class.map_or(super::messages::NO_CLASS, |c| c.code()),
+                    class: r.class.map_or(crate::wire::NO_CLASS, |c| c.code()),
                     _pad: [0; 3],
                     bbox: [r.bbox.x as f32, r.bbox.y as f32, r.bbox.w as f32, r.bbox.h as f32],
                     ground: g,
