@@ -190,16 +190,34 @@ fn variant(det: &[MotRow], gt: &[MotRow], fps: f64, v: usize) -> (Vec<MotRow>, V
 /// The candidate settings of the protocol: BYTE's low-score association (off, or below
 /// ByteTrack's 0.6) × coasting time × stage 3's shrinking radius (on or off), with everything
 /// else at its default.
+/// The protocol's grid: the first this many of [`candidates`].
+const PROTOCOL_GRID: usize = 16;
+
 fn candidates() -> Vec<(String, ViBeConfig)> {
     let mut out = Vec::new();
-    for low_score in [0.0, 0.6] {
-        for lost in [0.5, 1.0, 2.0, 4.0] {
-            for (radius, name) in [(1.0, "shrinking radius"), (f64::INFINITY, "χ² gate only")] {
-                let byte = if low_score > 0.0 { format!(", BYTE < {low_score}") } else { String::new() };
-                out.push((
-                    format!("max_lost_s {lost}, {name}{byte}"),
-                    ViBeConfig { max_lost_s: lost, nn_radius: radius, low_score, ..ViBeConfig::default() },
-                ));
+    // the third run's grid (stated before it ran): the second run's 16 × confirmation after
+    // 1/3 or 2/3 s × OC-SORT's observation-centric re-update off / on
+    for reupdate in [false, true] {
+        for confirm_s in [1.0 / 3.0, 2.0 / 3.0] {
+            for low_score in [0.0, 0.6] {
+                for lost in [0.5, 1.0, 2.0, 4.0] {
+                    for (radius, name) in [(1.0, "shrinking radius"), (f64::INFINITY, "χ² gate only")] {
+                        let byte = if low_score > 0.0 { format!(", BYTE < {low_score}") } else { String::new() };
+                        let confirm = if confirm_s > 0.5 { ", confirm 2/3 s" } else { "" };
+                        let oru = if reupdate { ", re-update" } else { "" };
+                        out.push((
+                            format!("max_lost_s {lost}, {name}{byte}{confirm}{oru}"),
+                            ViBeConfig {
+                                max_lost_s: lost,
+                                nn_radius: radius,
+                                low_score,
+                                confirm_s,
+                                reupdate,
+                                ..ViBeConfig::default()
+                            },
+                        ));
+                    }
+                }
             }
         }
     }
@@ -253,10 +271,13 @@ fn leave_one_sequence_out() {
         let all: Vec<&Counts> = seqs.iter().flat_map(|&s| counts_by[s].iter().map(move |v| &v[c])).collect();
         Metrics::from_counts(&Counts::merge(all)).idf1
     };
-    let best = |seqs: &[usize]| {
+    // the protocol chooses among the second run's 16 candidates (the first 16: confirmation
+    // 1/3 s, no re-update); the third run's 64 are the extended grid, reported beside it
+    let best_of = |seqs: &[usize], n: usize| {
         // ties go to the earlier candidate
-        (0..cands.len()).fold(0, |b, c| if pooled(seqs, c) > pooled(seqs, b) + 1e-12 { c } else { b })
+        (0..n).fold(0, |b, c| if pooled(seqs, c) > pooled(seqs, b) + 1e-12 { c } else { b })
     };
+    let best = |seqs: &[usize]| best_of(seqs, PROTOCOL_GRID);
     println!("| held out | chosen on the other three | variant | ViBe IDF1 | SORT IDF1 | ViBe, lifetimes in frames (session 4) IDF1 | ByteTrack IDF1 | ViBe ID sw. | SORT ID sw. |");
     println!("|---|---|---|---|---|---|---|---|---|");
     let (mut held_vibe, mut held_sort, mut held_frames, mut held_byte) =
@@ -305,6 +326,28 @@ fn leave_one_sequence_out() {
             total(&pick(&held_byte))
         );
     }
+    // the extended grid's selection, held out the same way: does choosing among more
+    // candidates generalise better?
+    println!("\nThe same protocol over the extended grid ({} candidates):", cands.len());
+    println!("| held out | chosen on the other three | {} | all variants |", VARIANTS.join(" | "));
+    println!("|---|---|{}---|", "---|".repeat(VARIANTS.len()));
+    let mut held_ext = Vec::new();
+    for s in 0..SEQUENCES.len() {
+        let others: Vec<usize> = (0..SEQUENCES.len()).filter(|&o| o != s).collect();
+        let c = best_of(&others, cands.len());
+        let cells: Vec<String> = (0..VARIANTS.len())
+            .map(|v| format!("{:.1}", 100.0 * Metrics::from_counts(&counts_by[s][v][c]).idf1))
+            .collect();
+        held_ext.extend(counts_by[s].iter().map(|v| v[c].clone()));
+        println!(
+            "| {} | {} | {} | {:.1} |",
+            SEQUENCES[s].0,
+            cands[c].0,
+            cells.join(" | "),
+            total(&counts_by[s].iter().map(|v| v[c].clone()).collect::<Vec<_>>())
+        );
+    }
+    println!("| all held-out | | | | | {:.1} (the protocol's grid: {v:.1}) |", total(&held_ext));
     println!("\nPooled IDF1 of every candidate on all four sequences (the choice: all variants; then each variant):");
     println!("| candidate | all variants | {} |", VARIANTS.join(" | "));
     println!("|---|---|{}", "---|".repeat(VARIANTS.len()));
@@ -336,12 +379,18 @@ fn leave_one_sequence_out() {
     let chosen = cands[best(&all)].1;
     let d = ViBeConfig::default();
     assert!(
-        chosen.max_lost_s == d.max_lost_s && chosen.nn_radius == d.nn_radius && chosen.low_score == d.low_score,
-        "chosen on all four sequences: {} — the default (max_lost_s {}, nn_radius {}, low_score {}) is not the protocol's choice",
+        chosen.max_lost_s == d.max_lost_s
+            && chosen.nn_radius == d.nn_radius
+            && chosen.low_score == d.low_score
+            && chosen.confirm_s == d.confirm_s
+            && chosen.reupdate == d.reupdate,
+        "chosen on all four sequences: {} — the default (max_lost_s {}, nn_radius {}, low_score {}, confirm_s {}, reupdate {}) is not the protocol's choice",
         cands[best(&all)].0,
         d.max_lost_s,
         d.nn_radius,
-        d.low_score
+        d.low_score,
+        d.confirm_s,
+        d.reupdate
     );
     assert!(v > so, "held-out ViBe IDF1 {v:.1} is not above SORT's {so:.1}");
 }

@@ -100,6 +100,11 @@ pub struct ViBeConfig {
     /// Tracks and detections per frame the buffers are sized for (more grows them once;
     /// default 64).
     pub capacity: usize,
+    /// OC-SORT's observation-centric re-update: a track matched again after missing frames
+    /// has its filter rolled back to its last observation and re-run over the gap along a
+    /// straight line to the new one (one virtual observation per frame), instead of one update
+    /// after the coasted prediction, so the velocity it coasted on does not survive the gap.
+    pub reupdate: bool,
 }
 
 impl Default for ViBeConfig {
@@ -123,6 +128,7 @@ impl Default for ViBeConfig {
             backfill: true,
             frame_rate: 15.0,
             capacity: 64,
+            reupdate: false,
         }
     }
 }
@@ -303,6 +309,9 @@ struct ViBeTrack {
     /// Set when the lifecycle deletes the track; removed at the end of the frame.
     deleted: bool,
     kf: ConstantVelocity<2>,
+    /// The filter just after its last observation, that observation, and the predictions made
+    /// since (the re-update's starting point).
+    observed: (ConstantVelocity<2>, [f64; 2], u32),
     /// Object height (tracking units) of the last match: the scale of this track's noise.
     unit: f64,
     last_box: BBox,
@@ -390,6 +399,7 @@ impl<P: Projector> ViBeTracker<P> {
         self.det_low.extend(self.located.iter().zip(detections).map(|(l, d)| l.is_some() && low(d)));
         for t in &mut self.tracks {
             t.kf.predict(&noise(&c, t.unit));
+            t.observed.2 = t.observed.2.saturating_add(1);
         }
         self.assigned.clear();
         self.assigned.resize(self.tracks.len(), None);
@@ -529,6 +539,7 @@ impl<P: Projector> ViBeTracker<P> {
         let c = self.config;
         for t in &mut self.tracks {
             t.kf.predict(&noise(&c, t.unit));
+            t.observed.2 = t.observed.2.saturating_add(1);
             if t.phase != Phase::Tentative {
                 match next_phase(t.phase, Event::Missed, &c) {
                     Some(p) => t.phase = p,
@@ -579,7 +590,21 @@ impl<P: Projector> ViBeTracker<P> {
         let Some(l) = self.located.get(index).copied().flatten() else { return };
         let q = noise(&c, l.unit);
         let t = &mut self.tracks[i];
-        t.kf.update(l.position, &q);
+        let (at_obs, from, steps) = t.observed;
+        if c.reupdate && steps > 1 {
+            // roll back to the last observation and re-run the gap along a straight line
+            let qp = noise(&c, t.unit);
+            t.kf = at_obs;
+            for k in 1..=steps {
+                let a = f64::from(k) / f64::from(steps);
+                t.kf.predict(&qp);
+                let z = [from[0] + a * (l.position[0] - from[0]), from[1] + a * (l.position[1] - from[1])];
+                t.kf.update(z, &q);
+            }
+        } else {
+            t.kf.update(l.position, &q);
+        }
+        t.observed = (t.kf, l.position, 0);
         t.streak = if t.last_box.iou(&d.bbox) >= c.min_iou { t.streak.saturating_add(1) } else { 0 };
         t.last_box = d.bbox;
         t.unit = l.unit;
@@ -629,6 +654,7 @@ impl<P: Projector> ViBeTracker<P> {
             phase: Phase::Tentative,
             deleted: false,
             kf: ConstantVelocity::new(l.position, [(p * p, v * v); 2]),
+            observed: (ConstantVelocity::new(l.position, [(p * p, v * v); 2]), l.position, 0),
             unit: l.unit,
             last_box: d.bbox,
             streak: 0,
@@ -884,5 +910,31 @@ mod tests {
             t.update_with_features(f, &weird, &[0.0; 12]);
             t.update_with_features(f, &weird, &[1.0; 5]);
         }
+    }
+
+    /// The observation-centric re-update: after a gap the filter is what it would have been had
+    /// the object been seen along the straight line from its last observation to the new one.
+    #[test]
+    fn the_re_update_is_the_filter_of_the_straight_line_over_the_gap() {
+        let run = |reupdate: bool, gap: bool| {
+            let mut t = ViBeTracker::new(ViBeConfig { reupdate, ..ViBeConfig::default() }, ImageSpace);
+            for f in 1..=12 {
+                t.update(f, &[det(f, 10.0 * f as f64, 0.0, None)]);
+            }
+            // unseen for three frames, or seen on the straight line to where it is in frame 16
+            for f in 13..=15 {
+                let seen = [det(f, 120.0 + 4.0 * f64::from(f - 12), 0.0, None)];
+                t.update(f, if gap { &[] } else { &seen });
+            }
+            // it slowed to 4 px a frame: 16 px on in four frames
+            assert_eq!(t.update(16, &[det(16, 136.0, 0.0, None)]).len(), 1, "re-found");
+            (t.tracks[0].kf.position()[0], t.tracks[0].kf.velocity()[0])
+        };
+        let (re, seen, plain) = (run(true, true), run(false, false), run(false, true));
+        assert!((re.0 - seen.0).abs() < 1e-9 && (re.1 - seen.1).abs() < 1e-9, "{re:?} vs {seen:?}");
+        assert!((plain.0 - seen.0).abs() > 1e-6, "without the re-update the gap leaves a trace: {plain:?} vs {seen:?}");
+        println!(
+            "after the gap: re-update {re:?}, plain {plain:?} (position, velocity px/frame; the gap's 4, before it 10)"
+        );
     }
 }
