@@ -7,8 +7,8 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use vibe_edge::track::run::{
-    camera_ground, detections_by_frame, track_detections, track_detections_with_features, track_image_space,
-    RunOptions, TrackerKind,
+    camera_ground, detections_by_frame, track_detections, track_detections_moving, track_detections_with_features,
+    track_detections_with_features_moving, RunOptions, TrackerKind,
 };
 use vibe_edge::track::{ImageSpace, ViBeConfig};
 use vibe_shared::formats::camera::read_camera;
@@ -209,9 +209,15 @@ struct TrackArgs {
     #[arg(long, value_name = "PATH", requires = "video")]
     appearance: Option<PathBuf>,
     /// The video the detections were made on (video frame n = MOT frame n + 1), for
-    /// --appearance.
-    #[arg(long, value_name = "V", requires = "appearance")]
+    /// --appearance and --compensate.
+    #[arg(long, value_name = "V")]
     video: Option<PathBuf>,
+    /// Camera-motion compensation: estimate how the image moves between frames from the
+    /// --video's pixels (sparse optical flow and a RANSAC similarity, as BoT-SORT does) and move
+    /// the ViBe tracker's predictions with it, for a panning, swaying or zooming camera. Image
+    /// space only (not with --camera); the baselines ignore it, as published.
+    #[arg(long, requires = "video")]
+    compensate: bool,
     /// Maximum cosine distance of an appearance match (with --appearance). Default: the
     /// model's `vibe.max_cosine` (its threshold at 1 % false matches; the person model's when a
     /// directory holds several), else 0.2.
@@ -384,6 +390,13 @@ fn track(args: &TrackArgs) -> anyhow::Result<()> {
             .flatten()
             .collect();
     vibe_shared::output::check_output(&args.out, &inputs)?;
+    if let (true, Some(path)) = (args.compensate, &args.camera) {
+        return Err(vibe_shared::FormatError::file(
+            path,
+            "--compensate works in image space; with --camera the tracker works on the ground plane, where a moving camera needs a new calibration",
+        )
+        .into());
+    }
     if let Some(path) = &args.trajectories {
         vibe_shared::output::check_output(path, &inputs)?;
         vibe_shared::output::refuse_inputs(path, &[&args.out])?;
@@ -438,6 +451,30 @@ fn track(args: &TrackArgs) -> anyhow::Result<()> {
         }
         None => None,
     };
+    if args.video.is_some() && args.appearance.is_none() && !args.compensate {
+        anyhow::bail!("--video is read for --appearance or --compensate; give one of them (or leave --video out)");
+    }
+    let motion = match (&args.video, args.compensate) {
+        (Some(video), true) => {
+            if kind != TrackerKind::ViBe {
+                eprintln!("warning: --compensate: only the ViBe tracker compensates camera motion; {kind:?} tracks without it");
+            }
+            let last = detections.last().map_or(0, |d| d.frame);
+            let bar = progress_bar(terminal);
+            bar.set_length(u64::from(last));
+            bar.set_message("camera motion");
+            let m = vibe_edge::source::gmc::video_motions(video, last, |f| bar.set_position(u64::from(f)))?;
+            bar.finish_and_clear();
+            let known = m.iter().filter(|m| m.is_some()).count();
+            eprintln!(
+                "camera motion: estimated for {known} of {} frame pairs of {}",
+                last.saturating_sub(1),
+                video.display()
+            );
+            m
+        }
+        _ => Vec::new(),
+    };
     let mut embedded = None;
     let tracks = match (&args.appearance, &args.video) {
         (Some(model), Some(video)) => {
@@ -475,14 +512,21 @@ fn track(args: &TrackArgs) -> anyhow::Result<()> {
                 Some(c) => {
                     track_detections_with_features(&detections, &options, camera_ground(c), &mut features, progress)?
                 }
-                None => track_detections_with_features(&detections, &options, ImageSpace, &mut features, progress)?,
+                None => track_detections_with_features_moving(
+                    &detections,
+                    &options,
+                    ImageSpace,
+                    &mut features,
+                    &motion,
+                    progress,
+                )?,
             };
             embedded = Some((run.stage_counts, features.times(), features.frames_embedded()));
             run.tracks
         }
         _ => match &camera {
             Some(c) => track_detections(&detections, &options, camera_ground(c), progress),
-            None => track_image_space(&detections, &options, progress),
+            None => track_detections_moving(&detections, &options, ImageSpace, &motion, progress),
         },
     };
     if terminal {

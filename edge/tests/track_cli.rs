@@ -108,3 +108,46 @@ fn the_frame_rate_comes_from_fps_or_a_seqinfo_beside_the_detections() {
     assert_ne!(code, Some(0), "{err}");
     assert!(err.contains("seqinfo.ini") && err.contains('2') && err.contains("frameRate"), "{err}");
 }
+
+/// `--compensate` estimates the camera's motion from `--video` (here a real still camera: the
+/// tracks stay as they are without it), needs the video, and refuses the ground plane.
+#[test]
+fn compensate_reads_the_video_and_refuses_what_it_cannot_do() {
+    let name = "compensate_reads_the_video_and_refuses_what_it_cannot_do";
+    let seq = "data/mot15/train/TUD-Campus";
+    let (Some(video), Some(det)) = (
+        vibe_shared::testdata::require(&format!("{seq}/TUD-Campus.mp4"), name),
+        vibe_shared::testdata::require(&format!("{seq}/det/det.txt"), name),
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let run = |extra: &[&std::ffi::OsStr], out: &str| {
+        let mut c = vibe_edge();
+        c.args(["track", "--detections"]).arg(&det).arg("--out").arg(dir.path().join(out)).args(extra);
+        c.output().unwrap()
+    };
+    let plain = run(&[], "plain.txt");
+    assert!(plain.status.success(), "{}", String::from_utf8_lossy(&plain.stderr));
+    let o = run(&["--video".as_ref(), video.as_os_str(), "--compensate".as_ref()], "comp.txt");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("camera motion: estimated for 70 of 70 frame pairs"), "{stderr}");
+    let rows = |f: &str| read_mot(&dir.path().join(f), MotKind::Tracks).unwrap().len();
+    assert!(rows("comp.txt").abs_diff(rows("plain.txt")) <= rows("plain.txt") / 50, "a still camera changes little");
+    // without the video: the argument parser says what is missing
+    let o = run(&["--compensate".as_ref()], "x.txt");
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--video"));
+    // the video alone does nothing: said, not ignored
+    let o = run(&["--video".as_ref(), video.as_os_str()], "x.txt");
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--compensate"));
+    // on the ground plane: an error naming the camera file
+    let cam = dir.path().join("camera.toml");
+    std::fs::write(&cam, "not read").unwrap();
+    let o = run(
+        &["--video".as_ref(), video.as_os_str(), "--compensate".as_ref(), "--camera".as_ref(), cam.as_os_str()],
+        "x.txt",
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && stderr.contains("camera.toml") && stderr.contains("image space"), "{stderr}");
+}

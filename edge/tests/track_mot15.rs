@@ -187,12 +187,12 @@ fn variant(det: &[MotRow], gt: &[MotRow], fps: f64, v: usize) -> (Vec<MotRow>, V
     }
 }
 
-/// The candidate settings of the protocol: BYTE's low-score association (off, or below
-/// ByteTrack's 0.6) × coasting time × stage 3's shrinking radius (on or off), with everything
-/// else at its default.
 /// The protocol's grid: the first this many of [`candidates`].
 const PROTOCOL_GRID: usize = 16;
 
+/// The candidate settings of the protocol: BYTE's low-score association (off, or below
+/// ByteTrack's 0.6) × coasting time × stage 3's shrinking radius (on or off), with everything
+/// else at its default.
 fn candidates() -> Vec<(String, ViBeConfig)> {
     let mut out = Vec::new();
     // the third run's grid (stated before it ran): the second run's 16 × confirmation after
@@ -393,4 +393,50 @@ fn leave_one_sequence_out() {
         d.reupdate
     );
     assert!(v > so, "held-out ViBe IDF1 {v:.1} is not above SORT's {so:.1}");
+}
+
+/// Camera-motion compensation, measured with the moving-camera variant's own motion (a perfect
+/// global-motion estimate: what the tracker's part of compensation is worth, apart from how well
+/// OpenCV estimates the motion from pixels): ViBe (defaults) without and with it, per sequence,
+/// beside SORT and ByteTrack (which, as published, do not compensate). With it, ViBe on the moving
+/// variant must come back to within 1 IDF1 point of ViBe on the static sequence overall.
+#[test]
+fn camera_motion_compensation_on_the_moving_variant() {
+    use vibe_edge::track::run::track_detections_moving;
+    use vibe_edge::track::variants::{extent_centre, CameraMotion, CameraPath};
+    use vibe_edge::track::ImageSpace;
+    let Some(data) = require("data/mot15/train", "camera_motion_compensation_on_the_moving_variant") else { return };
+    println!("| sequence | ViBe static | ViBe moving | ViBe moving, compensated | SORT moving | ByteTrack moving |");
+    println!("|---|---|---|---|---|---|");
+    let (mut stat, mut plain, mut comp, mut sort, mut byte) = (vec![], vec![], vec![], vec![], vec![]);
+    for &(seq, .., fps) in &SEQUENCES {
+        let (det, gt) = load(&data, seq);
+        let frames = gt.iter().chain(&det).map(|r| r.frame).max().unwrap_or(0);
+        let path = CameraPath::new(&CameraMotion::default(), fps, frames, extent_centre(&gt));
+        let (d, g) = (path.apply_rows(&det), path.apply_rows(&gt));
+        let vibe =
+            RunOptions { vibe: ViBeConfig { frame_rate: fps, ..ViBeConfig::default() }, ..RunOptions::default() };
+        let score = |tracks: Vec<vibe_shared::Track>, gt: &[MotRow]| {
+            let hyp: Vec<MotRow> = tracks.iter().map(MotRow::from_track).collect();
+            evaluate(&IouMatcher::MOTCHALLENGE, &boxes(gt, Some(1.0)), &boxes(&hyp, None)).unwrap()
+        };
+        let moved = track_detections_moving(&detections_by_frame(&d), &vibe, ImageSpace, &path.motions(), |_, _| {});
+        let c = [
+            counts(&det, &gt, &vibe, fps),
+            counts(&d, &g, &vibe, fps),
+            score(moved, &g),
+            counts(&d, &g, &RunOptions { kind: TrackerKind::Sort, ..vibe }, fps),
+            counts(&d, &g, &RunOptions { kind: TrackerKind::ByteTrack, ..vibe }, fps),
+        ];
+        let idf1: Vec<String> = c.iter().map(|c| format!("{:.1}", 100.0 * Metrics::from_counts(c).idf1)).collect();
+        println!("| {seq} | {} |", idf1.join(" | "));
+        for (all, c) in [&mut stat, &mut plain, &mut comp, &mut sort, &mut byte].into_iter().zip(c) {
+            all.push(c);
+        }
+    }
+    let total = |c: &[Counts]| 100.0 * Metrics::from_counts(&Counts::merge(c)).idf1;
+    let t = [total(&stat), total(&plain), total(&comp), total(&sort), total(&byte)];
+    println!("| OVERALL | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |", t[0], t[1], t[2], t[3], t[4]);
+    assert!(t[2] > t[1], "compensation does not help: {:.1} vs {:.1}", t[2], t[1]);
+    assert!(t[2] >= t[0] - 1.0, "compensated moving {:.1} is more than 1 point below static {:.1}", t[2], t[0]);
 }

@@ -8,6 +8,7 @@
 //! back-off ([`Backoff`]); when every attempt fails it ends with [`SourceError::Disconnected`].
 //! Nothing here panics on input.
 
+pub mod gmc;
 pub mod live;
 pub mod pace;
 

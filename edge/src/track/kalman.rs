@@ -112,6 +112,26 @@ impl<const N: usize> ConstantVelocity<N> {
             .sum()
     }
 
+    /// Move the estimate by the affine map `p ↦ a·p + t` of the first two axes (camera-motion
+    /// compensation): positions by the map, velocities by its linear part, the covariance by its
+    /// scale s = √|det a|. That is exact for a similarity (shift, rotation, zoom) when both axes
+    /// have the same covariance, which the image-space trackers' isotropic noise gives them;
+    /// otherwise the two axes' covariances are averaged first. A filter of fewer than two axes
+    /// is left alone.
+    pub fn transform(&mut self, a: [[f64; 2]; 2], t: [f64; 2]) {
+        if N < 2 {
+            return;
+        }
+        let (p, q) = (self.axes[0], self.axes[1]);
+        let s2 = (a[0][0] * a[1][1] - a[0][1] * a[1][0]).abs();
+        let cov = |f: fn(&Axis) -> f64| 0.5 * (f(&p) + f(&q)) * s2;
+        let (pxx, pxv, pvv) = (cov(|x| x.pxx), cov(|x| x.pxv), cov(|x| x.pvv));
+        self.axes[0] =
+            Axis { x: a[0][0] * p.x + a[0][1] * q.x + t[0], v: a[0][0] * p.v + a[0][1] * q.v, pxx, pxv, pvv };
+        self.axes[1] =
+            Axis { x: a[1][0] * p.x + a[1][1] * q.x + t[1], v: a[1][0] * p.v + a[1][1] * q.v, pxx, pxv, pvv };
+    }
+
     /// Set one axis' velocity to zero (SORT does this when the predicted area would go
     /// negative); the covariance is kept. An axis out of range is ignored.
     pub fn stop(&mut self, axis: usize) {

@@ -10,6 +10,8 @@
 //! - [`iou`]: the IOU tracker of Bochinski et al. (greedy IOU, no motion model).
 //! - [`kalman`], [`boxes`], [`assign`]: the constant-velocity filter, the box conversions and the
 //!   assignment (Hungarian, greedy) that the trackers share.
+//! - [`cmc`]: camera-motion compensation ([`cmc::ImageMotion`], fed to
+//!   [`FrameTracker::compensate`] before a frame's update).
 //! - [`variants`]: moving-camera and lower-frame-rate variants of a sequence (development protocol).
 //! - [`run`]: feeding a whole MOTChallenge detection file through a tracker (with appearance
 //!   features per frame from a [`run::FeatureSource`] for a [`FeatureTracker`]), and offline
@@ -21,6 +23,7 @@
 pub mod assign;
 pub mod boxes;
 pub mod bytetrack;
+pub mod cmc;
 pub mod deepsort;
 mod gallery;
 pub mod iou;
@@ -50,6 +53,13 @@ pub trait FrameTracker {
         let _ = self.update(frame, &[]);
     }
 
+    /// The image moved by `motion` since the last frame (call before the next
+    /// [`update`](Self::update)): an image-space tracker moves its tracks with it. By default
+    /// nothing (the baselines as published; a ground-plane tracker's positions are metres).
+    fn compensate(&mut self, motion: &cmc::ImageMotion) {
+        let _ = motion;
+    }
+
     /// True when an empty frame would change nothing: the tracker holds no track of any kind
     /// (and is past any start-up rule that counts frames). A run over a file then jumps to the
     /// next frame with detections instead of feeding every empty frame (a detection at frame
@@ -70,6 +80,11 @@ pub trait FeatureTracker {
     /// The length of a feature this tracker was configured for (0: it uses none).
     fn feature_dim(&self) -> usize;
 
+    /// As [`FrameTracker::compensate`] (by default nothing).
+    fn compensate(&mut self, motion: &cmc::ImageMotion) {
+        let _ = motion;
+    }
+
     /// As [`FrameTracker::idle`].
     fn idle(&self) -> bool {
         false
@@ -83,6 +98,10 @@ impl<P: Projector> FeatureTracker for ViBeTracker<P> {
 
     fn feature_dim(&self) -> usize {
         self.config().feature_dim
+    }
+
+    fn compensate(&mut self, motion: &cmc::ImageMotion) {
+        ViBeTracker::compensate(self, motion);
     }
 
     fn idle(&self) -> bool {

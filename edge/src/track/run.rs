@@ -1,6 +1,7 @@
 //! Running a tracker over a whole detection file, and offline interpolation across gaps.
 
 use super::bytetrack::{ByteTrackConfig, ByteTracker};
+use super::cmc::ImageMotion;
 use super::deepsort::{DeepSortConfig, DeepSortTracker};
 use super::vibe::Located;
 use super::{
@@ -63,14 +64,31 @@ pub fn track_detections<P: Projector>(
     projector: P,
     progress: impl FnMut(u32, u32),
 ) -> Vec<Track> {
+    track_detections_moving(detections, options, projector, &[], progress)
+}
+
+/// As [`track_detections`], with the camera's motion per frame (see [`run_sequence_moving`]):
+/// the ViBe tracker in image space compensates it; the baselines and the ground plane ignore it.
+pub fn track_detections_moving<P: Projector>(
+    detections: &[Detection],
+    options: &RunOptions,
+    projector: P,
+    motion: &[Option<ImageMotion>],
+    progress: impl FnMut(u32, u32),
+) -> Vec<Track> {
+    let m = motion;
     let mut rows = match options.kind {
-        TrackerKind::ViBe => run_sequence(&mut ViBeTracker::new(options.vibe, projector), detections, progress),
-        TrackerKind::Sort => run_sequence(&mut SortTracker::new(SortConfig::default()), detections, progress),
-        TrackerKind::Iou => run_sequence(&mut IouTracker::new(IouConfig::default()), detections, progress),
-        TrackerKind::DeepSort => {
-            run_sequence(&mut DeepSortTracker::new(deep_sort_config(options)), detections, progress)
+        TrackerKind::ViBe => {
+            run_sequence_moving(&mut ViBeTracker::new(options.vibe, projector), detections, m, progress)
         }
-        TrackerKind::ByteTrack => run_sequence(&mut ByteTracker::new(byte_track_config(options)), detections, progress),
+        TrackerKind::Sort => run_sequence_moving(&mut SortTracker::new(SortConfig::default()), detections, m, progress),
+        TrackerKind::Iou => run_sequence_moving(&mut IouTracker::new(IouConfig::default()), detections, m, progress),
+        TrackerKind::DeepSort => {
+            run_sequence_moving(&mut DeepSortTracker::new(deep_sort_config(options)), detections, m, progress)
+        }
+        TrackerKind::ByteTrack => {
+            run_sequence_moving(&mut ByteTracker::new(byte_track_config(options)), detections, m, progress)
+        }
     };
     interpolate(&mut rows, options.interpolate_frames());
     rows
@@ -237,10 +255,25 @@ pub fn detections_by_frame(rows: &[MotRow]) -> Vec<Detection> {
 pub fn run_sequence(
     tracker: &mut impl FrameTracker,
     detections: &[Detection],
+    progress: impl FnMut(u32, u32),
+) -> Vec<Track> {
+    run_sequence_moving(tracker, detections, &[], progress)
+}
+
+/// As [`run_sequence`], with the camera's motion: `motion[f]` (when there is one) is how the
+/// image moved from frame `f − 1` to frame `f`, handed to [`FrameTracker::compensate`] before
+/// frame `f`'s update.
+pub fn run_sequence_moving(
+    tracker: &mut impl FrameTracker,
+    detections: &[Detection],
+    motion: &[Option<ImageMotion>],
     mut progress: impl FnMut(u32, u32),
 ) -> Vec<Track> {
     let mut out = Vec::with_capacity(detections.len());
     let done: anyhow::Result<()> = each_frame(detections, |frame, dets, last| {
+        if let Some(Some(m)) = motion.get(frame as usize) {
+            tracker.compensate(m);
+        }
         out.extend_from_slice(tracker.update(frame, dets));
         progress(frame, last);
         Ok(tracker.idle())
@@ -305,10 +338,25 @@ pub fn run_sequence_with_features(
     tracker: &mut impl FeatureTracker,
     detections: &[Detection],
     features: &mut impl FeatureSource,
+    progress: impl FnMut(u32, u32),
+) -> anyhow::Result<Vec<Track>> {
+    run_sequence_with_features_moving(tracker, detections, features, &[], progress)
+}
+
+/// As [`run_sequence_with_features`], with the camera's motion per frame (as
+/// [`run_sequence_moving`] takes it).
+pub fn run_sequence_with_features_moving(
+    tracker: &mut impl FeatureTracker,
+    detections: &[Detection],
+    features: &mut impl FeatureSource,
+    motion: &[Option<ImageMotion>],
     mut progress: impl FnMut(u32, u32),
 ) -> anyhow::Result<Vec<Track>> {
     let mut out = Vec::with_capacity(detections.len());
     each_frame(detections, |frame, dets, last| {
+        if let Some(Some(m)) = motion.get(frame as usize) {
+            tracker.compensate(m);
+        }
         let f = if dets.is_empty() { &[][..] } else { features.features(frame, dets)? };
         out.extend_from_slice(tracker.update_with_features(frame, dets, f));
         progress(frame, last);
@@ -338,17 +386,31 @@ pub fn track_detections_with_features<P: Projector>(
     features: &mut impl FeatureSource,
     progress: impl FnMut(u32, u32),
 ) -> anyhow::Result<FeatureRun> {
+    track_detections_with_features_moving(detections, options, projector, features, &[], progress)
+}
+
+/// As [`track_detections_with_features`], with the camera's motion per frame (the ViBe tracker
+/// in image space compensates it; Deep SORT, as published, does not).
+pub fn track_detections_with_features_moving<P: Projector>(
+    detections: &[Detection],
+    options: &RunOptions,
+    projector: P,
+    features: &mut impl FeatureSource,
+    motion: &[Option<ImageMotion>],
+    progress: impl FnMut(u32, u32),
+) -> anyhow::Result<FeatureRun> {
     if options.vibe.feature_dim == 0 {
         anyhow::bail!("feature_dim is 0: set it to the embedder's embedding length");
     }
     let (mut tracks, stage_counts) = match options.kind {
         TrackerKind::ViBe => {
             let mut tracker = ViBeTracker::new(options.vibe, projector);
-            (run_sequence_with_features(&mut tracker, detections, features, progress)?, tracker.stage_counts())
+            let tracks = run_sequence_with_features_moving(&mut tracker, detections, features, motion, progress)?;
+            (tracks, tracker.stage_counts())
         }
         TrackerKind::DeepSort => {
             let mut tracker = DeepSortTracker::new(deep_sort_config(options));
-            let tracks = run_sequence_with_features(&mut tracker, detections, features, progress)?;
+            let tracks = run_sequence_with_features_moving(&mut tracker, detections, features, motion, progress)?;
             let [a, b] = tracker.match_counts();
             (tracks, [a, b, 0])
         }

@@ -8,6 +8,7 @@
 //! and detections move together); a tracker whose predictions assume a still camera, or whose
 //! lifetimes are frame counts, does not.
 
+use super::cmc::ImageMotion;
 use vibe_shared::formats::mot::MotRow;
 use vibe_shared::rng::SplitMix64;
 use vibe_shared::BBox;
@@ -81,6 +82,23 @@ impl CameraPath {
         BBox::new(cx + s * (b.x - cx) + tx, cy + s * (b.y - cy) + ty, s * b.w, s * b.h)
     }
 
+    /// How the image moves from frame `frame − 1` to `frame` along the path (the motion a
+    /// perfect camera-motion estimate would give the tracker); `None` for frame 1 and past the
+    /// path.
+    pub fn motion(&self, frame: u32) -> Option<ImageMotion> {
+        let i = (frame as usize).checked_sub(1)?;
+        let (&(tx0, ty0, s0), &(tx1, ty1, s1)) = (self.frames.get(i.checked_sub(1)?)?, self.frames.get(i)?);
+        // p1 = c + s1 (p0' − c) + t1 with p0' = c + (p0 − c − t0) / s0: a scale r = s1 / s0
+        let r = s1 / s0;
+        let [cx, cy] = self.centre;
+        Some(ImageMotion { a: [[r, 0.0], [0.0, r]], t: [cx + tx1 - r * (cx + tx0), cy + ty1 - r * (cy + ty0)] })
+    }
+
+    /// [`motion`](Self::motion) for every frame, indexed by frame (0 and 1: none).
+    pub fn motions(&self) -> Vec<Option<ImageMotion>> {
+        (0..=self.frames.len() as u32).map(|f| self.motion(f)).collect()
+    }
+
     /// Every row moved by the path (frames, ids, scores and other columns kept).
     pub fn apply_rows(&self, rows: &[MotRow]) -> Vec<MotRow> {
         rows.iter().map(|r| MotRow { bbox: self.apply(r.frame, &r.bbox), ..*r }).collect()
@@ -140,6 +158,23 @@ mod tests {
         let (fast, slow) = (speed(25.0), speed(7.0));
         // E|v| of a normal with std 80: 80·√(2/π) ≈ 63.8
         assert!((fast - 63.8).abs() < 6.0 && (slow - 63.8).abs() < 6.0, "{fast} {slow}");
+    }
+
+    #[test]
+    fn the_motion_between_frames_maps_one_frame_to_the_next() {
+        let p = CameraPath::new(&CameraMotion::default(), 10.0, 50, [320.0, 240.0]);
+        let b = BBox::new(100.0, 80.0, 30.0, 60.0);
+        for f in 2..=50 {
+            let m = p.motion(f).unwrap();
+            let (prev, next) = (p.apply(f - 1, &b), p.apply(f, &b));
+            let moved = m.apply_box(&prev);
+            for (x, y) in [(moved.x, next.x), (moved.y, next.y), (moved.w, next.w), (moved.h, next.h)] {
+                assert!((x - y).abs() < 1e-9, "frame {f}: {moved:?} vs {next:?}");
+            }
+        }
+        assert_eq!(p.motion(1), None);
+        assert_eq!(p.motion(51), None);
+        assert_eq!(p.motions().len(), 51);
     }
 
     #[test]

@@ -25,6 +25,7 @@
 
 use super::assign::{Assigner, CostMatrix};
 use super::boxes::centred_at;
+use super::cmc::ImageMotion;
 use super::gallery::{frame_features, mark, Gallery, Ring};
 use super::kalman::{AxisNoise, ConstantVelocity};
 use super::{remember, FrameTracker, History};
@@ -550,6 +551,23 @@ impl<P: Projector> ViBeTracker<P> {
         self.remove_deleted();
     }
 
+    /// The image moved by `motion` since the last frame: in image space every track's filter
+    /// (and its state at its last observation), last box and scale move with it. On the ground
+    /// plane nothing moves (a moving camera there needs a new calibration, not this).
+    pub fn compensate(&mut self, motion: &ImageMotion) {
+        if self.projector.on_ground() || !motion.is_plausible() {
+            return;
+        }
+        let s = motion.scale();
+        for t in &mut self.tracks {
+            t.kf.transform(motion.a, motion.t);
+            t.observed.0.transform(motion.a, motion.t);
+            t.observed.1 = motion.apply(t.observed.1);
+            t.last_box = motion.apply_box(&t.last_box);
+            t.unit *= s;
+        }
+    }
+
     /// Fill `expected` with where each track of `rows` is expected in the image: its last box
     /// moved to its prediction (stage 2 and BYTE compare detections with these).
     fn place_rows(&mut self) {
@@ -681,6 +699,10 @@ impl<P: Projector> FrameTracker for ViBeTracker<P> {
 
     fn skip(&mut self, frame: u32) {
         self.skip_frame(frame);
+    }
+
+    fn compensate(&mut self, motion: &ImageMotion) {
+        ViBeTracker::compensate(self, motion);
     }
 
     fn idle(&self) -> bool {
