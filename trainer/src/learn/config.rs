@@ -144,11 +144,17 @@ pub struct BcConfig {
     pub noise_m: f64,
     /// A label corrects the offset from the recording over this many steps.
     pub correct_steps: f64,
+    /// Ego-motion dropout (ChauffeurNet's past-motion dropout against the inertia of cloned
+    /// policies): this fraction of every BC minibatch's samples has its own-motion cues erased —
+    /// the speed scalar set to 0 and the older scans' road-edge and crosswalk channels replaced by
+    /// the newest scan's — so that "stood still a moment ago" stops predicting "stands still"
+    /// (0: none).
+    pub ego_dropout: f64,
 }
 
 impl Default for BcConfig {
     fn default() -> Self {
-        Self { lr: 1e-3, minibatch: 256, noise_m: 0.05, correct_steps: 5.0 }
+        Self { lr: 1e-3, minibatch: 256, noise_m: 0.05, correct_steps: 5.0, ego_dropout: 0.0 }
     }
 }
 
@@ -286,6 +292,9 @@ impl Validate for TrainConfig {
         if !(self.bc.correct_steps.is_finite() && self.bc.correct_steps >= 1.0) {
             return err("bc.correct_steps", "must be at least 1");
         }
+        if !(0.0..=1.0).contains(&self.bc.ego_dropout) {
+            return err("bc.ego_dropout", "must be a fraction in [0, 1]");
+        }
         if !(0.0..=1.0).contains(&self.ppo.gamma) || !(0.0..=1.0).contains(&self.ppo.gae_lambda) {
             return err("ppo.gamma", "gamma and gae_lambda must be in [0, 1]");
         }
@@ -360,6 +369,7 @@ lr = 0.001
 minibatch = 256
 noise_m = 0.05                # DART: noise on the expert replay's steps, m (labels correct the drift; 0: none)
 correct_steps = 5.0           # a label corrects the offset from the recording over this many steps
+ego_dropout = 0.0             # fraction of BC samples with their own-motion cues erased (speed, older road scans)
 
 [gail.disc]
 lr = 0.0003                   # discriminator Adam learning rate

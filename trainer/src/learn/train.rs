@@ -275,9 +275,60 @@ struct Expert {
     n: usize,
 }
 
+/// Where an observation holds its own-motion cues ([`BcConfig::ego_dropout`](super::config::BcConfig)).
+#[derive(Debug, Clone, Copy)]
+struct EgoCues {
+    /// Fraction of samples erased.
+    p: f64,
+    /// Index of the speed scalar.
+    speed: usize,
+    /// Values per scan, scans stacked (oldest first), values of a scan's static channels
+    /// (road edge, crosswalk: the first two, channel-major).
+    scan: usize,
+    stack: usize,
+    statics: usize,
+}
+
+impl EgoCues {
+    fn of(layout: &crate::sim::obs::ObsLayout, p: f64) -> Option<Self> {
+        let speed = crate::sim::obs::SCALARS.iter().position(|(n, _)| *n == "speed")?;
+        (p > 0.0).then(|| EgoCues {
+            p,
+            speed: layout.lidar_len() + speed,
+            scan: layout.scan_len(),
+            stack: layout.stack,
+            statics: 2 * layout.lidar.beams,
+        })
+    }
+
+    /// Erase the cues of a fraction `p` of the rows of `x` (raw observations, a fresh copy).
+    fn apply(&self, x: &mut Tensor, rng: &mut SplitMix64) {
+        let b = x.size()[0] as usize;
+        let keep: Vec<f32> = (0..b).map(|_| if rng.uniform() < self.p { 0.0 } else { 1.0 }).collect();
+        let keep = Tensor::from_slice(&keep).to_device(x.device()).unsqueeze(1);
+        let erase = keep.ones_like() - &keep;
+        let newest = x.narrow(1, ((self.stack - 1) * self.scan) as i64, self.statics as i64).copy();
+        for k in 0..self.stack.saturating_sub(1) {
+            let mut old = x.narrow(1, (k * self.scan) as i64, self.statics as i64);
+            let mixed = &old * &keep + &newest * &erase;
+            old.copy_(&mixed);
+        }
+        let mut speed = x.narrow(1, self.speed as i64, 1);
+        let zeroed = &speed * &keep;
+        speed.copy_(&zeroed);
+    }
+}
+
 /// `samples` expert samples of behaviour cloning in minibatches; the mean squared displacement
 /// error (per displacement, m²).
-fn bc_steps(nets: &mut Nets, expert: &Expert, samples: usize, cfg: &TrainConfig, rng: &mut SplitMix64) -> f64 {
+fn bc_steps(
+    nets: &mut Nets,
+    expert: &Expert,
+    samples: usize,
+    cfg: &TrainConfig,
+    ego: Option<EgoCues>,
+    rng: &mut SplitMix64,
+) -> f64 {
     let device = nets.policy.vs.device();
     let (mut mse, mut batches) = (0.0, 0.0);
     let mut left = samples;
@@ -286,7 +337,11 @@ fn bc_steps(nets: &mut Nets, expert: &Expert, samples: usize, cfg: &TrainConfig,
         left -= b;
         let ix: Vec<i64> = (0..b).map(|_| rng.below(expert.n) as i64).collect();
         let ix = Tensor::from_slice(&ix).to_device(device);
-        let xn = nets.policy.norm.apply(&expert.x.index_select(0, &ix));
+        let mut xb = expert.x.index_select(0, &ix);
+        if let Some(e) = ego {
+            e.apply(&mut xb, rng);
+        }
+        let xn = nets.policy.norm.apply(&xb);
         let loss = (nets.policy.mean(&xn) - expert.a.index_select(0, &ix)).square().mean(Kind::Float);
         nets.popt.zero_grad();
         loss.backward();
@@ -461,6 +516,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     };
     drop((expert_obs, expert_act));
     let bc_pairs = perturbed.as_ref().unwrap_or(&expert);
+    let ego = EgoCues::of(&layout, cfg.bc.ego_dropout);
 
     let mut nets = super::net::seeded(req.seed, || Nets::new(shape, cfg, &plan, device));
     let ckpt = req.out.join("checkpoint");
@@ -542,7 +598,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     let pretrain = if env.is_some() && !req.resume && req.init_from.is_none() { cfg.ppo.bc_pretrain_epochs } else { 0 };
     let mut pretrain_mse = None;
     for _ in 0..pretrain {
-        pretrain_mse = Some(bc_steps(&mut nets, bc_pairs, cfg.run.interactions_per_epoch, cfg, &mut ppo_rng));
+        pretrain_mse = Some(bc_steps(&mut nets, bc_pairs, cfg.run.interactions_per_epoch, cfg, ego, &mut ppo_rng));
     }
     let mut metrics_file = std::fs::OpenOptions::new()
         .create(true)
@@ -576,7 +632,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
         match &mut env {
             None => {
                 // BC: `interactions_per_epoch` expert samples in minibatches
-                m.bc_mse = bc_steps(&mut nets, bc_pairs, cfg.run.interactions_per_epoch, cfg, &mut ppo_rng);
+                m.bc_mse = bc_steps(&mut nets, bc_pairs, cfg.run.interactions_per_epoch, cfg, ego, &mut ppo_rng);
                 m.update_s = t0.elapsed().as_secs_f64();
                 state.interactions += cfg.run.interactions_per_epoch as u64;
             }
@@ -658,4 +714,44 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
         metrics: out_metrics,
         routes,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::lidar::LidarConfig;
+    use crate::sim::obs::ObsLayout;
+
+    /// Ego-motion dropout erases the speed and the older scans' static channels of the rows it
+    /// draws, and nothing else; with a fraction of 0 it is off.
+    #[test]
+    fn ego_dropout_erases_the_own_motion_cues_only() {
+        let layout = ObsLayout {
+            lidar: LidarConfig { beams: 3, range: 30.0 },
+            stack: 2,
+            exit_ids: vec![1, 2],
+            dt: 0.1,
+            route_ahead_m: Vec::new(),
+            motion: Default::default(),
+        };
+        assert!(EgoCues::of(&layout, 0.0).is_none());
+        let cues = EgoCues::of(&layout, 1.0).unwrap();
+        let len = layout.len();
+        let row: Vec<f32> = (0..len).map(|i| i as f32 + 1.0).collect();
+        let mut x = Tensor::from_slice(&row).reshape([1, len as i64]);
+        cues.apply(&mut x, &mut SplitMix64::new(1));
+        let out: Vec<f32> = Vec::<f32>::try_from(x.reshape([-1])).unwrap();
+        let scan = layout.scan_len();
+        for (i, (&a, &b)) in out.iter().zip(&row).enumerate() {
+            let expect = if i == cues.speed {
+                0.0
+            } else if i < 6 {
+                // the first (older) scan's road-edge and crosswalk beams: the newest scan's
+                row[scan + i]
+            } else {
+                b
+            };
+            assert_eq!(a, expect, "value {i}");
+        }
+    }
 }
