@@ -373,14 +373,7 @@ pub fn subset_result(
 ) -> Result<SubsetResult, crate::solve::SolveError> {
     use nalgebra::Vector2;
     let chosen = random_subset(boxes, image, count, seed, min_window);
-    let landmarks: Vec<_> = chosen
-        .iter()
-        .map(|&i| vibe_shared::formats::landmarks::Landmark {
-            name: format!("f{}-id{}", boxes[i].frame, boxes[i].id),
-            image: boxes[i].bbox.bottom_centre(),
-            ground: boxes[i].ground,
-        })
-        .collect();
+    let landmarks = feet_landmarks(boxes, &chosen);
     let px: Vec<Vector2<f64>> = landmarks.iter().map(|l| Vector2::new(l.image.u, l.image.v)).collect();
     let gr: Vec<Vector2<f64>> = landmarks.iter().map(|l| Vector2::new(l.ground.x, l.ground.y)).collect();
     let h = crate::homography::fit_transfer(&px, &gr)
@@ -413,6 +406,19 @@ pub fn subset_result(
     })
 }
 
+/// The feet (bottom centre, on the ground) of the boxes `chosen` as landmarks named
+/// `f<frame>-id<id>`.
+fn feet_landmarks(boxes: &[GroundTruthBox], chosen: &[usize]) -> Vec<vibe_shared::formats::landmarks::Landmark> {
+    chosen
+        .iter()
+        .map(|&i| vibe_shared::formats::landmarks::Landmark {
+            name: format!("f{}-id{}", boxes[i].frame, boxes[i].id),
+            image: boxes[i].bbox.bottom_centre(),
+            ground: boxes[i].ground,
+        })
+        .collect()
+}
+
 /// The real-footage result: calibrate from chosen boxes' feet, score every other box.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RealResult {
@@ -441,14 +447,7 @@ pub fn real_footage(
     use crate::camera::BoxAnchor;
     use vibe_shared::RoadUserClass;
     let chosen = spread_boxes(boxes, frames, image, count);
-    let landmarks: Vec<_> = chosen
-        .iter()
-        .map(|&i| vibe_shared::formats::landmarks::Landmark {
-            name: format!("f{}-id{}", boxes[i].frame, boxes[i].id),
-            image: boxes[i].bbox.bottom_centre(),
-            ground: boxes[i].ground,
-        })
-        .collect();
+    let landmarks = feet_landmarks(boxes, &chosen);
     let calibration = solve(&landmarks, image, opts)?;
     let (mut a, mut b, mut unmapped) = (Vec::new(), Vec::new(), 0);
     for (i, bx) in boxes.iter().enumerate() {

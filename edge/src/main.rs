@@ -244,6 +244,9 @@ enum TrackerArg {
     /// ByteTrack (Zhang et al. 2022, its MOT17 settings: high score > 0.6, low > 0.1 continues
     /// tracks in a second association, new tracks from ≥ 0.7, lost tracks kept 30 frames at 30 fps).
     ByteTrack,
+    /// OC-SORT (Cao et al. 2023, its repository's defaults: SORT plus observation-centric
+    /// re-update, momentum and recovery; detections > 0.6, max_age 30, min_hits 3, IoU 0.3).
+    OcSort,
 }
 
 /// A duration: a finite number of seconds ≥ 0 (at most a day).
@@ -419,6 +422,7 @@ fn track(args: &TrackArgs) -> anyhow::Result<()> {
         TrackerArg::Iou => TrackerKind::Iou,
         TrackerArg::DeepSort => TrackerKind::DeepSort,
         TrackerArg::ByteTrack => TrackerKind::ByteTrack,
+        TrackerArg::OcSort => TrackerKind::OcSort,
     };
     let (fps, fps_from) = track_rate(args)?;
     eprintln!("frame rate: {fps} Hz ({fps_from})");
@@ -480,7 +484,7 @@ fn track(args: &TrackArgs) -> anyhow::Result<()> {
         (Some(model), Some(video)) => {
             if !matches!(kind, TrackerKind::ViBe | TrackerKind::DeepSort) {
                 anyhow::bail!(
-                    "--appearance works with --tracker vibe or deep-sort (SORT, ByteTrack and the IOU tracker take none)"
+                    "--appearance works with --tracker vibe or deep-sort (SORT, ByteTrack, OC-SORT and the IOU tracker take none)"
                 );
             }
             let embedder = vibe_edge::appearance::Embedder::load(model, args.threads.max(1), 64)?;

@@ -151,3 +151,23 @@ fn compensate_reads_the_video_and_refuses_what_it_cannot_do() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && stderr.contains("camera.toml") && stderr.contains("image space"), "{stderr}");
 }
+
+#[test]
+fn oc_sort_is_offered_and_tracks_a_file() {
+    let help = String::from_utf8_lossy(&vibe_edge().args(["track", "--help"]).output().unwrap().stdout).to_string();
+    assert!(help.contains("oc-sort"), "{help}");
+    let dir = tempfile::tempdir().unwrap();
+    let det = dir.path().join("det.txt");
+    std::fs::write(&det, two_walkers()).unwrap();
+    let out_path = dir.path().join("oc.txt");
+    let out = vibe_edge()
+        .args(["track", "--detections"])
+        .arg(&det)
+        .arg("--out")
+        .arg(&out_path)
+        .args(["--tracker", "oc-sort"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && stderr.contains("2 tracks"), "{stderr}");
+}

@@ -92,6 +92,7 @@ fn vibe_beats_sort_on_mot15_and_our_sort_reproduces_the_reference() {
     print_table("IOU tracker (ours)", &score(&data, &run(TrackerKind::Iou, default, 0.0)));
     print_table("SORT (ours)", &sort);
     print_table("ByteTrack (ours, its MOT17 settings)", &score(&data, &run(TrackerKind::ByteTrack, default, 0.0)));
+    print_table("OC-SORT (ours, its repository's defaults)", &score(&data, &run(TrackerKind::OcSort, default, 0.0)));
 
     for ((seq, idf1, mota, switches, _), m) in SEQUENCES.iter().zip(&sort) {
         assert!((100.0 * m.idf1 - idf1).abs() <= 0.5, "{seq}: our SORT IDF1 {:.2} vs reference {idf1}", 100.0 * m.idf1);
@@ -239,9 +240,11 @@ fn leave_one_sequence_out() {
     let mut sort_by: Vec<Vec<Counts>> = Vec::new();
     let mut frames_by: Vec<Vec<Counts>> = Vec::new();
     let mut byte_by: Vec<Vec<Counts>> = Vec::new();
+    let mut oc_by: Vec<Vec<Counts>> = Vec::new();
     for &(seq, .., fps) in &SEQUENCES {
         let (det, gt) = load(&data, seq);
         let (mut per_v, mut sort_v, mut frames_v, mut byte_v) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut oc_v = Vec::new();
         for v in 0..VARIANTS.len() {
             let (d, g, rate) = variant(&det, &gt, fps, v);
             per_v.push(
@@ -252,6 +255,7 @@ fn leave_one_sequence_out() {
             );
             sort_v.push(counts(&d, &g, &RunOptions { kind: TrackerKind::Sort, ..RunOptions::default() }, rate));
             byte_v.push(counts(&d, &g, &RunOptions { kind: TrackerKind::ByteTrack, ..RunOptions::default() }, rate));
+            oc_v.push(counts(&d, &g, &RunOptions { kind: TrackerKind::OcSort, ..RunOptions::default() }, rate));
             // session 4: 5 and 30 frames whatever the rate, no shrinking radius, no BYTE stage
             let legacy = ViBeConfig {
                 confirm_s: 5.0 / rate,
@@ -266,6 +270,7 @@ fn leave_one_sequence_out() {
         sort_by.push(sort_v);
         frames_by.push(frames_v);
         byte_by.push(byte_v);
+        oc_by.push(oc_v);
     }
     let pooled = |seqs: &[usize], c: usize| {
         let all: Vec<&Counts> = seqs.iter().flat_map(|&s| counts_by[s].iter().map(move |v| &v[c])).collect();
@@ -375,6 +380,7 @@ fn leave_one_sequence_out() {
     );
     println!("| SORT | {:.1} | {} |", every(&sort_by), per_variant(&|s, v| sort_by[s][v].clone()));
     println!("| ByteTrack | {:.1} | {} |", every(&byte_by), per_variant(&|s, v| byte_by[s][v].clone()));
+    println!("| OC-SORT | {:.1} | {} |", every(&oc_by), per_variant(&|s, v| oc_by[s][v].clone()));
     println!("worst held-out gap to SORT: {worst_gap:+.1} IDF1 points");
     let chosen = cands[best(&all)].1;
     let d = ViBeConfig::default();
@@ -406,9 +412,9 @@ fn camera_motion_compensation_on_the_moving_variant() {
     use vibe_edge::track::variants::{extent_centre, CameraMotion, CameraPath};
     use vibe_edge::track::ImageSpace;
     let Some(data) = require("data/mot15/train", "camera_motion_compensation_on_the_moving_variant") else { return };
-    println!("| sequence | ViBe static | ViBe moving | ViBe moving, compensated | SORT moving | ByteTrack moving |");
-    println!("|---|---|---|---|---|---|");
-    let (mut stat, mut plain, mut comp, mut sort, mut byte) = (vec![], vec![], vec![], vec![], vec![]);
+    println!("| sequence | ViBe static | ViBe moving | ViBe moving, compensated | SORT moving | ByteTrack moving | OC-SORT moving |");
+    println!("|---|---|---|---|---|---|---|");
+    let (mut stat, mut plain, mut comp, mut sort, mut byte, mut oc) = (vec![], vec![], vec![], vec![], vec![], vec![]);
     for &(seq, .., fps) in &SEQUENCES {
         let (det, gt) = load(&data, seq);
         let frames = gt.iter().chain(&det).map(|r| r.frame).max().unwrap_or(0);
@@ -427,16 +433,17 @@ fn camera_motion_compensation_on_the_moving_variant() {
             score(moved, &g),
             counts(&d, &g, &RunOptions { kind: TrackerKind::Sort, ..vibe }, fps),
             counts(&d, &g, &RunOptions { kind: TrackerKind::ByteTrack, ..vibe }, fps),
+            counts(&d, &g, &RunOptions { kind: TrackerKind::OcSort, ..vibe }, fps),
         ];
         let idf1: Vec<String> = c.iter().map(|c| format!("{:.1}", 100.0 * Metrics::from_counts(c).idf1)).collect();
         println!("| {seq} | {} |", idf1.join(" | "));
-        for (all, c) in [&mut stat, &mut plain, &mut comp, &mut sort, &mut byte].into_iter().zip(c) {
+        for (all, c) in [&mut stat, &mut plain, &mut comp, &mut sort, &mut byte, &mut oc].into_iter().zip(c) {
             all.push(c);
         }
     }
     let total = |c: &[Counts]| 100.0 * Metrics::from_counts(&Counts::merge(c)).idf1;
-    let t = [total(&stat), total(&plain), total(&comp), total(&sort), total(&byte)];
-    println!("| OVERALL | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |", t[0], t[1], t[2], t[3], t[4]);
+    let t = [total(&stat), total(&plain), total(&comp), total(&sort), total(&byte), total(&oc)];
+    println!("| OVERALL | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |", t[0], t[1], t[2], t[3], t[4], t[5]);
     assert!(t[2] > t[1], "compensation does not help: {:.1} vs {:.1}", t[2], t[1]);
     assert!(t[2] >= t[0] - 1.0, "compensated moving {:.1} is more than 1 point below static {:.1}", t[2], t[0]);
 }

@@ -7,6 +7,8 @@
 //! - [`sort`]: SORT, as `abewley/sort` runs it (image space, IOU + Hungarian).
 //! - [`bytetrack`]: ByteTrack, as its repository runs it on MOT17 (image space, BYTE's second
 //!   association with low-score detections).
+//! - [`ocsort`]: OC-SORT, as its repository runs it (SORT plus observation-centric re-update,
+//!   momentum and recovery).
 //! - [`iou`]: the IOU tracker of Bochinski et al. (greedy IOU, no motion model).
 //! - [`kalman`], [`boxes`], [`assign`]: the constant-velocity filter, the box conversions and the
 //!   assignment (Hungarian, greedy) that the trackers share.
@@ -28,6 +30,7 @@ pub mod deepsort;
 mod gallery;
 pub mod iou;
 pub mod kalman;
+pub mod ocsort;
 pub mod run;
 pub mod sort;
 pub mod variants;

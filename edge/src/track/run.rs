@@ -3,6 +3,7 @@
 use super::bytetrack::{ByteTrackConfig, ByteTracker};
 use super::cmc::ImageMotion;
 use super::deepsort::{DeepSortConfig, DeepSortTracker};
+use super::ocsort::{OcSortConfig, OcSortTracker};
 use super::vibe::Located;
 use super::{
     FeatureTracker, FrameTracker, ImageSpace, IouConfig, IouTracker, Projector, SortConfig, SortTracker, ViBeConfig,
@@ -28,6 +29,8 @@ pub enum TrackerKind {
     DeepSort,
     /// ByteTrack (image space, its MOT17 settings, the lost-track buffer at the sequence's rate).
     ByteTrack,
+    /// OC-SORT (image space, its repository's defaults).
+    OcSort,
 }
 
 /// How to run a tracker over a file.
@@ -88,6 +91,9 @@ pub fn track_detections_moving<P: Projector>(
         }
         TrackerKind::ByteTrack => {
             run_sequence_moving(&mut ByteTracker::new(byte_track_config(options)), detections, m, progress)
+        }
+        TrackerKind::OcSort => {
+            run_sequence_moving(&mut OcSortTracker::new(OcSortConfig::default()), detections, m, progress)
         }
     };
     interpolate(&mut rows, options.interpolate_frames());
@@ -414,9 +420,9 @@ pub fn track_detections_with_features_moving<P: Projector>(
             let [a, b] = tracker.match_counts();
             (tracks, [a, b, 0])
         }
-        TrackerKind::Sort | TrackerKind::Iou | TrackerKind::ByteTrack => {
+        TrackerKind::Sort | TrackerKind::Iou | TrackerKind::ByteTrack | TrackerKind::OcSort => {
             anyhow::bail!(
-                "appearance features need the ViBe tracker or Deep SORT (SORT, ByteTrack and the IOU tracker take none)"
+                "appearance features need the ViBe tracker or Deep SORT (SORT, ByteTrack, OC-SORT and the IOU tracker take none)"
             )
         }
     };
