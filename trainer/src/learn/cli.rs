@@ -136,37 +136,171 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
 
 /// Export a trained policy (from a `vibe-train train` output folder) as ONNX with its sidecar.
 #[derive(clap::Args, Debug)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["run", "from_eval"])))]
 pub struct ExportArgs {
     /// The training output folder (holds config.toml, layout.json and policy.ot).
     #[arg(long)]
-    pub run: PathBuf,
+    pub run: Option<PathBuf>,
     /// Weights to export (default: the run's policy.ot; e.g. checkpoint/policy.ot).
-    #[arg(long)]
+    #[arg(long, requires = "run")]
     pub weights: Option<PathBuf>,
+    /// Instead of --run: export the winner of an evaluation made on validation windows
+    /// (`vibe-train eval --test <validation.csv> --val <validation.csv> …`): among the learnt
+    /// runs whose off-road rate is at most 10 %, the lowest goal-failure rate, ties broken by the
+    /// joint JSD; its snapshot chosen on validation is what is exported.
+    #[arg(long, value_name = "EVAL_JSON", conflicts_with = "run")]
+    pub from_eval: Option<PathBuf>,
     /// Where to write the ONNX file (the sidecar goes beside it, .json).
     #[arg(long)]
     pub out: PathBuf,
 }
 
+/// Most off-road rate (per vehicle, on validation) a run may have to be exported by
+/// `--from-eval`.
+pub const EXPORT_MAX_OFFROAD: f64 = 0.10;
+
+/// The winner of an evaluation on validation windows ([`ExportArgs::from_eval`]): its run folder
+/// and snapshot, with one line per candidate saying how it placed.
+pub fn winner_of_eval(path: &std::path::Path) -> Result<(PathBuf, PathBuf, Option<u64>, Vec<String>)> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let eval: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not an eval.json", path.display()))?;
+    let (test, val) = (eval["test"].as_str(), eval["validation"].as_str());
+    anyhow::ensure!(
+        test.is_some() && test == val,
+        "{}: evaluated on {} with validation {}; the winner must be chosen on validation windows: run \
+         vibe-train eval --test <validation.csv> --val <validation.csv> … and export from that",
+        path.display(),
+        test.unwrap_or("?"),
+        val.unwrap_or("none")
+    );
+    let mean = |r: &serde_json::Value, k: &str| r["metrics"][k]["mean"].as_f64();
+    let mut cands = Vec::new();
+    let mut lines = Vec::new();
+    for r in eval["runs"].as_array().into_iter().flatten() {
+        let (Some(run), Some(policy)) = (r["run"].as_str(), r["policy"].as_str()) else { continue };
+        if run.starts_with("builtin:") {
+            continue;
+        }
+        let (goal, off, joint) = (mean(r, "goal_failure_rate"), mean(r, "offroad_rate"), mean(r, "jsd_joint"));
+        let line = format!(
+            "{run} (epoch {}): goal failure {}, off-road {}, joint JSD {}",
+            r["selected_epoch"],
+            goal.map_or("–".into(), |v| format!("{v:.3}")),
+            off.map_or("–".into(), |v| format!("{v:.3}")),
+            joint.map_or("–".into(), |v| format!("{v:.3}"))
+        );
+        match (goal, off, joint) {
+            (Some(g), Some(o), Some(j)) if o <= EXPORT_MAX_OFFROAD => {
+                cands.push((g, j, run, policy, r["selected_epoch"].as_u64(), lines.len()))
+            }
+            _ => {}
+        }
+        lines.push(line);
+    }
+    cands.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let Some(&(_, _, run, policy, epoch, k)) = cands.first() else {
+        anyhow::bail!(
+            "{}: no learnt run with a goal-failure rate and at most {:.0} % off-road",
+            path.display(),
+            100.0 * EXPORT_MAX_OFFROAD
+        )
+    };
+    lines[k].push_str("  ← exported");
+    Ok((PathBuf::from(run), PathBuf::from(policy), epoch, lines))
+}
+
 /// Run `vibe-train export`.
 pub fn run_export(a: &ExportArgs) -> Result<()> {
-    let cfg = TrainConfig::read(&a.run.join("config.toml"))?;
-    let layout_path = a.run.join("layout.json");
+    if let Some(eval) = &a.from_eval {
+        let (run, weights, epoch, lines) = winner_of_eval(eval)?;
+        vibe_shared::outln!("candidates on validation ({}):", eval.display())?;
+        for l in &lines {
+            vibe_shared::outln!("  {l}")?;
+        }
+        return export_run(&run, Some(&weights), epoch, &a.out);
+    }
+    let run = a.run.as_ref().context("--run or --from-eval")?;
+    export_run(run, a.weights.as_deref(), None, &a.out)
+}
+
+/// Export `run`'s `weights` (default its policy.ot) to `out` with its sidecar, which gives the
+/// weights' `epoch` when known (a snapshot's), else the run's epochs.
+fn export_run(
+    run: &std::path::Path,
+    weights: Option<&std::path::Path>,
+    epoch: Option<u64>,
+    out: &std::path::Path,
+) -> Result<()> {
+    let cfg = TrainConfig::read(&run.join("config.toml"))?;
+    let layout_path = run.join("layout.json");
     let text = std::fs::read_to_string(&layout_path).with_context(|| format!("reading {}", layout_path.display()))?;
     let layout: crate::sim::obs::ObsLayout =
         serde_json::from_str(&text).with_context(|| format!("{}: not a layout file", layout_path.display()))?;
     let mut policy = super::net::Policy::new(super::net::Shape::of(&layout), &cfg.net, tch::Device::Cpu);
-    let weights = a.weights.clone().unwrap_or_else(|| a.run.join("policy.ot"));
+    let weights = weights.map_or_else(|| run.join("policy.ot"), |w| w.to_path_buf());
     policy.vs.load(&weights).with_context(|| format!("loading {}", weights.display()))?;
-    let summary: serde_json::Value = std::fs::read_to_string(a.run.join("summary.json"))
+    let summary: serde_json::Value = std::fs::read_to_string(run.join("summary.json"))
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or_default();
     let alg = summary["algorithm"].as_str().unwrap_or("unknown");
     let seed = summary["seed"].as_u64().unwrap_or(0);
-    let epochs = summary["epochs"].as_u64().unwrap_or(0) as usize;
-    let routes = crate::sim::routes::Routes::of_run(&a.run, &layout)?;
-    super::export::write(&policy, &layout, &routes, &a.out, alg, seed, epochs)?;
-    vibe_shared::outln!("wrote {} and {}", a.out.display(), a.out.with_extension("json").display())?;
+    let epochs = epoch.or(summary["epochs"].as_u64()).unwrap_or(0) as usize;
+    let routes = crate::sim::routes::Routes::of_run(run, &layout)?;
+    super::export::write(&policy, &layout, &routes, out, alg, seed, epochs)?;
+    vibe_shared::outln!(
+        "wrote {} and {} (from {})",
+        out.display(),
+        out.with_extension("json").display(),
+        weights.display()
+    )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn eval_json(test: &str, runs: &[(&str, f64, f64, f64)]) -> String {
+        let runs: Vec<serde_json::Value> = runs
+            .iter()
+            .map(|&(run, goal, off, joint)| {
+                serde_json::json!({
+                    "run": run, "policy": format!("{run}/snapshots/p.ot"), "selected_epoch": 10,
+                    "metrics": {
+                        "goal_failure_rate": {"mean": goal}, "offroad_rate": {"mean": off}, "jsd_joint": {"mean": joint}
+                    }
+                })
+            })
+            .collect();
+        serde_json::json!({"test": test, "validation": "val.csv", "runs": runs}).to_string()
+    }
+
+    /// The export's winner: the lowest validation goal failure among runs at most 10 % off the
+    /// road, ties to the lower joint JSD, baselines never; refused when not made on validation.
+    #[test]
+    fn the_winner_is_chosen_on_validation_by_goal_failure_within_the_off_road_bound() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("eval.json");
+        let runs = [
+            ("runs/bc", 0.2, 0.0, 0.15),
+            ("runs/gail", 0.1, 0.0, 0.20),
+            ("runs/ps-gail", 0.1, 0.0, 0.13),
+            ("runs/off", 0.0, 0.5, 0.10),
+            ("builtin:linear", 0.0, 0.0, 0.30),
+        ];
+        std::fs::write(&path, eval_json("val.csv", &runs)).unwrap();
+        let (run, weights, epoch, lines) = winner_of_eval(&path).unwrap();
+        assert_eq!(epoch, Some(10));
+        assert_eq!(run, PathBuf::from("runs/ps-gail"));
+        assert_eq!(weights, PathBuf::from("runs/ps-gail/snapshots/p.ot"));
+        assert_eq!(lines.len(), 4, "{lines:?}");
+        assert!(lines[2].ends_with("← exported"), "{lines:?}");
+        std::fs::write(&path, eval_json("test.csv", &runs)).unwrap();
+        let e = winner_of_eval(&path).unwrap_err().to_string();
+        assert!(e.contains("validation windows"), "{e}");
+        std::fs::write(&path, eval_json("val.csv", &[("runs/off", 0.0, 0.5, 0.1)])).unwrap();
+        assert!(winner_of_eval(&path).unwrap_err().to_string().contains("off-road"));
+    }
 }
