@@ -4,7 +4,7 @@
 //!   the mappings pixel ↔ ray ↔ ground point, box → ground point for a class.
 //! - [`homography`]: normalised DLT and the first K, R, t from it.
 //! - [`lm`]: Levenberg–Marquardt over nalgebra.
-//! - [`solve`]: the calibration pipeline (RANSAC, LM, clarabel refinement, report, leave-one-out).
+//! - [`solve`](mod@solve): the calibration pipeline (RANSAC, LM, clarabel refinement, report, leave-one-out).
 //! - [`synthetic`]: synthetic cameras and landmarks with known truth (tests and benchmark).
 //! - [`qp`]: least squares under bounds and linear inequalities through `clarabel`.
 
