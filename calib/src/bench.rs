@@ -357,6 +357,102 @@ pub struct SubsetResult {
     pub predicted_p95: f64,
 }
 
+/// The landmark advisor checked on a ground truth: a seeded subset of `count` boxes, then `add`
+/// more chosen three ways, each solved with the default options and scored (p95 ground error)
+/// on the same boxes (every box in none of the sets).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AdvisorResult {
+    /// p95 from the `count` landmarks alone, metres.
+    pub base: f64,
+    /// With the boxes whose feet are nearest the advisor's `add` suggestions (the landmark a
+    /// user would click there), metres.
+    pub advised: f64,
+    /// With `add` boxes drawn at random from the rest (no advice), metres.
+    pub random: f64,
+    /// With `add` boxes by farthest-point sampling in the image from the landmarks (fill the
+    /// biggest gap: the rule of thumb), metres.
+    pub farthest: f64,
+    /// Mean distance from a suggestion to the box foot used for it, pixels.
+    pub advice_px: f64,
+    /// The advisor's predicted RMS ground error over the view before and after, metres.
+    pub predicted_rms: (f64, f64),
+}
+
+/// [`AdvisorResult`] for one subset (`random_subset(count, seed, min_window)`) and `add` more
+/// landmarks (advisor grid 16 × 12, view within 80 m, as `vibe-train calibrate --suggest`).
+pub fn advisor_result(
+    boxes: &[GroundTruthBox],
+    image: vibe_shared::formats::camera::ImageSize,
+    count: usize,
+    add: usize,
+    seed: u64,
+    min_window: f64,
+) -> Result<AdvisorResult, crate::solve::SolveError> {
+    let base_set = random_subset(boxes, image, count, seed, min_window);
+    let d = SolveOptions::default();
+    let cal = solve(&feet_landmarks(boxes, &base_set), image, &d)?;
+    let (sugs, before) = cal.suggest(add, (16, 12), 80.0);
+    let (w, h) = (image.width as f64, image.height as f64);
+    // a box fully in the image, not at a landmark's place on the map (a person standing still
+    // over frames is one place, which the solve refuses twice)
+    let usable = |i: usize, taken: &[usize]| {
+        let b = &boxes[i].bbox;
+        let apart = taken.iter().all(|&o| boxes[o].ground.distance(boxes[i].ground) > 0.05);
+        apart && b.x >= 0.0 && b.y >= 0.0 && b.x + b.w <= w && b.y + b.h <= h
+    };
+    let foot = |i: usize| boxes[i].bbox.bottom_centre();
+    let px = |a: vibe_shared::ImagePoint, b: vibe_shared::ImagePoint| (a.u - b.u).hypot(a.v - b.v);
+    // advised: the usable box whose foot is nearest each suggestion
+    let mut advised = base_set.clone();
+    let mut dist = 0.0;
+    for sg in &sugs {
+        let best = (0..boxes.len())
+            .filter(|&i| usable(i, &advised))
+            .min_by(|&a, &b| px(foot(a), sg.image).total_cmp(&px(foot(b), sg.image)));
+        if let Some(i) = best {
+            dist += px(foot(i), sg.image);
+            advised.push(i);
+        }
+    }
+    // random: drawn from the usable rest
+    let mut rng = SplitMix64::new(seed ^ 0xADD5);
+    let mut random = base_set.clone();
+    let pool: Vec<usize> = (0..boxes.len()).filter(|&i| usable(i, &base_set)).collect();
+    for _ in 0..100 * add {
+        if random.len() >= base_set.len() + add || pool.is_empty() {
+            break;
+        }
+        let c = pool[rng.below(pool.len())];
+        if usable(c, &random) {
+            random.push(c);
+        }
+    }
+    // farthest: the usable box whose foot is farthest from every landmark's, one at a time
+    let mut farthest = base_set.clone();
+    for _ in 0..add {
+        let next = (0..boxes.len()).filter(|&i| usable(i, &farthest)).max_by(|&a, &b| {
+            let gap = |i: usize| farthest.iter().map(|&o| px(foot(i), foot(o))).fold(f64::INFINITY, f64::min);
+            gap(a).total_cmp(&gap(b))
+        });
+        farthest.extend(next);
+    }
+    let mut skip: Vec<usize> = advised.iter().chain(&random).chain(&farthest).copied().collect();
+    skip.sort_unstable();
+    skip.dedup();
+    let p95 = |set: &[usize]| -> Result<f64, crate::solve::SolveError> {
+        let cal = solve(&feet_landmarks(boxes, set), image, &d)?;
+        Ok(median_p95(box_errors(boxes, &skip, |p| cal.camera.pixel_to_ground(p, 0.0).ok())).1)
+    };
+    Ok(AdvisorResult {
+        base: p95(&base_set)?,
+        advised: p95(&advised)?,
+        random: p95(&random)?,
+        farthest: p95(&farthest)?,
+        advice_px: dist / sugs.len().max(1) as f64,
+        predicted_rms: (before, sugs.last().map_or(before, |s| s.rms_after_m)),
+    })
+}
+
 fn median_p95(mut v: Vec<f64>) -> (f64, f64) {
     (quantile(&mut v.clone(), 0.5), quantile(&mut v, 0.95))
 }

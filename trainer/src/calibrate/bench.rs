@@ -6,8 +6,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
 use vibe_calib::bench::{
-    conditions, markdown, methods, parse_ground_truth, real_footage, run as run_condition, subset_result,
-    GroundTruthBox,
+    advisor_result, conditions, markdown, methods, parse_ground_truth, real_footage, run as run_condition,
+    subset_result, GroundTruthBox,
 };
 use vibe_shared::formats::camera::ImageSize;
 
@@ -57,6 +57,46 @@ pub const PETS_SUBSETS: u64 = 10;
 
 /// Landmark counts of the PETS09-S2L1 subsets table (issue 17's targets: 8, 11 and 15).
 pub const SUBSET_SIZES: [usize; 5] = [6, 8, 11, 15, 20];
+
+/// Landmarks the advisor check adds.
+pub const ADVISED: usize = 3;
+/// Subset sizes the advisor check starts from.
+pub const ADVISOR_SIZES: [usize; 2] = [6, 8];
+
+/// The advisor check's table ([`vibe_calib::bench::advisor_result`]): median p95 per start size.
+pub fn advisor_table(boxes: &[GroundTruthBox], sizes: &[usize], subsets: u64) -> String {
+    let mut s = String::from(
+        "| landmarks | subsets | median p95: start | + advised | + random | + farthest | advised ≤ random | advised ≤ farthest | predicted RMS before → after | advice to box foot px |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let med = |mut v: Vec<f64>| vibe_calib::synthetic::quantile(&mut v, 0.5);
+    for &n in sizes {
+        let all: Vec<_> = (1..=subsets).map(|seed| advisor_result(boxes, PETS_IMAGE, n, ADVISED, seed, 1.0)).collect();
+        for (seed, r) in (1..=subsets).zip(&all) {
+            if let Err(e) = r {
+                let _ = writeln!(s, "| {n} + {ADVISED} | subset {seed} failed: {e} | | | | | | | | |");
+            }
+        }
+        let rows: Vec<_> = all.into_iter().filter_map(Result::ok).collect();
+        let col = |f: fn(&vibe_calib::bench::AdvisorResult) -> f64| med(rows.iter().map(f).collect());
+        let _ = writeln!(
+            s,
+            "| {n} + {ADVISED} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {} of {} | {} of {} | {:.3} → {:.3} | {:.0} |",
+            rows.len(),
+            col(|r| r.base),
+            col(|r| r.advised),
+            col(|r| r.random),
+            col(|r| r.farthest),
+            rows.iter().filter(|r| r.advised <= r.random).count(),
+            rows.len(),
+            rows.iter().filter(|r| r.advised <= r.farthest).count(),
+            rows.len(),
+            col(|r| r.predicted_rms.0),
+            col(|r| r.predicted_rms.1),
+            col(|r| r.advice_px)
+        );
+    }
+    s
+}
 
 /// The PETS09-S2L1 subsets table: for each size, `subsets` seeded subsets with spreads of their
 /// own ([`vibe_calib::bench::random_subset`] with `min_window`), every other box scored; per subset the plain
@@ -136,6 +176,12 @@ pub fn run(scenes: usize, seed: u64, pets_gt: Option<&Path>) -> Result<String> {
             out.push_str(&pets_subsets_table(&boxes, &SUBSET_SIZES, PETS_SUBSETS, min_window));
             out.push('\n');
         }
+        let _ = writeln!(
+            out,
+            "PETS09-S2L1, the landmark advisor: {PETS_SUBSETS} seeded subsets over the whole frame, then {ADVISED} more landmarks — the boxes nearest the advisor's suggestions, {ADVISED} at random, or {ADVISED} by farthest-point sampling — each solved by default and scored on the same boxes\n"
+        );
+        out.push_str(&advisor_table(&boxes, &ADVISOR_SIZES, PETS_SUBSETS));
+        out.push('\n');
     } else {
         let _ = writeln!(out, "PETS09-S2L1 skipped: {} not found\n", gt.display());
     }
