@@ -14,8 +14,9 @@
 //! and it reports a track's last observed box. Detections at or below `det_thresh` are dropped.
 
 use super::assign::{Assigner, CostMatrix};
-use super::boxes::{from_centre_area_aspect, to_centre_area_aspect};
-use super::kalman::{AxisNoise, ConstantVelocity};
+use super::boxes::to_centre_area_aspect;
+use super::kalman::ConstantVelocity;
+use super::sort::{predict_box, INITIAL, NOISE};
 use super::FrameTracker;
 use vibe_shared::{BBox, Detection, RoadUserClass, Track};
 
@@ -44,15 +45,6 @@ impl Default for OcSortConfig {
         Self { det_thresh: 0.6, max_age: 30, min_hits: 3, iou_threshold: 0.3, delta_t: 3, inertia: 0.2, capacity: 64 }
     }
 }
-
-/// SORT's noise and initial covariance (OC-SORT keeps SORT's `KalmanBoxTracker` matrices).
-const NOISE: [AxisNoise; 4] = [
-    AxisNoise { position: 1.0, velocity: 0.01, measurement: 1.0 },
-    AxisNoise { position: 1.0, velocity: 0.01, measurement: 1.0 },
-    AxisNoise { position: 1.0, velocity: 0.0001, measurement: 10.0 },
-    AxisNoise { position: 1.0, velocity: 0.0, measurement: 10.0 },
-];
-const INITIAL: [(f64, f64); 4] = [(10.0, 1e4), (10.0, 1e4), (10.0, 1e4), (10.0, 0.0)];
 
 /// Observations a track keeps for the momentum's look-back (ages `age − delta_t ..= age`).
 const KEPT: usize = 8;
@@ -201,15 +193,10 @@ impl FrameTracker for OcSortTracker {
         let c = self.config;
         self.frame_count = self.frame_count.saturating_add(1);
         self.out.clear();
+        // SORT's prediction (OC-SORT keeps SORT's `KalmanBoxTracker` matrices), plus the age
         self.tracks.retain_mut(|t| {
-            guard_area(&mut t.kf);
-            t.kf.predict(&NOISE);
             t.age = t.age.saturating_add(1);
-            if t.time_since_update > 0 {
-                t.hit_streak = 0;
-            }
-            t.time_since_update = t.time_since_update.saturating_add(1);
-            match from_centre_area_aspect(t.kf.position()) {
+            match predict_box(&mut t.kf, &mut t.time_since_update, &mut t.hit_streak) {
                 Some(b) => {
                     t.predicted = b;
                     true

@@ -29,7 +29,7 @@ impl Default for SortConfig {
 }
 
 /// SORT's noise (filterpy's matrices after `sort.py` scales them), per axis u, v, s, r.
-const NOISE: [AxisNoise; 4] = [
+pub(super) const NOISE: [AxisNoise; 4] = [
     AxisNoise { position: 1.0, velocity: 0.01, measurement: 1.0 },
     AxisNoise { position: 1.0, velocity: 0.01, measurement: 1.0 },
     AxisNoise { position: 1.0, velocity: 0.0001, measurement: 10.0 },
@@ -37,7 +37,7 @@ const NOISE: [AxisNoise; 4] = [
 ];
 
 /// SORT's initial covariance (position, velocity) per axis; the aspect has no velocity.
-const INITIAL: [(f64, f64); 4] = [(10.0, 1e4), (10.0, 1e4), (10.0, 1e4), (10.0, 0.0)];
+pub(super) const INITIAL: [(f64, f64); 4] = [(10.0, 1e4), (10.0, 1e4), (10.0, 1e4), (10.0, 0.0)];
 
 /// One SORT track (`KalmanBoxTracker`).
 #[derive(Debug, Clone, Copy)]
@@ -94,23 +94,12 @@ impl FrameTracker for SortTracker {
         self.frame_count = self.frame_count.saturating_add(1);
         self.out.clear();
         // predict; drop tracks whose state no longer is a box (sort.py drops NaN predictions)
-        self.tracks.retain_mut(|t| {
-            let [_, _, s, _] = t.kf.position();
-            if s + t.kf.velocity()[2] <= 0.0 {
-                t.kf.stop(2);
+        self.tracks.retain_mut(|t| match predict_box(&mut t.kf, &mut t.time_since_update, &mut t.hit_streak) {
+            Some(b) => {
+                t.predicted = b;
+                true
             }
-            t.kf.predict(&NOISE);
-            if t.time_since_update > 0 {
-                t.hit_streak = 0;
-            }
-            t.time_since_update = t.time_since_update.saturating_add(1);
-            match from_centre_area_aspect(t.kf.position()) {
-                Some(b) => {
-                    t.predicted = b;
-                    true
-                }
-                None => false,
-            }
+            None => false,
         });
 
         let threshold = self.config.iou_threshold;
@@ -179,6 +168,25 @@ impl FrameTracker for SortTracker {
         self.tracks.retain(|t| t.time_since_update <= max_age);
         &self.out
     }
+}
+
+/// `KalmanBoxTracker.predict`: an area about to go negative stops its velocity, one prediction,
+/// the streak reset after a miss and the miss counter; the predicted box, `None` once the state
+/// is no box at all (SORT and OC-SORT then drop the track).
+pub(super) fn predict_box(
+    kf: &mut ConstantVelocity<4>,
+    time_since_update: &mut u32,
+    hit_streak: &mut u32,
+) -> Option<BBox> {
+    if kf.position()[2] + kf.velocity()[2] <= 0.0 {
+        kf.stop(2);
+    }
+    kf.predict(&NOISE);
+    if *time_since_update > 0 {
+        *hit_streak = 0;
+    }
+    *time_since_update = time_since_update.saturating_add(1);
+    from_centre_area_aspect(kf.position())
 }
 
 /// A matched track: the filter takes the box and the counters move (`KalmanBoxTracker.update`).
