@@ -38,6 +38,9 @@ fn eval_and_rollout_from_the_command_line() {
     assert!(ok, "{err}");
 
     let out = d.join("eval");
+    // a rollout left by an earlier evaluation in the same folder must not stand beside this one's
+    std::fs::create_dir_all(out.join("rollouts")).unwrap();
+    std::fs::write(out.join("rollouts/r07-old-run_w000.csv"), "stale").unwrap();
     let (ok, stdout, err) = run(
         bin,
         &[
@@ -61,6 +64,7 @@ fn eval_and_rollout_from_the_command_line() {
         ],
     );
     assert!(ok, "{err}");
+    assert!(!out.join("rollouts/r07-old-run_w000.csv").exists(), "a stale rollout was kept");
     assert!(stdout.contains("| *real-data floor* (alternate-windows, 1 pairs) |"), "{stdout}");
     let md = std::fs::read_to_string(out.join("eval.md")).unwrap();
     assert!(md.contains("| bc seed 1 |") && md.contains("| expert |") && md.contains("JSD vel-occ"), "{md}");

@@ -56,7 +56,7 @@ pub struct EvalArgs {
     /// included (0: all).
     #[arg(long, default_value_t = 0)]
     pub max_snapshots: usize,
-    /// Output folder: eval.json, eval.md, rollouts/.
+    /// Output folder: eval.json, eval.md, rollouts/ (an earlier evaluation's rollouts/ there is replaced).
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -395,6 +395,10 @@ pub fn evaluate(a: &EvalArgs) -> Result<EvalReport> {
     let seeds: Vec<Option<u64>> =
         if a.seeds.is_empty() { vec![None] } else { a.seeds.iter().map(|&s| Some(s)).collect() };
     let roll_dir = a.out.join("rollouts");
+    // an evaluation in a used folder: no rollout of an earlier one may stand beside this one's
+    if roll_dir.is_dir() {
+        std::fs::remove_dir_all(&roll_dir).with_context(|| format!("clearing {}", roll_dir.display()))?;
+    }
     std::fs::create_dir_all(&roll_dir).with_context(|| format!("creating {}", roll_dir.display()))?;
     tch::set_num_threads(1);
     let mut runs = Vec::new();
