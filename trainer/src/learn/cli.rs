@@ -302,5 +302,37 @@ mod tests {
         assert!(e.contains("validation windows"), "{e}");
         std::fs::write(&path, eval_json("val.csv", &[("runs/off", 0.0, 0.5, 0.1)])).unwrap();
         assert!(winner_of_eval(&path).unwrap_err().to_string().contains("off-road"));
+        // not JSON, or JSON of another shape: an error naming the file
+        for text in ["", "{", "[1, 2]", r#"{"test": 3, "validation": 3, "runs": 7}"#] {
+            std::fs::write(&path, text).unwrap();
+            let e = winner_of_eval(&path).unwrap_err().to_string();
+            assert!(e.contains("eval.json"), "{text}: {e}");
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// Whatever an eval.json holds, the winner's choice answers or errs; it never panics.
+        #[test]
+        fn any_eval_json_never_panics(
+            runs in proptest::collection::vec(
+                ("[a-z:/]{0,12}", proptest::option::of(-1.0f64..2.0), proptest::option::of(-1.0f64..2.0), proptest::option::of(proptest::num::f64::ANY)),
+                0..6,
+            ),
+            same in proptest::bool::ANY,
+        ) {
+            let runs: Vec<serde_json::Value> = runs
+                .iter()
+                .map(|(run, g, o, j)| serde_json::json!({
+                    "run": run, "policy": "p.ot",
+                    "metrics": {"goal_failure_rate": {"mean": g}, "offroad_rate": {"mean": o}, "jsd_joint": {"mean": j.filter(|v| v.is_finite())}}
+                }))
+                .collect();
+            let text = serde_json::json!({"test": "v.csv", "validation": if same { "v.csv" } else { "t.csv" }, "runs": runs}).to_string();
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("eval.json");
+            std::fs::write(&path, text).unwrap();
+            let _ = winner_of_eval(&path);
+        }
     }
 }
