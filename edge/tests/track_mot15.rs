@@ -241,10 +241,11 @@ fn leave_one_sequence_out() {
     let mut frames_by: Vec<Vec<Counts>> = Vec::new();
     let mut byte_by: Vec<Vec<Counts>> = Vec::new();
     let mut oc_by: Vec<Vec<Counts>> = Vec::new();
+    let mut mom_by: Vec<Vec<Counts>> = Vec::new();
     for &(seq, .., fps) in &SEQUENCES {
         let (det, gt) = load(&data, seq);
         let (mut per_v, mut sort_v, mut frames_v, mut byte_v) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let mut oc_v = Vec::new();
+        let (mut oc_v, mut mom_v) = (Vec::new(), Vec::new());
         for v in 0..VARIANTS.len() {
             let (d, g, rate) = variant(&det, &gt, fps, v);
             per_v.push(
@@ -256,6 +257,9 @@ fn leave_one_sequence_out() {
             sort_v.push(counts(&d, &g, &RunOptions { kind: TrackerKind::Sort, ..RunOptions::default() }, rate));
             byte_v.push(counts(&d, &g, &RunOptions { kind: TrackerKind::ByteTrack, ..RunOptions::default() }, rate));
             oc_v.push(counts(&d, &g, &RunOptions { kind: TrackerKind::OcSort, ..RunOptions::default() }, rate));
+            // ablation outside the grid: the default with OC-SORT's momentum at its inertia 0.2
+            let momentum = ViBeConfig { momentum: 0.2, ..ViBeConfig::default() };
+            mom_v.push(counts(&d, &g, &RunOptions { vibe: momentum, ..RunOptions::default() }, rate));
             // session 4: 5 and 30 frames whatever the rate, no shrinking radius, no BYTE stage
             let legacy = ViBeConfig {
                 confirm_s: 5.0 / rate,
@@ -271,6 +275,7 @@ fn leave_one_sequence_out() {
         frames_by.push(frames_v);
         byte_by.push(byte_v);
         oc_by.push(oc_v);
+        mom_by.push(mom_v);
     }
     let pooled = |seqs: &[usize], c: usize| {
         let all: Vec<&Counts> = seqs.iter().flat_map(|&s| counts_by[s].iter().map(move |v| &v[c])).collect();
@@ -381,6 +386,11 @@ fn leave_one_sequence_out() {
     println!("| SORT | {:.1} | {} |", every(&sort_by), per_variant(&|s, v| sort_by[s][v].clone()));
     println!("| ByteTrack | {:.1} | {} |", every(&byte_by), per_variant(&|s, v| byte_by[s][v].clone()));
     println!("| OC-SORT | {:.1} | {} |", every(&oc_by), per_variant(&|s, v| oc_by[s][v].clone()));
+    println!(
+        "| ViBe defaults + OC-SORT's momentum 0.2 (ablation, not in the grid) | {:.1} | {} |",
+        every(&mom_by),
+        per_variant(&|s, v| mom_by[s][v].clone())
+    );
     println!("worst held-out gap to SORT: {worst_gap:+.1} IDF1 points");
     let chosen = cands[best(&all)].1;
     let d = ViBeConfig::default();

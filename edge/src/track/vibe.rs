@@ -106,7 +106,22 @@ pub struct ViBeConfig {
     /// straight line to the new one (one virtual observation per frame), instead of one update
     /// after the coasted prediction, so the velocity it coasted on does not survive the gap.
     pub reupdate: bool,
+    /// OC-SORT's observation-centric momentum in stage 2: the IoU cost is lowered by this
+    /// weight × the detection's score × how well the direction from the track's observation
+    /// [`MOMENTUM_FRAMES`] frames back to the detection agrees with its observed direction of
+    /// motion ((π/2 − angle) / π, in ±½); 0: off (OC-SORT's inertia is 0.2).
+    pub momentum: f64,
 }
+
+/// How far back (frames) the momentum's direction is taken from (OC-SORT's `delta_t`).
+pub const MOMENTUM_FRAMES: u32 = 3;
+
+/// Observations a track keeps for the momentum's look-back.
+const TRAIL: usize = 4;
+
+/// A track's last observed positions with its age (predictions made) at each, newest last; how
+/// many are kept; its age now; and its observed direction of motion (unit vector), if known.
+type Trail = ([([f64; 2], u32); TRAIL], usize, u32, Option<[f64; 2]>);
 
 impl Default for ViBeConfig {
     fn default() -> Self {
@@ -130,6 +145,7 @@ impl Default for ViBeConfig {
             frame_rate: 15.0,
             capacity: 64,
             reupdate: false,
+            momentum: 0.0,
         }
     }
 }
@@ -313,6 +329,8 @@ struct ViBeTrack {
     /// The filter just after its last observation, that observation, and the predictions made
     /// since (the re-update's starting point).
     observed: (ConstantVelocity<2>, [f64; 2], u32),
+    /// The momentum's look-back ([`Trail`]).
+    trail: Trail,
     /// Object height (tracking units) of the last match: the scale of this track's noise.
     unit: f64,
     last_box: BBox,
@@ -401,6 +419,7 @@ impl<P: Projector> ViBeTracker<P> {
         for t in &mut self.tracks {
             t.kf.predict(&noise(&c, t.unit));
             t.observed.2 = t.observed.2.saturating_add(1);
+            t.trail.2 = t.trail.2.saturating_add(1);
         }
         self.assigned.clear();
         self.assigned.resize(self.tracks.len(), None);
@@ -437,8 +456,8 @@ impl<P: Projector> ViBeTracker<P> {
         self.select(|t| !matches!(t.phase, Phase::Lost(_)));
         self.place_rows();
         {
-            let (tracks, dets, rows, cols, expected) =
-                (&self.tracks, detections, &self.rows, &self.cols, &self.expected);
+            let (tracks, dets, rows, cols, expected, located) =
+                (&self.tracks, detections, &self.rows, &self.cols, &self.expected, &self.located);
             let gallery = &self.gallery;
             self.cost.fill(rows.len(), cols.len(), |r, k| {
                 let (t, d) = (&tracks[rows[r]], cols[k]);
@@ -450,7 +469,16 @@ impl<P: Projector> ViBeTracker<P> {
                 if with_features && gallery.distance(&t.ring, features, d).is_some_and(|cos| cos > c.max_cosine) {
                     return f64::INFINITY;
                 }
-                1.0 - iou
+                let momentum = match (c.momentum > 0.0, t.trail.3, located[d]) {
+                    (true, Some(v), Some(l)) => direction(previous(&t.trail), l.position).map_or(0.0, |w| {
+                        let cos = (v[0] * w[0] + v[1] * w[1]).clamp(-1.0, 1.0);
+                        let score = if dets[d].score.is_finite() { dets[d].score.clamp(0.0, 1.0) } else { 1.0 };
+                        c.momentum * score * (std::f64::consts::FRAC_PI_2 - cos.acos()) / std::f64::consts::PI
+                    }),
+                    _ => 0.0,
+                };
+                // shifted by the largest bonus so that no cost is negative
+                1.0 - iou - momentum + 0.5 * c.momentum.max(0.0)
             });
         }
         let pairs = self.assigner.hungarian(&self.cost, f64::INFINITY);
@@ -541,6 +569,7 @@ impl<P: Projector> ViBeTracker<P> {
         for t in &mut self.tracks {
             t.kf.predict(&noise(&c, t.unit));
             t.observed.2 = t.observed.2.saturating_add(1);
+            t.trail.2 = t.trail.2.saturating_add(1);
             if t.phase != Phase::Tentative {
                 match next_phase(t.phase, Event::Missed, &c) {
                     Some(p) => t.phase = p,
@@ -563,6 +592,15 @@ impl<P: Projector> ViBeTracker<P> {
             t.kf.transform(motion.a, motion.t);
             t.observed.0.transform(motion.a, motion.t);
             t.observed.1 = motion.apply(t.observed.1);
+            let n = t.trail.1;
+            for e in &mut t.trail.0[..n] {
+                e.0 = motion.apply(e.0);
+            }
+            t.trail.3 = t.trail.3.and_then(|v| {
+                let w = motion.apply_vector(v);
+                let len = w[0].hypot(w[1]);
+                (len > 1e-12).then(|| [w[0] / len, w[1] / len])
+            });
             t.last_box = motion.apply_box(&t.last_box);
             t.unit *= s;
         }
@@ -623,6 +661,15 @@ impl<P: Projector> ViBeTracker<P> {
             t.kf.update(l.position, &q);
         }
         t.observed = (t.kf, l.position, 0);
+        let from = previous(&t.trail);
+        let (trail, n, age, dir) = &mut t.trail;
+        *dir = direction(from, l.position).or(*dir);
+        if *n == TRAIL {
+            trail.copy_within(1.., 0);
+            *n -= 1;
+        }
+        trail[*n] = (l.position, *age);
+        *n += 1;
         t.streak = if t.last_box.iou(&d.bbox) >= c.min_iou { t.streak.saturating_add(1) } else { 0 };
         t.last_box = d.bbox;
         t.unit = l.unit;
@@ -673,6 +720,7 @@ impl<P: Projector> ViBeTracker<P> {
             deleted: false,
             kf: ConstantVelocity::new(l.position, [(p * p, v * v); 2]),
             observed: (ConstantVelocity::new(l.position, [(p * p, v * v); 2]), l.position, 0),
+            trail: ([(l.position, 0); TRAIL], 1, 0, None),
             unit: l.unit,
             last_box: d.bbox,
             streak: 0,
@@ -685,6 +733,21 @@ impl<P: Projector> ViBeTracker<P> {
         let row = self.row(i, frame, d);
         remember(&mut self.tracks[i].history, row);
     }
+}
+
+/// OC-SORT's `k_previous_obs`: the observation made [`MOMENTUM_FRAMES`] predictions ago, else
+/// the oldest one since, else the last.
+fn previous(trail: &Trail) -> [f64; 2] {
+    let (obs, n, age, _) = trail;
+    let since = age.saturating_sub(MOMENTUM_FRAMES);
+    obs[..*n].iter().find(|(_, a)| *a >= since).or(obs[..*n].last()).map_or([0.0; 2], |o| o.0)
+}
+
+/// The unit vector from `a` to `b`, `None` when they coincide.
+fn direction(a: [f64; 2], b: [f64; 2]) -> Option<[f64; 2]> {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let n = dx.hypot(dy);
+    (n > 1e-9 && n.is_finite()).then(|| [dx / n, dy / n])
 }
 
 /// The Kalman noise of a track whose object is `unit` high (tracking units).
@@ -958,5 +1021,33 @@ mod tests {
         println!(
             "after the gap: re-update {re:?}, plain {plain:?} (position, velocity px/frame; the gap's 4, before it 10)"
         );
+    }
+
+    /// OC-SORT's momentum: of two detections overlapping a track's prediction equally, the one
+    /// along its observed direction of motion wins, whichever comes first.
+    #[test]
+    fn momentum_prefers_the_detection_along_the_motion() {
+        let at = |f: u32, x: f64, y: f64| Detection {
+            frame: f,
+            bbox: BBox::new(x, y, 40.0, 100.0),
+            score: 0.9,
+            class: None,
+            ground: None,
+        };
+        for along_first in [true, false] {
+            let mut t = ViBeTracker::new(ViBeConfig { momentum: 0.2, ..ViBeConfig::default() }, ImageSpace);
+            for f in 1..=12 {
+                t.update(f, &[at(f, 10.0 * f as f64, 10.0 * f as f64)]);
+            }
+            // frame 13: where the filter expects the box centre, one detection 3 px on along the
+            // diagonal and one 3 px across it: the same overlap with the expected box
+            let (p, v) = (t.tracks[0].kf.position(), t.tracks[0].kf.velocity());
+            let (cx, cy) = (p[0] + v[0], p[1] + v[1]);
+            let (along, across) = (at(13, cx + 3.0 - 20.0, cy + 3.0 - 50.0), at(13, cx + 3.0 - 20.0, cy - 3.0 - 50.0));
+            let dets = if along_first { [along, across] } else { [across, along] };
+            let out = t.update(13, &dets).to_vec();
+            assert_eq!(out.len(), 1);
+            assert_eq!(out[0].bbox, along.bbox, "along first: {along_first}");
+        }
     }
 }
