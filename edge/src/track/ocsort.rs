@@ -16,7 +16,7 @@
 use super::assign::{Assigner, CostMatrix};
 use super::boxes::to_centre_area_aspect;
 use super::kalman::ConstantVelocity;
-use super::sort::{predict_box, INITIAL, NOISE};
+use super::sort::{guard_area, predict_box, unique_pairs, INITIAL, NOISE};
 use super::FrameTracker;
 use vibe_shared::{BBox, Detection, RoadUserClass, Track};
 
@@ -46,8 +46,88 @@ impl Default for OcSortConfig {
     }
 }
 
-/// Observations a track keeps for the momentum's look-back (ages `age − delta_t ..= age`).
+/// Observations a track keeps for the momentum's look-back (enough for `delta_t` up to 7).
 const KEPT: usize = 8;
+
+/// A track's last observations with its age (predictions made, `KalmanBoxTracker.age`) at each,
+/// newest last: OC-SORT's `observations`, bounded. ViBe's momentum keeps its positions in one.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Trail<T> {
+    obs: [(u32, T); KEPT],
+    n: usize,
+    age: u32,
+}
+
+impl<T: Copy> Trail<T> {
+    /// A track born with the observation `first`.
+    pub(super) fn new(first: T) -> Self {
+        Self { obs: [(0, first); KEPT], n: 1, age: 0 }
+    }
+
+    /// One prediction made.
+    pub(super) fn predicted(&mut self) {
+        self.age = self.age.saturating_add(1);
+    }
+
+    /// The last observation.
+    pub(super) fn last(&self) -> T {
+        self.obs[self.n - 1].1
+    }
+
+    /// Predictions made since the last observation.
+    pub(super) fn since_last(&self) -> u32 {
+        self.age.saturating_sub(self.obs[self.n - 1].0)
+    }
+
+    /// `k_previous_obs`: the observation made `delta_t` predictions ago, else the nearest later
+    /// one within that span, else the last one.
+    pub(super) fn previous(&self, delta_t: u32) -> T {
+        for back in (1..=delta_t).rev() {
+            let Some(want) = self.age.checked_sub(back) else { continue };
+            if let Some(&(_, x)) = self.obs[..self.n].iter().find(|(a, _)| *a == want) {
+                return x;
+            }
+        }
+        self.last()
+    }
+
+    /// An observation now.
+    pub(super) fn push(&mut self, x: T) {
+        if self.n == KEPT {
+            self.obs.copy_within(1.., 0);
+            self.n -= 1;
+        }
+        self.obs[self.n] = (self.age, x);
+        self.n += 1;
+    }
+
+    /// Every observation moved by `f` (camera-motion compensation).
+    pub(super) fn map(&mut self, f: impl Fn(T) -> T) {
+        for o in &mut self.obs[..self.n] {
+            o.1 = f(o.1);
+        }
+    }
+}
+
+/// The unit vector from `a` to `b` (`speed_direction`), `None` when they coincide.
+pub(super) fn direction(a: [f64; 2], b: [f64; 2]) -> Option<[f64; 2]> {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let n = dx.hypot(dy);
+    (n > 1e-9 && n.is_finite()).then(|| [dx / n, dy / n])
+}
+
+/// The momentum's agreement of two unit directions: (π/2 − angle) / π, from ½ (the same) to −½
+/// (opposite).
+pub(super) fn agreement(v: [f64; 2], w: [f64; 2]) -> f64 {
+    let cos = (v[0] * w[0] + v[1] * w[1]).clamp(-1.0, 1.0);
+    (std::f64::consts::FRAC_PI_2 - cos.acos()) / std::f64::consts::PI
+}
+
+/// A box's centre.
+fn centre(b: &BBox) -> [f64; 2] {
+    let c = b.centre();
+    [c.u, c.v]
+}
 
 /// One OC-SORT track.
 #[derive(Debug, Clone, Copy)]
@@ -58,52 +138,12 @@ struct OcTrack {
     predicted: BBox,
     time_since_update: u32,
     hit_streak: u32,
-    /// Predictions made so far (`KalmanBoxTracker.age`).
-    age: u32,
-    /// The last observations with the age they were made at, newest last.
-    observed: [(u32, BBox); KEPT],
-    n_observed: usize,
+    /// Its observed boxes.
+    trail: Trail<BBox>,
     /// The filter just after the last observation (the re-update's start).
     at_last: ConstantVelocity<4>,
     /// The direction of motion between observations (unit (dx, dy) of the centres), if known.
     direction: Option<[f64; 2]>,
-}
-
-impl OcTrack {
-    fn last(&self) -> BBox {
-        self.observed[self.n_observed - 1].1
-    }
-
-    /// `k_previous_obs`: the observation made `delta_t` predictions ago, else the nearest later
-    /// one within that span, else the last one.
-    fn previous(&self, delta_t: u32) -> BBox {
-        for back in (1..=delta_t).rev() {
-            let Some(want) = self.age.checked_sub(back) else { continue };
-            if let Some(&(_, b)) = self.observed[..self.n_observed].iter().find(|(a, _)| *a == want) {
-                return b;
-            }
-        }
-        self.last()
-    }
-
-    fn observe(&mut self, bbox: &BBox, delta_t: u32) {
-        let previous = self.previous(delta_t);
-        self.direction = direction(&previous, bbox);
-        if self.n_observed == KEPT {
-            self.observed.copy_within(1.., 0);
-            self.n_observed -= 1;
-        }
-        self.observed[self.n_observed] = (self.age, *bbox);
-        self.n_observed += 1;
-    }
-}
-
-/// The unit direction from `a`'s centre to `b`'s (`speed_direction`), `None` when they coincide.
-fn direction(a: &BBox, b: &BBox) -> Option<[f64; 2]> {
-    let (p, q) = (a.centre(), b.centre());
-    let (dx, dy) = (q.u - p.u, q.v - p.v);
-    let n = dx.hypot(dy);
-    (n > 1e-9 && n.is_finite()).then(|| [dx / n, dy / n])
 }
 
 /// Centre, width, height of a box.
@@ -126,6 +166,10 @@ pub struct OcSortTracker {
     track_matched: Vec<bool>,
     rows: Vec<usize>,
     cols: Vec<usize>,
+    /// The first association's column marks (SORT's one-to-one shortcut).
+    col_marks: Vec<bool>,
+    /// A round's matched (track, detection) pairs.
+    pairs: Vec<(usize, usize)>,
     out: Vec<Track>,
 }
 
@@ -145,6 +189,8 @@ impl OcSortTracker {
             track_matched: Vec::with_capacity(n),
             rows: Vec::with_capacity(n),
             cols: Vec::with_capacity(n),
+            col_marks: Vec::with_capacity(n),
+            pairs: Vec::with_capacity(n),
             out: Vec::with_capacity(n),
         }
     }
@@ -154,11 +200,11 @@ impl OcSortTracker {
         let delta_t = self.config.delta_t;
         let t = &mut self.tracks[r];
         let z = to_centre_area_aspect(bbox);
-        if t.time_since_update > 1 && t.n_observed > 0 {
+        if t.time_since_update > 1 {
             // roll back to the last observation, then one virtual observation per frame along the
             // straight line (centre, width, height) to this one
             let steps = t.time_since_update;
-            let (a, b) = (cwh(&t.last()), cwh(bbox));
+            let (a, b) = (cwh(&t.trail.last()), cwh(bbox));
             t.kf = t.at_last;
             for k in 1..=steps {
                 let f = f64::from(k) / f64::from(steps);
@@ -173,14 +219,8 @@ impl OcSortTracker {
         t.at_last = t.kf;
         t.time_since_update = 0;
         t.hit_streak = t.hit_streak.saturating_add(1);
-        t.observe(bbox, delta_t);
-    }
-}
-
-/// SORT's guard: an area about to go negative stops its velocity.
-fn guard_area(kf: &mut ConstantVelocity<4>) {
-    if kf.position()[2] + kf.velocity()[2] <= 0.0 {
-        kf.stop(2);
+        t.direction = direction(centre(&t.trail.previous(delta_t)), centre(bbox));
+        t.trail.push(*bbox);
     }
 }
 
@@ -195,7 +235,7 @@ impl FrameTracker for OcSortTracker {
         self.out.clear();
         // SORT's prediction (OC-SORT keeps SORT's `KalmanBoxTracker` matrices), plus the age
         self.tracks.retain_mut(|t| {
-            t.age = t.age.saturating_add(1);
+            t.trail.predicted();
             match predict_box(&mut t.kf, &mut t.time_since_update, &mut t.hit_streak) {
                 Some(b) => {
                     t.predicted = b;
@@ -212,8 +252,31 @@ impl FrameTracker for OcSortTracker {
         self.track_matched.clear();
         self.track_matched.resize(self.tracks.len(), false);
 
-        // first association: IoU with the predictions plus the momentum term
+        // first association. ocsort.py's shortcut: when the IoU > threshold pairs already are
+        // one-to-one, they are taken as they are (SORT's rule); otherwise the dense assignment of
+        // IoU with the predictions plus the momentum term, pairs below the threshold dropped
+        let limit = 1.0 - c.iou_threshold;
         {
+            let (tracks, dets) = (&self.tracks, &self.dets);
+            self.cost.fill(tracks.len(), dets.len(), |r, k| {
+                let (t, d) = (&tracks[r], &detections[dets[k]]);
+                if t.class == d.class {
+                    1.0 - t.predicted.iou(&d.bbox)
+                } else {
+                    f64::INFINITY
+                }
+            });
+        }
+        self.col_marks.clear();
+        self.col_marks.resize(self.dets.len(), false);
+        self.pairs.clear();
+        if unique_pairs(&self.cost, limit, &mut self.track_matched, &mut self.col_marks) {
+            for r in 0..self.tracks.len() {
+                if self.track_matched[r] {
+                    self.pairs.extend((0..self.dets.len()).find(|&k| self.cost.get(r, k) < limit).map(|k| (r, k)));
+                }
+            }
+        } else {
             let (tracks, dets) = (&self.tracks, &self.dets);
             self.cost.fill(tracks.len(), dets.len(), |r, k| {
                 let (t, d) = (&tracks[r], &detections[dets[k]]);
@@ -221,51 +284,24 @@ impl FrameTracker for OcSortTracker {
                     return f64::INFINITY;
                 }
                 let iou = t.predicted.iou(&d.bbox);
-                let momentum = match (t.direction, direction(&t.previous(c.delta_t), &d.bbox)) {
-                    (Some(v), Some(w)) if t.n_observed > 0 => {
-                        let cos = (v[0] * w[0] + v[1] * w[1]).clamp(-1.0, 1.0);
-                        (std::f64::consts::FRAC_PI_2 - cos.acos().abs()) / std::f64::consts::PI * c.inertia * d.score
-                    }
+                let iou = if iou.is_finite() { iou } else { 0.0 };
+                let momentum = match (t.direction, direction(centre(&t.trail.previous(c.delta_t)), centre(&d.bbox))) {
+                    (Some(v), Some(w)) => agreement(v, w) * c.inertia * d.score,
                     _ => 0.0,
                 };
-                let iou = if iou.is_finite() { iou } else { 0.0 };
                 // every same-class pair allowed (ocsort.py's dense assignment); shifted to ≥ 0
                 2.0 - iou - momentum
             });
+            let (tracks, dets, pairs) = (&self.tracks, &self.dets, &mut self.pairs);
+            pairs.extend(
+                self.assigner
+                    .hungarian(&self.cost, f64::INFINITY)
+                    .iter()
+                    .filter(|&&(r, k)| tracks[r].predicted.iou(&detections[dets[k]].bbox) >= c.iou_threshold),
+            );
         }
-        let one_to_one = {
-            // ocsort.py's shortcut: the IoU > threshold pairs already one-to-one
-            let (tracks, dets) = (&self.tracks, &self.dets);
-            let above = |r: usize, k: usize| {
-                tracks[r].class == detections[dets[k]].class
-                    && tracks[r].predicted.iou(&detections[dets[k]].bbox) > c.iou_threshold
-            };
-            let rows_ok = (0..tracks.len()).all(|r| (0..dets.len()).filter(|&k| above(r, k)).count() <= 1);
-            let cols_ok = (0..dets.len()).all(|k| (0..tracks.len()).filter(|&r| above(r, k)).count() <= 1);
-            rows_ok && cols_ok
-        };
-        self.rows.clear();
-        self.cols.clear();
-        if one_to_one {
-            for r in 0..self.tracks.len() {
-                for k in 0..self.dets.len() {
-                    let d = &detections[self.dets[k]];
-                    if self.tracks[r].class == d.class && self.tracks[r].predicted.iou(&d.bbox) > c.iou_threshold {
-                        self.rows.push(r);
-                        self.cols.push(k);
-                    }
-                }
-            }
-        } else {
-            for &(r, k) in self.assigner.hungarian(&self.cost, f64::INFINITY) {
-                if self.tracks[r].predicted.iou(&detections[self.dets[k]].bbox) >= c.iou_threshold {
-                    self.rows.push(r);
-                    self.cols.push(k);
-                }
-            }
-        }
-        for i in 0..self.rows.len() {
-            let (r, d) = (self.rows[i], self.dets[self.cols[i]]);
+        for i in 0..self.pairs.len() {
+            let (r, d) = (self.pairs[i].0, self.dets[self.pairs[i].1]);
             self.track_matched[r] = true;
             self.det_matched[d] = true;
             self.apply(r, &detections[d].bbox);
@@ -273,7 +309,7 @@ impl FrameTracker for OcSortTracker {
 
         // recovery: what is left, by IoU against the tracks' last observations
         self.rows.clear();
-        self.rows.extend((0..self.tracks.len()).filter(|&r| !self.track_matched[r] && self.tracks[r].n_observed > 0));
+        self.rows.extend((0..self.tracks.len()).filter(|&r| !self.track_matched[r]));
         self.cols.clear();
         self.cols.extend(self.dets.iter().copied().filter(|&d| !self.det_matched[d]));
         if !self.rows.is_empty() && !self.cols.is_empty() {
@@ -284,20 +320,23 @@ impl FrameTracker for OcSortTracker {
                 if t.class != d.class {
                     return f64::INFINITY;
                 }
-                let iou = t.last().iou(&d.bbox);
+                let iou = t.trail.last().iou(&d.bbox);
                 let iou = if iou.is_finite() { iou } else { 0.0 };
                 best = best.max(iou);
                 1.0 - iou
             });
             if best > c.iou_threshold {
-                let pairs: Vec<(usize, usize)> = self
-                    .assigner
-                    .hungarian(&self.cost, f64::INFINITY)
-                    .iter()
-                    .filter(|&&(i, j)| self.cost.get(i, j) <= 1.0 - c.iou_threshold)
-                    .map(|&(i, j)| (self.rows[i], self.cols[j]))
-                    .collect();
-                for (r, d) in pairs {
+                let (cost, rows, cols) = (&self.cost, &self.rows, &self.cols);
+                self.pairs.clear();
+                self.pairs.extend(
+                    self.assigner
+                        .hungarian(cost, f64::INFINITY)
+                        .iter()
+                        .filter(|&&(i, j)| cost.get(i, j) <= limit)
+                        .map(|&(i, j)| (rows[i], cols[j])),
+                );
+                for i in 0..self.pairs.len() {
+                    let (r, d) = self.pairs[i];
                     self.track_matched[r] = true;
                     self.det_matched[d] = true;
                     self.apply(r, &detections[d].bbox);
@@ -311,8 +350,6 @@ impl FrameTracker for OcSortTracker {
             }
             let det = &detections[d];
             let kf = ConstantVelocity::new(to_centre_area_aspect(&det.bbox), INITIAL);
-            let mut observed = [(0, det.bbox); KEPT];
-            observed[0] = (0, det.bbox);
             self.tracks.push(OcTrack {
                 id: self.next_id,
                 class: det.class,
@@ -320,9 +357,7 @@ impl FrameTracker for OcSortTracker {
                 predicted: det.bbox,
                 time_since_update: 0,
                 hit_streak: 0,
-                age: 0,
-                observed,
-                n_observed: 1,
+                trail: Trail::new(det.bbox),
                 at_last: kf,
                 direction: None,
             });
@@ -332,7 +367,14 @@ impl FrameTracker for OcSortTracker {
         for t in &self.tracks {
             if t.time_since_update < 1 && (t.hit_streak >= min_hits || frame_count <= min_hits) {
                 // the observation-centric output: the last observed box
-                self.out.push(Track { id: t.id, frame, class: t.class, bbox: t.last(), ground: None, velocity: None });
+                self.out.push(Track {
+                    id: t.id,
+                    frame,
+                    class: t.class,
+                    bbox: t.trail.last(),
+                    ground: None,
+                    velocity: None,
+                });
             }
         }
         self.tracks.retain(|t| t.time_since_update <= c.max_age);

@@ -178,15 +178,20 @@ pub(super) fn predict_box(
     time_since_update: &mut u32,
     hit_streak: &mut u32,
 ) -> Option<BBox> {
-    if kf.position()[2] + kf.velocity()[2] <= 0.0 {
-        kf.stop(2);
-    }
+    guard_area(kf);
     kf.predict(&NOISE);
     if *time_since_update > 0 {
         *hit_streak = 0;
     }
     *time_since_update = time_since_update.saturating_add(1);
     from_centre_area_aspect(kf.position())
+}
+
+/// SORT's guard before a prediction: an area about to go negative stops its velocity.
+pub(super) fn guard_area(kf: &mut ConstantVelocity<4>) {
+    if kf.position()[2] + kf.velocity()[2] <= 0.0 {
+        kf.stop(2);
+    }
 }
 
 /// A matched track: the filter takes the box and the counters move (`KalmanBoxTracker.update`).
@@ -198,7 +203,7 @@ fn update_track(t: &mut SortTrack, bbox: &BBox) {
 
 /// Whether the pairs with cost strictly below `limit` form a one-to-one matching; if so marks
 /// their rows and columns.
-fn unique_pairs(cost: &CostMatrix, limit: f64, rows: &mut [bool], cols: &mut [bool]) -> bool {
+pub(super) fn unique_pairs(cost: &CostMatrix, limit: f64, rows: &mut [bool], cols: &mut [bool]) -> bool {
     for r in 0..cost.rows() {
         for c in 0..cost.cols() {
             if cost.get(r, c) < limit {

@@ -28,6 +28,7 @@ use super::boxes::centred_at;
 use super::cmc::ImageMotion;
 use super::gallery::{frame_features, mark, Gallery, Ring};
 use super::kalman::{AxisNoise, ConstantVelocity};
+use super::ocsort::{agreement, direction, Trail};
 use super::{remember, FrameTracker, History};
 use vibe_shared::{BBox, Detection, GroundPoint, ImagePoint, RoadUserClass, Track};
 
@@ -115,13 +116,6 @@ pub struct ViBeConfig {
 
 /// How far back (frames) the momentum's direction is taken from (OC-SORT's `delta_t`).
 pub const MOMENTUM_FRAMES: u32 = 3;
-
-/// Observations a track keeps for the momentum's look-back.
-const TRAIL: usize = 4;
-
-/// A track's last observed positions with its age (predictions made) at each, newest last; how
-/// many are kept; its age now; and its observed direction of motion (unit vector), if known.
-type Trail = ([([f64; 2], u32); TRAIL], usize, u32, Option<[f64; 2]>);
 
 impl Default for ViBeConfig {
     fn default() -> Self {
@@ -326,11 +320,12 @@ struct ViBeTrack {
     /// Set when the lifecycle deletes the track; removed at the end of the frame.
     deleted: bool,
     kf: ConstantVelocity<2>,
-    /// The filter just after its last observation, that observation, and the predictions made
-    /// since (the re-update's starting point).
-    observed: (ConstantVelocity<2>, [f64; 2], u32),
-    /// The momentum's look-back ([`Trail`]).
-    trail: Trail,
+    /// The filter just after its last observation (the re-update's starting point).
+    at_last: ConstantVelocity<2>,
+    /// Its observed positions (the re-update's line, the momentum's look-back).
+    trail: Trail<[f64; 2]>,
+    /// Its observed direction of motion (unit vector), if known.
+    direction: Option<[f64; 2]>,
     /// Object height (tracking units) of the last match: the scale of this track's noise.
     unit: f64,
     last_box: BBox,
@@ -418,8 +413,7 @@ impl<P: Projector> ViBeTracker<P> {
         self.det_low.extend(self.located.iter().zip(detections).map(|(l, d)| l.is_some() && low(d)));
         for t in &mut self.tracks {
             t.kf.predict(&noise(&c, t.unit));
-            t.observed.2 = t.observed.2.saturating_add(1);
-            t.trail.2 = t.trail.2.saturating_add(1);
+            t.trail.predicted();
         }
         self.assigned.clear();
         self.assigned.resize(self.tracks.len(), None);
@@ -469,12 +463,13 @@ impl<P: Projector> ViBeTracker<P> {
                 if with_features && gallery.distance(&t.ring, features, d).is_some_and(|cos| cos > c.max_cosine) {
                     return f64::INFINITY;
                 }
-                let momentum = match (c.momentum > 0.0, t.trail.3, located[d]) {
-                    (true, Some(v), Some(l)) => direction(previous(&t.trail), l.position).map_or(0.0, |w| {
-                        let cos = (v[0] * w[0] + v[1] * w[1]).clamp(-1.0, 1.0);
-                        let score = if dets[d].score.is_finite() { dets[d].score.clamp(0.0, 1.0) } else { 1.0 };
-                        c.momentum * score * (std::f64::consts::FRAC_PI_2 - cos.acos()) / std::f64::consts::PI
-                    }),
+                let momentum = match (c.momentum > 0.0, t.direction, located[d]) {
+                    (true, Some(v), Some(l)) => {
+                        direction(t.trail.previous(MOMENTUM_FRAMES), l.position).map_or(0.0, |w| {
+                            let score = if dets[d].score.is_finite() { dets[d].score.clamp(0.0, 1.0) } else { 1.0 };
+                            c.momentum * score * agreement(v, w)
+                        })
+                    }
                     _ => 0.0,
                 };
                 // shifted by the largest bonus so that no cost is negative
@@ -568,8 +563,7 @@ impl<P: Projector> ViBeTracker<P> {
         let c = self.config;
         for t in &mut self.tracks {
             t.kf.predict(&noise(&c, t.unit));
-            t.observed.2 = t.observed.2.saturating_add(1);
-            t.trail.2 = t.trail.2.saturating_add(1);
+            t.trail.predicted();
             if t.phase != Phase::Tentative {
                 match next_phase(t.phase, Event::Missed, &c) {
                     Some(p) => t.phase = p,
@@ -590,13 +584,9 @@ impl<P: Projector> ViBeTracker<P> {
         let s = motion.scale();
         for t in &mut self.tracks {
             t.kf.transform(motion.a, motion.t);
-            t.observed.0.transform(motion.a, motion.t);
-            t.observed.1 = motion.apply(t.observed.1);
-            let n = t.trail.1;
-            for e in &mut t.trail.0[..n] {
-                e.0 = motion.apply(e.0);
-            }
-            t.trail.3 = t.trail.3.and_then(|v| {
+            t.at_last.transform(motion.a, motion.t);
+            t.trail.map(|p| motion.apply(p));
+            t.direction = t.direction.and_then(|v| {
                 let w = motion.apply_vector(v);
                 let len = w[0].hypot(w[1]);
                 (len > 1e-12).then(|| [w[0] / len, w[1] / len])
@@ -646,11 +636,11 @@ impl<P: Projector> ViBeTracker<P> {
         let Some(l) = self.located.get(index).copied().flatten() else { return };
         let q = noise(&c, l.unit);
         let t = &mut self.tracks[i];
-        let (at_obs, from, steps) = t.observed;
+        let (from, steps) = (t.trail.last(), t.trail.since_last());
         if c.reupdate && steps > 1 {
             // roll back to the last observation and re-run the gap along a straight line
             let qp = noise(&c, t.unit);
-            t.kf = at_obs;
+            t.kf = t.at_last;
             for k in 1..=steps {
                 let a = f64::from(k) / f64::from(steps);
                 t.kf.predict(&qp);
@@ -660,16 +650,9 @@ impl<P: Projector> ViBeTracker<P> {
         } else {
             t.kf.update(l.position, &q);
         }
-        t.observed = (t.kf, l.position, 0);
-        let from = previous(&t.trail);
-        let (trail, n, age, dir) = &mut t.trail;
-        *dir = direction(from, l.position).or(*dir);
-        if *n == TRAIL {
-            trail.copy_within(1.., 0);
-            *n -= 1;
-        }
-        trail[*n] = (l.position, *age);
-        *n += 1;
+        t.at_last = t.kf;
+        t.direction = direction(t.trail.previous(MOMENTUM_FRAMES), l.position).or(t.direction);
+        t.trail.push(l.position);
         t.streak = if t.last_box.iou(&d.bbox) >= c.min_iou { t.streak.saturating_add(1) } else { 0 };
         t.last_box = d.bbox;
         t.unit = l.unit;
@@ -719,8 +702,9 @@ impl<P: Projector> ViBeTracker<P> {
             phase: Phase::Tentative,
             deleted: false,
             kf: ConstantVelocity::new(l.position, [(p * p, v * v); 2]),
-            observed: (ConstantVelocity::new(l.position, [(p * p, v * v); 2]), l.position, 0),
-            trail: ([(l.position, 0); TRAIL], 1, 0, None),
+            at_last: ConstantVelocity::new(l.position, [(p * p, v * v); 2]),
+            trail: Trail::new(l.position),
+            direction: None,
             unit: l.unit,
             last_box: d.bbox,
             streak: 0,
@@ -733,21 +717,6 @@ impl<P: Projector> ViBeTracker<P> {
         let row = self.row(i, frame, d);
         remember(&mut self.tracks[i].history, row);
     }
-}
-
-/// OC-SORT's `k_previous_obs`: the observation made [`MOMENTUM_FRAMES`] predictions ago, else
-/// the oldest one since, else the last.
-fn previous(trail: &Trail) -> [f64; 2] {
-    let (obs, n, age, _) = trail;
-    let since = age.saturating_sub(MOMENTUM_FRAMES);
-    obs[..*n].iter().find(|(_, a)| *a >= since).or(obs[..*n].last()).map_or([0.0; 2], |o| o.0)
-}
-
-/// The unit vector from `a` to `b`, `None` when they coincide.
-fn direction(a: [f64; 2], b: [f64; 2]) -> Option<[f64; 2]> {
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    let n = dx.hypot(dy);
-    (n > 1e-9 && n.is_finite()).then(|| [dx / n, dy / n])
 }
 
 /// The Kalman noise of a track whose object is `unit` high (tracking units).
