@@ -16,6 +16,7 @@ use vibe_shared::formats::scene::write_scene;
 use vibe_shared::formats::trajectory::{write_trajectories, TrajectoryTable};
 use vibe_shared::{RoadUserClass, TrajectoryPoint};
 use vibe_trainer::eval::cli::{evaluate, EvalArgs};
+use vibe_trainer::eval::protocol::AfterGoal;
 use vibe_trainer::learn::config::{Algorithm, TrainConfig};
 use vibe_trainer::learn::train::{train, TrainRequest};
 use vibe_trainer::prepare::{run as prepare, PrepareConfig};
@@ -127,6 +128,7 @@ fn a_lanelet2_map_and_interaction_csv_go_through_prepare_train_and_eval() {
         seeds: vec![],
         window: 4000,
         max_snapshots: 0,
+        after_goal: AfterGoal::Leave,
         out: dir.path().join("eval"),
     })
     .expect("eval");

@@ -3,7 +3,7 @@
 //! speed metric — so the metrics can fail.
 
 use std::sync::Arc;
-use vibe_trainer::eval::protocol::{stats, DriverSpec, Split};
+use vibe_trainer::eval::protocol::{simulate as roll, stats, AfterGoal, DriverSpec, ExpertDriver, LinearDriver, Split};
 use vibe_trainer::sim::expert::{simulate, ExpertConfig};
 use vibe_trainer::sim::record::Recording;
 use vibe_trainer::sim::world::{SceneIndex, SimConfig};
@@ -24,8 +24,8 @@ fn expert_replay_is_at_the_floor_and_doing_nothing_fails() {
     assert!(s.windows.iter().all(|w| w.steps == 300));
     let cfg = SimConfig { end_on_collision: false, ..Default::default() };
     let dir = tempfile::tempdir().unwrap();
-    let expert = s.evaluate(&s.scene, &DriverSpec::Expert, cfg, &[None], Some((dir.path(), "expert"))).unwrap();
-    let zero = s.evaluate(&s.scene, &DriverSpec::Zero, cfg, &[None], None).unwrap();
+    let expert = s.evaluate(&s.scene, &DriverSpec::Expert, cfg, AfterGoal::Leave, &[None], Some((dir.path(), "expert"))).unwrap();
+    let zero = s.evaluate(&s.scene, &DriverSpec::Zero, cfg, AfterGoal::Leave, &[None], None).unwrap();
     let (method, pairs) = s.floor();
     assert_eq!((method, pairs.len()), ("alternate-windows", 2));
     let (e, z, f) =
@@ -73,8 +73,52 @@ fn a_short_recording_is_one_window_and_the_floor_its_two_halves() {
     assert!(pairs[0]["jsd_speed"].unwrap() > 0.0);
     // seeds are ignored by drivers without noise, and results are deterministic
     let cfg = SimConfig { end_on_collision: false, ..Default::default() };
-    let a = s.evaluate(&s.scene, &DriverSpec::Zero, cfg, &[Some(1), Some(2)], None).unwrap();
-    let b = s.evaluate(&s.scene, &DriverSpec::Zero, cfg, &[Some(1), Some(2)], None).unwrap();
+    let a = s.evaluate(&s.scene, &DriverSpec::Zero, cfg, AfterGoal::Leave, &[Some(1), Some(2)], None).unwrap();
+    let b = s.evaluate(&s.scene, &DriverSpec::Zero, cfg, AfterGoal::Leave, &[Some(1), Some(2)], None).unwrap();
     assert_eq!(a.len(), 2);
     assert_eq!(a, b);
+}
+
+#[test]
+fn a_vehicle_that_reaches_its_goal_early_leaves_and_is_scored_by_its_recorded_end() {
+    // the straight-line baseline reaches its goal before its recording ends, then stops there
+    let s = split(300, 60.0);
+    let cfg = SimConfig::default();
+    let w = s.windows[0];
+    let run = |after: AfterGoal, linear: bool| {
+        if linear {
+            roll(&s.scene, &s.rec, cfg, after, w.start_frame, w.steps, &mut LinearDriver).unwrap()
+        } else {
+            roll(&s.scene, &s.rec, cfg, after, w.start_frame, w.steps, &mut ExpertDriver).unwrap()
+        }
+    };
+    let (leave, stay) = (run(AfterGoal::Leave, true), run(AfterGoal::Stay, true));
+    // the same vehicles are driven and the same ones finish inside the window: the denominator
+    // of the goal-failure rate does not depend on when a vehicle arrives
+    assert_eq!((leave.driven, leave.finished), (stay.driven, stay.finished));
+    assert!(leave.finished > 0);
+    assert!(leave.failed <= stay.failed);
+    // vehicles left at their goal: fewer rows, and each driven track that vanished before its
+    // recorded end did so within reach of its goal
+    assert!(leave.points.len() < stay.points.len(), "{} vs {}", leave.points.len(), stay.points.len());
+    let mut last: std::collections::BTreeMap<u32, &vibe_shared::TrajectoryPoint> = Default::default();
+    for (p, &c) in leave.points.iter().zip(&leave.controlled) {
+        if c {
+            last.insert(p.track_id, p);
+        }
+    }
+    let mut early = 0;
+    for (id, p) in last {
+        let t = &s.rec.tracks[s.rec.track_index(id).unwrap()];
+        if p.frame_id < t.last_frame().min(w.start_frame + w.steps as u32 - 1) {
+            early += 1;
+            let end = t.states.last().unwrap().position();
+            let (goal, reach) = s.scene.goal_and_reach(end, &cfg);
+            assert!(s.scene.within_reach(goal, vibe_shared::GroundPoint::new(p.x, p.y), reach), "track {id} left at {p:?}");
+        }
+    }
+    assert!(early > 0, "no vehicle arrived early");
+    // the replay is the data: never released early
+    let (e_leave, e_stay) = (run(AfterGoal::Leave, false), run(AfterGoal::Stay, false));
+    assert_eq!(e_leave.points, e_stay.points);
 }

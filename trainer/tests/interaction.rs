@@ -11,7 +11,7 @@ use vibe_shared::formats::lanelet2::{read_lanelet2, ImportOptions};
 use vibe_shared::formats::trajectory::{read_trajectories, write_trajectories, TrajectoryTable};
 use vibe_shared::{GroundPoint, TrajectoryPoint};
 use vibe_trainer::eval::metrics::samples;
-use vibe_trainer::eval::protocol::{simulate, ExpertDriver};
+use vibe_trainer::eval::protocol::{simulate, AfterGoal, ExpertDriver};
 use vibe_trainer::sim::grid::EdgeKind;
 use vibe_trainer::sim::lidar::{LidarConfig, ScanBuffer};
 use vibe_trainer::sim::record::Recording;
@@ -94,7 +94,7 @@ fn a_replay_scores_as_the_data() {
     let rec = recording(&pts, &scene);
     assert_eq!(rec.starts_off_road, vec![6], "only track 6 starts beyond the 1 m tolerance");
     let rolled =
-        simulate(&scene, &rec, SimConfig::default(), rec.first_frame, rec.frames(), &mut ExpertDriver).unwrap();
+        simulate(&scene, &rec, SimConfig::default(), AfterGoal::Leave, rec.first_frame, rec.frames(), &mut ExpertDriver).unwrap();
     let vehicles = rec.tracks.len();
     assert_eq!((rolled.driven, rolled.finished, rolled.failed), (vehicles, vehicles, 0));
     let data = samples(&pts, &scene, rec.dt);
@@ -116,7 +116,7 @@ fn a_window_of_one_vehicle_counts_it() {
     let rec = recording(&window, &scene);
     assert_eq!(rec.tracks.len(), 1);
     let rolled =
-        simulate(&scene, &rec, SimConfig::default(), rec.first_frame, rec.frames(), &mut ExpertDriver).unwrap();
+        simulate(&scene, &rec, SimConfig::default(), AfterGoal::Leave, rec.first_frame, rec.frames(), &mut ExpertDriver).unwrap();
     assert_eq!((rolled.driven, rolled.finished, rolled.failed), (1, 1, 0));
 }
 

@@ -4,6 +4,7 @@
 use std::collections::BTreeSet;
 use vibe_shared::formats::trajectory::{read_trajectories, write_trajectories, TrajectoryTable};
 use vibe_trainer::eval::cli::{run_rollout, RolloutArgs};
+use vibe_trainer::eval::protocol::AfterGoal;
 use vibe_trainer::sim::expert::{simulate, ExpertConfig};
 
 #[test]
@@ -25,6 +26,7 @@ fn rollout_keeps_the_windows_tracks_and_frames() {
             window: window.clone(),
             policy: policy.into(),
             seed: None,
+            after_goal: AfterGoal::Leave,
             out: out.clone(),
         };
         run_rollout(&a).unwrap();
@@ -49,6 +51,7 @@ fn rollout_keeps_the_windows_tracks_and_frames() {
         window: bad.clone(),
         policy: "builtin:expert".into(),
         seed: None,
+        after_goal: AfterGoal::Leave,
         out: dir.path().join("x.csv"),
     };
     let e = format!("{:#}", run_rollout(&a).unwrap_err());
@@ -58,6 +61,7 @@ fn rollout_keeps_the_windows_tracks_and_frames() {
         window,
         policy: dir.path().join("nope").display().to_string(),
         seed: None,
+        after_goal: AfterGoal::Leave,
         out: dir.path().join("x.csv"),
     };
     let e = format!("{:#}", run_rollout(&a).unwrap_err());

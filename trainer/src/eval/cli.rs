@@ -14,7 +14,7 @@
 //! window and seed); without it the mean action is used and a run is evaluated once per window.
 
 use super::metrics::{compare, metric_infos, samples};
-use super::protocol::{simulate, stats, write_rollout, DriverSpec, Split, Stat, WindowResult, DEFAULT_WINDOW};
+use super::protocol::{simulate, stats, write_rollout, AfterGoal, DriverSpec, Split, Stat, WindowResult, DEFAULT_WINDOW};
 use crate::learn::config::{SimSection, TrainConfig};
 use crate::sim::obs::ObsLayout;
 use crate::sim::record::Recording;
@@ -56,6 +56,11 @@ pub struct EvalArgs {
     /// included (0: all).
     #[arg(long, default_value_t = 0)]
     pub max_snapshots: usize,
+    /// A driven vehicle that reaches its goal before its recording ends: leaves the scene there
+    /// (as the recorded car leaves the view, and as in training), or stays, driven beyond its
+    /// route until its recorded last frame (the protocol before 2026-12-23).
+    #[arg(long, value_enum, default_value_t = AfterGoal::Leave)]
+    pub after_goal: AfterGoal,
     /// Output folder: eval.json, eval.md, rollouts/ (an earlier evaluation's rollouts/ there is replaced).
     #[arg(long)]
     pub out: PathBuf,
@@ -67,7 +72,8 @@ pub struct RolloutArgs {
     /// The scene map (GeoJSON).
     #[arg(long)]
     pub scene: PathBuf,
-    /// The window: trajectory CSV (every vehicle enters at its first row, leaves after its last).
+    /// The window: trajectory CSV (every vehicle enters at its first row, leaves after its last
+    /// or at its goal: see --after-goal).
     #[arg(long)]
     pub window: PathBuf,
     /// A training output folder, a .ot inside one, or builtin:expert / builtin:zero / builtin:cv /
@@ -77,6 +83,10 @@ pub struct RolloutArgs {
     /// Draw actions from the policy's Gaussian with this seed (default: the mean action).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// A driven vehicle that reaches its goal before its recording ends leaves the scene there,
+    /// or stays until its recorded last frame (as `vibe-train eval --after-goal`).
+    #[arg(long, value_enum, default_value_t = AfterGoal::Leave)]
+    pub after_goal: AfterGoal,
     /// Where to write the simulated trajectories (CSV, same columns plus controlled,
     /// window_start, policy).
     #[arg(long)]
@@ -357,6 +367,8 @@ pub struct EvalReport {
     pub validation: Option<String>,
     /// --window.
     pub window_steps: usize,
+    /// --after-goal.
+    pub after_goal: AfterGoal,
     /// Frame interval of the test data, s.
     pub dt_s: f64,
     /// --seeds.
@@ -421,7 +433,7 @@ pub fn evaluate(a: &EvalArgs) -> Result<EvalReport> {
             for (epoch, path) in &snaps {
                 let spec = src.spec(Some(path), &format!("{}-e{epoch:05}", src.name()))?;
                 check_layout(&spec, &sim_scene, &val.rec, cfg)?;
-                let r = val.evaluate(&sim_scene, &spec, cfg, &[None], None)?;
+                let r = val.evaluate(&sim_scene, &spec, cfg, a.after_goal, &[None], None)?;
                 let mean = |k: &str| Stat::of(r.iter().map(|w| w.metrics.get(k).copied().flatten())).mean;
                 let s = Stat { mean: mean("jsd_joint"), std: None, n: r.len() };
                 candidates.push(Candidate {
@@ -453,7 +465,7 @@ pub fn evaluate(a: &EvalArgs) -> Result<EvalReport> {
         let spec = src.spec(selected.as_ref().map(|s| s.1.as_path()), &label)?;
         check_layout(&spec, &sim_scene, &test.rec, cfg)?;
         let prefix = format!("r{i:02}-{label}").replace(['/', ' ', '\\'], "_");
-        let per_window = test.evaluate(&sim_scene, &spec, cfg, &seeds, Some((&roll_dir, &prefix)))?;
+        let per_window = test.evaluate(&sim_scene, &spec, cfg, a.after_goal, &seeds, Some((&roll_dir, &prefix)))?;
         let per_window: Vec<WindowResult> = per_window
             .into_iter()
             .map(|mut w| {
@@ -506,6 +518,7 @@ pub fn evaluate(a: &EvalArgs) -> Result<EvalReport> {
         test: a.test.display().to_string(),
         validation: a.val.as_ref().map(|p| p.display().to_string()),
         window_steps: a.window,
+        after_goal: a.after_goal,
         dt_s: test.rec.dt,
         eval_seeds: a.seeds.clone(),
         windows: test.windows.clone(),
@@ -532,12 +545,16 @@ fn cell(s: Option<&Stat>) -> String {
 pub fn markdown(r: &EvalReport) -> String {
     let infos = &r.metrics;
     let mut out = format!(
-        "Evaluation on {} ({} window(s) of {} steps, dt {:.4} s{}); mean ± std over windows{}.\n\n",
+        "Evaluation on {} ({} window(s) of {} steps, dt {:.4} s{}, {}); mean ± std over windows{}.\n\n",
         r.test,
         r.windows.len(),
         r.windows.first().map_or(0, |w| w.steps),
         r.dt_s,
         if r.eval_seeds.is_empty() { ", mean actions".to_string() } else { format!(", seeds {:?}", r.eval_seeds) },
+        match r.after_goal {
+            AfterGoal::Leave => "driven vehicles leave at their goal",
+            AfterGoal::Stay => "driven vehicles stay until their recorded last frame (--after-goal stay)",
+        },
         if r.eval_seeds.is_empty() { "" } else { " and seeds" }
     );
     out.push_str("| run | epoch |");
@@ -599,7 +616,7 @@ pub fn run_rollout(a: &RolloutArgs) -> Result<()> {
     check_layout(&spec, &scene, &rec, cfg)?;
     tch::set_num_threads(1);
     let mut driver = spec.build(a.seed)?;
-    let rolled = simulate(&scene, &rec, cfg, rec.first_frame, rec.frames(), driver.as_mut())
+    let rolled = simulate(&scene, &rec, cfg, a.after_goal, rec.first_frame, rec.frames(), driver.as_mut())
         .map_err(|e| anyhow::anyhow!("{}: {e}", a.window.display()))?;
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

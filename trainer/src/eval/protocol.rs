@@ -8,15 +8,22 @@
 //! **Simulation of a window.** The environment is reset at the window's first frame with
 //! [`Control::Vehicles`]: every vehicle present then, or entering later, is driven from its
 //! recorded state at that frame; pedestrians and others are played back. A driven vehicle leaves
-//! after its last recorded frame (the simulator's own goal release is switched off, so the same
-//! tracks exist on the same frames as in the data); collisions are counted, never terminate.
-//! Its goal (the exit its recorded track ends at, or that end point) counts as reached when its
-//! centre comes within the run's `goal_radius_m` of the goal region at any step (or within its
-//! recorded end's distance from that exit, when larger: [`SceneIndex::goal_and_reach`]).
+//! the scene when it reaches its goal ([`AfterGoal::Leave`], the default: the goal is where its
+//! recording leaves the camera's view or the map, so a car that gets there leaves as the recorded
+//! one does, and as in training), or else after its last recorded frame; collisions are counted,
+//! never terminate. Its goal (the exit its recorded track ends at, or that end point) counts as
+//! reached when its centre comes within the run's `goal_radius_m` of the goal region at any step
+//! (or within its recorded end's distance from that exit, when larger:
+//! [`SceneIndex::goal_and_reach`]). [`AfterGoal::Stay`] is the earlier protocol: a vehicle that
+//! reached its goal early goes on being driven there, beyond its route, until its recorded last
+//! frame (the same tracks on the same frames as the data, but cars lingering past the edge of
+//! the view, where nothing taught the policy to drive, block the cars behind them). The expert
+//! replay is never released early: it is the data.
 //!
 //! **Goal failure.** Of the driven vehicles whose recording ends inside the window (on its last
-//! frame included), the fraction that never reached their goal or that left the map at some
-//! step: went outside the bounding box of the scene and of every recorded position (recordings
+//! frame included; a vehicle released at its goal counts by its recorded last frame too, so the
+//! denominator does not depend on the policy), the fraction that never reached their goal or
+//! that left the map at some step: went outside the bounding box of the scene and of every recorded position (recordings
 //! run past the mapped roads). Vehicles recorded beyond the window's end are not counted (nor in
 //! the denominator). The expert replays the data state by state ([`Env::step_replay`]), so it
 //! scores as the data: no goal failure, and the data's own collisions and off-road steps.
@@ -360,8 +367,21 @@ impl Rolled {
 
 #[derive(Debug, Clone, Copy)]
 struct Episode {
+    track: usize,
     reached: bool,
     left_map: bool,
+}
+
+/// What happens to a driven vehicle that reaches its goal before its recording ends (see the
+/// module documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum AfterGoal {
+    /// It leaves the scene there (the default, as in training).
+    #[default]
+    Leave,
+    /// It goes on being driven until its recorded last frame (the earlier protocol).
+    Stay,
 }
 
 /// Simulate frames `start .. start + steps` of `rec` with every vehicle driven by `driver`.
@@ -370,6 +390,7 @@ pub fn simulate(
     scene: &Arc<SceneIndex>,
     rec: &Arc<Recording>,
     cfg: SimConfig,
+    after_goal: AfterGoal,
     start: u32,
     steps: usize,
     driver: &mut dyn Driver,
@@ -379,8 +400,9 @@ pub fn simulate(
         .map(|f| rec.active(f).iter().filter(|&&t| rec.tracks[t as usize].class.is_vehicle()).count())
         .max()
         .unwrap_or(0);
-    // no termination on collision, and no release at the goal: vehicles leave as recorded
-    let sim_cfg = SimConfig { end_on_collision: false, release_at_goal: false, ..cfg };
+    // no termination on collision; released at the goal unless told otherwise (the replay never)
+    let release_at_goal = after_goal == AfterGoal::Leave && !driver.replays();
+    let sim_cfg = SimConfig { end_on_collision: false, release_at_goal, ..cfg };
     // a slot freed in a step is reusable only in the next, so arrivals may need more than `most`
     let slots = 2 * most + 1;
     let mut env = Env::new(scene.clone(), rec.clone(), sim_cfg, slots);
@@ -390,6 +412,8 @@ pub fn simulate(
     env.reset(start, &Control::Vehicles)?;
     let bounds = map_bounds(scene, rec);
     let mut eps: Vec<Option<Episode>> = vec![None; slots];
+    // episodes of vehicles released at their goal: (track, episode), scored by the recorded end
+    let mut released: Vec<Episode> = Vec::new();
     let mut out = Rolled { points: Vec::new(), controlled: Vec::new(), driven: 0, finished: 0, failed: 0, overflow: 0 };
     let check = |env: &Env, k: usize, ep: &mut Episode| {
         if let Some(s) = env.slot_state(k) {
@@ -406,8 +430,8 @@ pub fn simulate(
         }
     };
     for (k, e) in eps.iter_mut().enumerate() {
-        if env.slot_track(k).is_some() {
-            let mut ep = Episode { reached: false, left_map: false };
+        if let Some(track) = env.slot_track(k) {
+            let mut ep = Episode { track, reached: false, left_map: false };
             check(&env, k, &mut ep);
             *e = Some(ep);
             out.driven += 1;
@@ -435,13 +459,19 @@ pub fn simulate(
         }
         for k in 0..slots {
             let i = info[k];
-            if i.timeout {
+            if i.done && i.goal && !i.timeout {
+                // left at its goal (release_at_goal): its slot is free from the next step on
+                if let Some(mut ep) = eps[k].take() {
+                    ep.reached = true;
+                    released.push(ep);
+                }
+            } else if i.timeout {
                 if let Some(ep) = eps[k].take() {
                     out.finished += 1;
                     out.failed += (!ep.reached || ep.left_map) as usize;
                 }
-            } else if i.entered {
-                let mut ep = Episode { reached: false, left_map: false };
+            } else if let (true, Some(track)) = (i.entered, env.slot_track(k)) {
+                let mut ep = Episode { track, reached: false, left_map: false };
                 check(&env, k, &mut ep);
                 eps[k] = Some(ep);
                 out.driven += 1;
@@ -461,6 +491,12 @@ pub fn simulate(
                 out.finished += 1;
                 out.failed += (!ep.reached || ep.left_map) as usize;
             }
+        }
+    }
+    for ep in released {
+        if rec.tracks[ep.track].last_frame() <= end {
+            out.finished += 1;
+            out.failed += ep.left_map as usize;
         }
     }
     out.overflow = env.overflow;
@@ -548,6 +584,7 @@ impl Split {
         sim_scene: &Arc<SceneIndex>,
         spec: &DriverSpec,
         cfg: SimConfig,
+        after_goal: AfterGoal,
         seeds: &[Option<u64>],
         rollouts: Option<(&Path, &str)>,
     ) -> Result<Vec<WindowResult>> {
@@ -557,7 +594,7 @@ impl Split {
             .map(|&(wi, seed)| {
                 let w = self.windows[wi];
                 let mut driver = spec.build(seed.map(|s| s ^ (wi as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)))?;
-                let rolled = simulate(sim_scene, &self.rec, cfg, w.start_frame, w.steps, driver.as_mut())
+                let rolled = simulate(sim_scene, &self.rec, cfg, after_goal, w.start_frame, w.steps, driver.as_mut())
                     .with_context(|| format!("window {wi} (frame {})", w.start_frame))?;
                 let sim = samples(&rolled.points, &self.scene, self.rec.dt);
                 let mut metrics = compare(&self.data[wi], &sim, &self.grids);

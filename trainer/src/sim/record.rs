@@ -13,9 +13,18 @@
 //! refuses, so every file `prepare` writes builds. Where a vehicle is, is a fact of the data and
 //! never a refusal: with a scene, the vehicles that start off-road (beyond the tolerance) are
 //! counted in [`Recording::starts_off_road`] and simulated from there.
+//!
+//! **Velocities and headings come from the positions**, whatever the source's vx, vy and psi_rad
+//! columns hold ([`states_from_positions`]): a driven agent's velocity in the simulator is its
+//! displacement over the last step and its heading that displacement's direction, so a replayed
+//! state (what the learner is shown) must mean the same. A tracker's columns do not: its Kalman
+//! velocity starts every track at 0 m/s and lags behind (0.9 m/s one frame after a car entered
+//! at 3.5 m/s, 1 m/s below the displacements mid-track, on the demo's data), so every driven car
+//! entered the simulator "standing", with headings 19–32° off its direction of motion.
 
 use super::grid::EdgeGrid;
 use std::collections::BTreeMap;
+use vibe_shared::motion::HeadingHold;
 use vibe_shared::{GroundPoint, RoadUserClass, TrajectoryPoint};
 
 /// The kinematic state of one agent at one frame.
@@ -176,7 +185,7 @@ impl Recording {
                     starts_off_road.push(id);
                 }
             }
-            let states = rows.iter().map(|p| State::of(p)).collect();
+            let states = states_from_positions(rows, dt);
             tracks.push(TrackRecord {
                 id,
                 class: head.agent_type,
@@ -239,6 +248,38 @@ impl Recording {
             width: t.width,
         }
     }
+}
+
+/// Half-width of the centred difference that gives a recorded state's velocity, seconds.
+pub const VELOCITY_HALF_WINDOW_S: f64 = 0.2;
+
+/// The states of one track (rows sorted by frame, contiguous, `dt` seconds apart): positions as
+/// recorded; velocity the centred difference of the positions over ±[`VELOCITY_HALF_WINDOW_S`]
+/// (at least one frame; the window shrinks at the ends, one-sided at the first and last row);
+/// heading the velocity's direction, held while slower than
+/// [`vibe_shared::motion::MIN_HEADING_SPEED`] ([`HeadingHold`], from the first moving heading;
+/// the recorded heading for a track that never moves). A single row keeps its recorded state.
+pub fn states_from_positions(rows: &[&TrajectoryPoint], dt: f64) -> Vec<State> {
+    let n = rows.len();
+    if n < 2 {
+        return rows.iter().map(|p| State::of(p)).collect();
+    }
+    let half = ((VELOCITY_HALF_WINDOW_S / dt).round() as usize).max(1);
+    let v: Vec<(f64, f64)> = (0..n)
+        .map(|i| {
+            let m = half.min(i).min(n - 1 - i);
+            // the ends: one-sided over the nearest `half` frames
+            let (a, b) = if m > 0 { (i - m, i + m) } else if i == 0 { (0, half.min(n - 1)) } else { (i - half.min(i), i) };
+            let span = (b - a) as f64 * dt;
+            ((rows[b].x - rows[a].x) / span, (rows[b].y - rows[a].y) / span)
+        })
+        .collect();
+    let first = v.iter().find_map(|q| HeadingHold::moving(q.0, q.1)).unwrap_or(rows[0].psi_rad);
+    let mut heading = HeadingHold::new(Some(first));
+    rows.iter()
+        .zip(v)
+        .map(|(p, (vx, vy))| State { x: p.x, y: p.y, vx, vy, psi: heading.update(vx, vy) })
+        .collect()
 }
 
 /// Why the simulator cannot play back one track (its rows sorted by frame, `dt` seconds
@@ -386,5 +427,36 @@ mod tests {
         odd.timestamp_ms = 250;
         let rate = Recording::new(&[pt(7, 1, 0.0), pt(7, 2, 0.1), pt(8, 2, 5.0), odd]).unwrap_err();
         assert!(rate.to_string().starts_with("track 8 frame 3: 50.0 ms per frame here"), "{rate}");
+    }
+
+    #[test]
+    fn velocities_and_headings_come_from_the_positions() {
+        // a tracker's columns: every row "standing" and heading east, while the car drives north
+        // at 2 m/s (0.2 m per 0.1 s frame)
+        let rows: Vec<TrajectoryPoint> = (0..12)
+            .map(|f| TrajectoryPoint { vx: 0.0, y: 0.2 * f as f64, x: 3.0, ..pt(4, f, 3.0) })
+            .collect();
+        let r = Recording::new(&rows).unwrap();
+        let states = &r.tracks[0].states;
+        for s in states {
+            assert!((s.vy - 2.0).abs() < 1e-9 && s.vx.abs() < 1e-9, "{s:?}");
+            assert!((s.psi - std::f64::consts::FRAC_PI_2).abs() < 1e-9, "{s:?}");
+            assert_eq!(s.x, 3.0);
+        }
+        // a standing track keeps its recorded heading; a single row keeps its recorded state
+        let still: Vec<TrajectoryPoint> = (0..5).map(|f| TrajectoryPoint { psi_rad: 1.0, ..pt(5, f, 1.0) }).collect();
+        let r = Recording::new(&still).unwrap();
+        assert!(r.tracks[0].states.iter().all(|s| s.psi == 1.0 && s.speed() == 0.0));
+        let r = Recording::new(&[pt(6, 0, 1.0), pt(9, 0, 2.0), pt(9, 1, 2.1)]).unwrap();
+        assert_eq!(r.tracks[0].states[0].vx, 1.0);
+        // accelerating from rest: the first rows are standing (heading held at the first moving
+        // one), later ones move; the window is ±0.2 s = 2 frames at 10 Hz
+        let acc: Vec<TrajectoryPoint> =
+            (0..20).map(|f| pt(7, f, if f < 5 { 0.0 } else { 0.05 * ((f - 5) * (f - 5)) as f64 })).collect();
+        let r = Recording::new(&acc).unwrap();
+        let v: Vec<f64> = r.tracks[0].states.iter().map(State::speed).collect();
+        assert_eq!(v[0], 0.0);
+        assert!((v[10] - (0.05 * (49.0 - 9.0)) / 0.4).abs() < 1e-9, "{v:?}");
+        assert!(r.tracks[0].states.iter().all(|s| s.psi == 0.0));
     }
 }
