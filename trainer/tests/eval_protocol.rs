@@ -24,7 +24,9 @@ fn expert_replay_is_at_the_floor_and_doing_nothing_fails() {
     assert!(s.windows.iter().all(|w| w.steps == 300));
     let cfg = SimConfig { end_on_collision: false, ..Default::default() };
     let dir = tempfile::tempdir().unwrap();
-    let expert = s.evaluate(&s.scene, &DriverSpec::Expert, cfg, AfterGoal::Leave, &[None], Some((dir.path(), "expert"))).unwrap();
+    let expert = s
+        .evaluate(&s.scene, &DriverSpec::Expert, cfg, AfterGoal::Leave, &[None], Some((dir.path(), "expert")))
+        .unwrap();
     let zero = s.evaluate(&s.scene, &DriverSpec::Zero, cfg, AfterGoal::Leave, &[None], None).unwrap();
     let (method, pairs) = s.floor();
     assert_eq!((method, pairs.len()), ("alternate-windows", 2));
@@ -114,7 +116,10 @@ fn a_vehicle_that_reaches_its_goal_early_leaves_and_is_scored_by_its_recorded_en
             early += 1;
             let end = t.states.last().unwrap().position();
             let (goal, reach) = s.scene.goal_and_reach(end, &cfg);
-            assert!(s.scene.within_reach(goal, vibe_shared::GroundPoint::new(p.x, p.y), reach), "track {id} left at {p:?}");
+            assert!(
+                s.scene.within_reach(goal, vibe_shared::GroundPoint::new(p.x, p.y), reach),
+                "track {id} left at {p:?}"
+            );
         }
     }
     assert!(early > 0, "no vehicle arrived early");

@@ -93,8 +93,16 @@ fn a_replay_scores_as_the_data() {
     let pts = points();
     let rec = recording(&pts, &scene);
     assert_eq!(rec.starts_off_road, vec![6], "only track 6 starts beyond the 1 m tolerance");
-    let rolled =
-        simulate(&scene, &rec, SimConfig::default(), AfterGoal::Leave, rec.first_frame, rec.frames(), &mut ExpertDriver).unwrap();
+    let rolled = simulate(
+        &scene,
+        &rec,
+        SimConfig::default(),
+        AfterGoal::Leave,
+        rec.first_frame,
+        rec.frames(),
+        &mut ExpertDriver,
+    )
+    .unwrap();
     let vehicles = rec.tracks.len();
     assert_eq!((rolled.driven, rolled.finished, rolled.failed), (vehicles, vehicles, 0));
     let data = samples(&pts, &scene, rec.dt);
@@ -115,8 +123,16 @@ fn a_window_of_one_vehicle_counts_it() {
     let window: Vec<TrajectoryPoint> = points().into_iter().filter(|p| p.frame_id < 30).collect();
     let rec = recording(&window, &scene);
     assert_eq!(rec.tracks.len(), 1);
-    let rolled =
-        simulate(&scene, &rec, SimConfig::default(), AfterGoal::Leave, rec.first_frame, rec.frames(), &mut ExpertDriver).unwrap();
+    let rolled = simulate(
+        &scene,
+        &rec,
+        SimConfig::default(),
+        AfterGoal::Leave,
+        rec.first_frame,
+        rec.frames(),
+        &mut ExpertDriver,
+    )
+    .unwrap();
     assert_eq!((rolled.driven, rolled.finished, rolled.failed), (1, 1, 0));
 }
 

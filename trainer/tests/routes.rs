@@ -166,9 +166,14 @@ fn a_bc_policy_stays_on_the_road_in_closed_loop_on_held_out_traffic() {
     // held-out traffic of another seed, one window of every vehicle under the policy
     let split = Split::new(scene.clone(), held_out, 4000);
     let sim = SimConfig { end_on_collision: false, ..cfg.sim.sim_config() };
-    let bc = stats(split.evaluate(&scene, &spec, sim, AfterGoal::Leave, &[None], None).unwrap().iter().map(|w| &w.metrics));
+    let bc =
+        stats(split.evaluate(&scene, &spec, sim, AfterGoal::Leave, &[None], None).unwrap().iter().map(|w| &w.metrics));
     let cv = stats(
-        split.evaluate(&scene, &DriverSpec::ConstantVelocity, sim, AfterGoal::Leave, &[None], None).unwrap().iter().map(|w| &w.metrics),
+        split
+            .evaluate(&scene, &DriverSpec::ConstantVelocity, sim, AfterGoal::Leave, &[None], None)
+            .unwrap()
+            .iter()
+            .map(|w| &w.metrics),
     );
     let m = |st: &std::collections::BTreeMap<String, vibe_trainer::eval::protocol::Stat>, k: &str| st[k].mean.unwrap();
     // diagnosis 2: one vehicle at a time under the policy, the others replayed

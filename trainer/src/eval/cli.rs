@@ -14,7 +14,9 @@
 //! window and seed); without it the mean action is used and a run is evaluated once per window.
 
 use super::metrics::{compare, metric_infos, samples};
-use super::protocol::{simulate, stats, write_rollout, AfterGoal, DriverSpec, Split, Stat, WindowResult, DEFAULT_WINDOW};
+use super::protocol::{
+    simulate, stats, write_rollout, AfterGoal, DriverSpec, Split, Stat, WindowResult, DEFAULT_WINDOW,
+};
 use crate::learn::config::{SimSection, TrainConfig};
 use crate::sim::obs::ObsLayout;
 use crate::sim::record::Recording;

@@ -269,17 +269,20 @@ pub fn states_from_positions(rows: &[&TrajectoryPoint], dt: f64) -> Vec<State> {
         .map(|i| {
             let m = half.min(i).min(n - 1 - i);
             // the ends: one-sided over the nearest `half` frames
-            let (a, b) = if m > 0 { (i - m, i + m) } else if i == 0 { (0, half.min(n - 1)) } else { (i - half.min(i), i) };
+            let (a, b) = if m > 0 {
+                (i - m, i + m)
+            } else if i == 0 {
+                (0, half.min(n - 1))
+            } else {
+                (i - half.min(i), i)
+            };
             let span = (b - a) as f64 * dt;
             ((rows[b].x - rows[a].x) / span, (rows[b].y - rows[a].y) / span)
         })
         .collect();
     let first = v.iter().find_map(|q| HeadingHold::moving(q.0, q.1)).unwrap_or(rows[0].psi_rad);
     let mut heading = HeadingHold::new(Some(first));
-    rows.iter()
-        .zip(v)
-        .map(|(p, (vx, vy))| State { x: p.x, y: p.y, vx, vy, psi: heading.update(vx, vy) })
-        .collect()
+    rows.iter().zip(v).map(|(p, (vx, vy))| State { x: p.x, y: p.y, vx, vy, psi: heading.update(vx, vy) }).collect()
 }
 
 /// Why the simulator cannot play back one track (its rows sorted by frame, `dt` seconds
@@ -433,9 +436,8 @@ mod tests {
     fn velocities_and_headings_come_from_the_positions() {
         // a tracker's columns: every row "standing" and heading east, while the car drives north
         // at 2 m/s (0.2 m per 0.1 s frame)
-        let rows: Vec<TrajectoryPoint> = (0..12)
-            .map(|f| TrajectoryPoint { vx: 0.0, y: 0.2 * f as f64, x: 3.0, ..pt(4, f, 3.0) })
-            .collect();
+        let rows: Vec<TrajectoryPoint> =
+            (0..12).map(|f| TrajectoryPoint { vx: 0.0, y: 0.2 * f as f64, x: 3.0, ..pt(4, f, 3.0) }).collect();
         let r = Recording::new(&rows).unwrap();
         let states = &r.tracks[0].states;
         for s in states {
