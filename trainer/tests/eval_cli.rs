@@ -114,7 +114,28 @@ fn eval_and_rollout_from_the_command_line() {
         let t = vibe_shared::formats::trajectory::read_trajectories(p).unwrap();
         t.points().map(|p| (p.track_id, p.frame_id)).collect::<std::collections::BTreeSet<_>>()
     };
-    assert_eq!(keys(&rolled), keys(&window));
+    // a car that reaches its goal early leaves there: a subset of the window's rows
+    assert!(keys(&rolled).is_subset(&keys(&window)));
+    // kept until its recorded last frame (--after-goal stay): exactly the window's rows
+    let stayed = d.join("stayed.csv");
+    let (ok, _, err) = run(
+        bin,
+        &[
+            "rollout",
+            "--scene",
+            s(&scene),
+            "--window",
+            s(&window),
+            "--policy",
+            s(&runs),
+            "--after-goal",
+            "stay",
+            "--out",
+            s(&stayed),
+        ],
+    );
+    assert!(ok, "{err}");
+    assert_eq!(keys(&stayed), keys(&window));
 
     // bad input: one line naming the file
     let missing = d.join("no-such-run");
