@@ -2,7 +2,7 @@
 //! sample is loaned from shared memory once and never allocates.
 
 use iceoryx2::prelude::ZeroCopySend;
-use vibe_shared::{BBox, RoadUserClass};
+use vibe_shared::{BBox, Detection, RoadUserClass};
 
 /// Most detections one frame can carry; the detector keeps the highest scores beyond this.
 pub const MAX_DETECTIONS: usize = 256;
@@ -56,6 +56,12 @@ impl DetectionMsg {
     /// The box in pixels.
     pub fn bbox(&self) -> BBox {
         BBox::new(self.bbox[0] as f64, self.bbox[1] as f64, self.bbox[2] as f64, self.bbox[3] as f64)
+    }
+
+    /// The detection it carries, on MOT frame `frame` (1-based), without a ground point (the
+    /// tracker projects boxes itself).
+    pub fn detection(&self, frame: u32) -> Detection {
+        Detection { frame, bbox: self.bbox(), score: f64::from(self.score), class: self.class(), ground: None }
     }
 }
 
@@ -327,6 +333,17 @@ impl FrameHeader {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_message_carries_its_detection() {
+        let m = DetectionMsg::new(BBox::new(10.0, 20.0, 30.0, 40.0), 0.75, Some(RoadUserClass::Bus));
+        let d = m.detection(12);
+        assert_eq!(
+            (d.frame, d.bbox, d.score, d.class, d.ground),
+            (12, BBox::new(10.0, 20.0, 30.0, 40.0), 0.75, Some(RoadUserClass::Bus), None)
+        );
+        assert_eq!(DetectionMsg::new(BBox::new(0.0, 0.0, 1.0, 1.0), 0.5, None).detection(1).class, None);
+    }
 
     #[test]
     fn batch_counts_overflow() {

@@ -129,13 +129,7 @@ pub(super) fn detector(ctx: &StageContext) -> anyhow::Result<()> {
             if let Some(e) = embedder.as_mut() {
                 let t = Instant::now();
                 to_embed.clear();
-                to_embed.extend(batch.as_slice().iter().map(|d| vibe_shared::Detection {
-                    frame: 0,
-                    bbox: d.bbox(),
-                    score: f64::from(d.score),
-                    class: d.class(),
-                    ground: None,
-                }));
+                to_embed.extend(batch.as_slice().iter().map(|d| d.detection(0)));
                 let dim = e.dim();
                 match e.embed_timed(&mat, &to_embed, &mut embed_times) {
                     Ok(features) => {

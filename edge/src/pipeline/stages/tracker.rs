@@ -126,13 +126,7 @@ pub(super) fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) ->
             times[(batch.frame % times.len() as u64) as usize] = (batch.frame, batch.timestamp_ns);
             let mot_frame = u32::try_from(batch.frame + 1).unwrap_or(u32::MAX);
             detections.clear();
-            detections.extend(batch.as_slice().iter().map(|d| vibe_shared::Detection {
-                frame: mot_frame,
-                bbox: d.bbox(),
-                score: f64::from(d.score),
-                class: d.class(),
-                ground: None,
-            }));
+            detections.extend(batch.as_slice().iter().map(|d| d.detection(mot_frame)));
             let dim = tracker.config().feature_dim;
             let features = batch.features().filter(|_| dim > 0);
             if features.is_some() && batch.embedding_dim as usize != dim && !told_mismatch {
