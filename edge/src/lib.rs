@@ -14,8 +14,10 @@
 //! - [`detect`]: the ONNX detector (YOLOX, FastestDet), its decoders and NMS.
 //! - [`config`]: the runtime's TOML configuration; [`export`]: the crash-safe exporter;
 //!   [`metrics`]: the Prometheus endpoint; [`supervisor`]: stage processes and restarts.
+//! - [`cli`]: the offline commands of the binary (`track`, `detect`, `crops`).
 
 pub mod appearance;
+pub mod cli;
 pub mod config;
 pub mod detect;
 pub mod doctor;

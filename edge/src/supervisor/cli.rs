@@ -89,19 +89,6 @@ pub enum BenchWhat {
     Embed(crate::appearance::cli::EmbedBenchArgs),
 }
 
-fn progress_bar(terminal: bool) -> indicatif::ProgressBar {
-    if !terminal {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new(0);
-    if let Ok(style) =
-        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} frames {per_sec} {msg}")
-    {
-        bar.set_style(style.progress_chars("=> "));
-    }
-    bar
-}
-
 /// `vibe-edge run`.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let loaded = Arc::new(config::load(&args.config)?);
@@ -125,7 +112,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let terminal = std::io::stderr().is_terminal();
-    let bar = progress_bar(terminal);
+    let bar = crate::cli::progress_bar(terminal);
     let (cfg, m, s, b) = (Arc::clone(&loaded), Arc::clone(&metrics), Arc::clone(&stop), bar.clone());
     let realtime = args.realtime;
     let handle = std::thread::spawn(move || crate::pipeline::run_threads(cfg, realtime, m, s, b));
