@@ -101,3 +101,20 @@ fn edge_modules_import_nothing_above_them() {
     check("edge/src/detect/", &["export", "pipeline", "supervisor"]);
     check("edge/src/export/", &["pipeline", "supervisor"]);
 }
+
+/// The trainer's simulator core (`sim/`) knows nothing of the synthetic world built on it
+/// (`synth/`: the built-in roundabout, its expert, the virtual camera) outside its tests and
+/// its benchmark, which drives the core with the expert's traffic.
+#[test]
+fn the_simulator_core_does_not_import_the_synthetic_world() {
+    let src = sources();
+    let core: Vec<&(String, String)> = src.iter().filter(|(p, _)| p.starts_with("trainer/src/sim/")).collect();
+    assert!(core.len() >= 8, "{} files in trainer/src/sim/", core.len());
+    for (p, t) in core {
+        if p.ends_with("/bench.rs") {
+            continue;
+        }
+        let body = t.split("#[cfg(test)]").next().unwrap_or(t);
+        assert!(!body.contains("crate::synth::"), "{p} imports crate::synth outside its tests");
+    }
+}

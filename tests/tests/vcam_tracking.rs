@@ -16,9 +16,9 @@ use vibe_edge::track::{Projector, ViBeConfig};
 use vibe_shared::formats::mot::MotRow;
 use vibe_shared::metrics::{self, GroundMatcher, IouMatcher, Metrics, Observation};
 use vibe_shared::{BBox, GroundPoint, RoadUserClass, Track, TrajectoryPoint};
-use vibe_trainer::sim::builtin;
-use vibe_trainer::sim::expert::{simulate, ExpertConfig};
-use vibe_trainer::sim::vcam::{self, Faults, VcamConfig, VcamOutput};
+use vibe_trainer::synth::builtin;
+use vibe_trainer::synth::expert::{simulate, ExpertConfig};
+use vibe_trainer::synth::vcam::{self, Faults, VcamConfig, VcamOutput};
 
 /// Minutes of traffic.
 const MINUTES: f64 = 3.0;

@@ -13,6 +13,8 @@
 //!   off-road) and the split by time into train / validation / test.
 //! - [`report`]: `vibe-train report`, the HTML report (training curves, traces, metric bars).
 //! - [`score`]: `vibe-train score`, tracking metrics of a tracker's output against ground truth.
+//! - [`sim`]: the simulator core (recordings, pseudo-LiDAR, observations, the stepped world);
+//!   [`synth`]: the synthetic world on it (built-in roundabout, expert traffic, virtual camera).
 
 pub mod appearance;
 pub mod calibrate;
@@ -23,3 +25,4 @@ pub mod prepare;
 pub mod report;
 pub mod score;
 pub mod sim;
+pub mod synth;

@@ -52,7 +52,7 @@ enum Command {
     /// The virtual camera: project ground-truth trajectories through a camera into MOTChallenge
     /// detections with seeded, realistic faults (box jitter, occlusion by nearer agents, random
     /// misses, false positives, class confusion), and optionally the image-space ground truth.
-    Vcam(vibe_trainer::sim::vcam::VcamArgs),
+    Vcam(vibe_trainer::synth::vcam::VcamArgs),
     /// Train a driving policy (BC, GAIL, PS-GAIL or Horizon GAIL) from trajectories in a scene.
     Train(vibe_trainer::learn::cli::TrainArgs),
     /// Export a trained policy as ONNX (observation normalisation inside) with a JSON sidecar.
@@ -194,7 +194,7 @@ fn main() -> ExitCode {
         },
         Command::Calibrate(a) => one_line(calibrate(a)),
         Command::Prepare(a) => one_line(vibe_trainer::prepare::cli::run_prepare(&a)),
-        Command::Vcam(a) => one_line(vibe_trainer::sim::vcam::run_cli(&a)),
+        Command::Vcam(a) => one_line(vibe_trainer::synth::vcam::run_cli(&a)),
         Command::Train(a) => one_line(vibe_trainer::learn::cli::run_train(&a)),
         Command::Export(a) => one_line(vibe_trainer::learn::cli::run_export(&a)),
         Command::Report(a) => one_line(vibe_trainer::report::run(&a)),
@@ -214,7 +214,7 @@ fn main() -> ExitCode {
             plot,
             landmark_noise_px,
         }) => {
-            let traffic = vibe_trainer::sim::expert::ExpertConfig {
+            let traffic = vibe_trainer::synth::expert::ExpertConfig {
                 seed,
                 duration_s: minutes * 60.0,
                 cars_per_hour,
@@ -271,11 +271,11 @@ fn calibrate(a: CalibrateArgs) -> anyhow::Result<()> {
 
 fn scene_builtin(
     out: &std::path::Path,
-    traffic: vibe_trainer::sim::expert::ExpertConfig,
+    traffic: vibe_trainer::synth::expert::ExpertConfig,
     plot: Option<&std::path::Path>,
     landmark_noise_px: f64,
 ) -> anyhow::Result<()> {
-    use vibe_trainer::sim::files;
+    use vibe_trainer::synth::files;
     anyhow::ensure!(
         landmark_noise_px.is_finite() && landmark_noise_px >= 0.0,
         "--landmark-noise-px {landmark_noise_px}: must be a finite number >= 0"

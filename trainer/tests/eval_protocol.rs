@@ -4,13 +4,13 @@
 
 use std::sync::Arc;
 use vibe_trainer::eval::protocol::{simulate as roll, stats, AfterGoal, DriverSpec, ExpertDriver, LinearDriver, Split};
-use vibe_trainer::sim::expert::{simulate, ExpertConfig};
 use vibe_trainer::sim::record::Recording;
 use vibe_trainer::sim::world::{SceneIndex, SimConfig};
+use vibe_trainer::synth::expert::{simulate, ExpertConfig};
 
 fn split(window: usize, seconds: f64) -> Split {
     let pts = simulate(ExpertConfig { seed: 3, duration_s: seconds, ..Default::default() }).unwrap();
-    let scene = Arc::new(SceneIndex::new(vibe_trainer::sim::builtin::scene(), Default::default()).unwrap());
+    let scene = Arc::new(SceneIndex::new(vibe_trainer::synth::builtin::scene(), Default::default()).unwrap());
     let rec = Arc::new(
         Recording::with_checks(&pts, Default::default(), Some((&scene.grid, scene.offroad_tolerance_m))).unwrap(),
     );

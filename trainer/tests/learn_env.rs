@@ -5,11 +5,11 @@
 use std::sync::Arc;
 use vibe_trainer::learn::env::{Episodes, SimVecEnv};
 use vibe_trainer::learn::ppo::{Outcome, VecEnv};
-use vibe_trainer::sim::builtin;
-use vibe_trainer::sim::expert::{simulate, ExpertConfig};
 use vibe_trainer::sim::lidar::LidarConfig;
 use vibe_trainer::sim::record::Recording;
 use vibe_trainer::sim::world::{SceneIndex, SimConfig};
+use vibe_trainer::synth::builtin;
+use vibe_trainer::synth::expert::{simulate, ExpertConfig};
 
 fn env(envs: usize) -> SimVecEnv {
     let points = simulate(ExpertConfig { seed: 4, duration_s: 60.0, ..ExpertConfig::default() }).unwrap();

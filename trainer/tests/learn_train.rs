@@ -7,11 +7,11 @@ use std::sync::Arc;
 use tch::Device;
 use vibe_trainer::learn::config::{Algorithm, TrainConfig};
 use vibe_trainer::learn::train::{train, TrainRequest};
-use vibe_trainer::sim::builtin;
-use vibe_trainer::sim::expert::{simulate, ExpertConfig};
 use vibe_trainer::sim::lidar::LidarConfig;
 use vibe_trainer::sim::record::Recording;
 use vibe_trainer::sim::world::SceneIndex;
+use vibe_trainer::synth::builtin;
+use vibe_trainer::synth::expert::{simulate, ExpertConfig};
 
 fn small() -> TrainConfig {
     let mut cfg = TrainConfig::default();

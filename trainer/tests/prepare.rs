@@ -160,7 +160,7 @@ fn several_inputs_are_laid_end_to_end_with_unique_ids() {
 #[test]
 fn smoothing_and_resampling_give_clean_10_hz_tracks() {
     let dir = tempfile::tempdir().unwrap();
-    let traffic = vibe_trainer::sim::expert::simulate(vibe_trainer::sim::expert::ExpertConfig {
+    let traffic = vibe_trainer::synth::expert::simulate(vibe_trainer::synth::expert::ExpertConfig {
         duration_s: 120.0,
         ..Default::default()
     })
@@ -187,11 +187,11 @@ fn the_builtin_expert_passes_almost_whole() {
     let dir = tempfile::tempdir().unwrap();
     let mut fractions = Vec::new();
     for seed in [1, 2] {
-        let cfg = vibe_trainer::sim::expert::ExpertConfig { seed, duration_s: 600.0, ..Default::default() };
-        let traffic = vibe_trainer::sim::expert::simulate(cfg).unwrap();
+        let cfg = vibe_trainer::synth::expert::ExpertConfig { seed, duration_s: 600.0, ..Default::default() };
+        let traffic = vibe_trainer::synth::expert::simulate(cfg).unwrap();
         let input = write_fixture(dir.path(), &format!("expert{seed}.csv"), traffic);
         let scene = dir.path().join("scene.geojson");
-        vibe_shared::formats::scene::write_scene(&scene, &vibe_trainer::sim::builtin::scene()).unwrap();
+        vibe_shared::formats::scene::write_scene(&scene, &vibe_trainer::synth::builtin::scene()).unwrap();
         let out = dir.path().join(format!("out{seed}"));
         let s = prepare::run(&[input], Some(&scene), &out, &PrepareConfig::default()).unwrap();
         assert!(s.tracks_in > 100, "{}", s.tracks_in);
@@ -204,7 +204,7 @@ fn the_builtin_expert_passes_almost_whole() {
 #[test]
 fn a_car_through_the_island_is_off_road() {
     let dir = tempfile::tempdir().unwrap();
-    let mut traffic = vibe_trainer::sim::expert::simulate(vibe_trainer::sim::expert::ExpertConfig {
+    let mut traffic = vibe_trainer::synth::expert::simulate(vibe_trainer::synth::expert::ExpertConfig {
         duration_s: 120.0,
         ..Default::default()
     })
@@ -218,7 +218,7 @@ fn a_car_through_the_island_is_off_road() {
     }
     let input = write_fixture(dir.path(), "t.csv", traffic);
     let scene = dir.path().join("scene.geojson");
-    vibe_shared::formats::scene::write_scene(&scene, &vibe_trainer::sim::builtin::scene()).unwrap();
+    vibe_shared::formats::scene::write_scene(&scene, &vibe_trainer::synth::builtin::scene()).unwrap();
     let out = dir.path().join("out");
     let s = prepare::run(std::slice::from_ref(&input), Some(&scene), &out, &PrepareConfig::default()).unwrap();
     let d: Vec<_> = s.dropped.iter().filter(|d| d.track_id == id).collect();

@@ -11,8 +11,8 @@ use vibe_shared::formats::trajectory::{write_trajectories, TrajectoryTable};
 use vibe_shared::TrajectoryPoint;
 use vibe_trainer::learn::config::Algorithm;
 use vibe_trainer::report::{build, ReportRequest};
-use vibe_trainer::sim::builtin;
-use vibe_trainer::sim::expert::{simulate, ExpertConfig};
+use vibe_trainer::synth::builtin;
+use vibe_trainer::synth::expert::{simulate, ExpertConfig};
 
 /// Tiny training runs (every algorithm, seeds 1 and 2), the scene, the data, a synthetic
 /// evaluation folder in eval.json's schema, a tracking table and a calibration map PNG.
@@ -96,9 +96,9 @@ fn fixture() -> &'static Fixture {
         .unwrap();
         let map = root.join("calibration_map.png");
         let vals = [1.0, 2.0, 2.5];
-        vibe_trainer::sim::realism::draw_histograms(
+        vibe_trainer::synth::realism::draw_histograms(
             &map,
-            &[vibe_trainer::sim::realism::Panel { title: "error (m)", values: &vals, lo: 0.0, hi: 3.0, bins: 6 }],
+            &[vibe_trainer::synth::realism::Panel { title: "error (m)", values: &vals, lo: 0.0, hi: 3.0, bins: 6 }],
         )
         .unwrap();
         Fixture { root, runs, eval, scene, data, tracking, map }

@@ -5,13 +5,13 @@ use std::collections::BTreeSet;
 use vibe_shared::formats::trajectory::{read_trajectories, write_trajectories, TrajectoryTable};
 use vibe_trainer::eval::cli::{run_rollout, RolloutArgs};
 use vibe_trainer::eval::protocol::AfterGoal;
-use vibe_trainer::sim::expert::{simulate, ExpertConfig};
+use vibe_trainer::synth::expert::{simulate, ExpertConfig};
 
 #[test]
 fn rollout_keeps_the_windows_tracks_and_frames() {
     let dir = tempfile::tempdir().unwrap();
     let scene = dir.path().join("scene.geojson");
-    vibe_shared::formats::scene::write_scene(&scene, &vibe_trainer::sim::builtin::scene()).unwrap();
+    vibe_shared::formats::scene::write_scene(&scene, &vibe_trainer::synth::builtin::scene()).unwrap();
     let pts = simulate(ExpertConfig { seed: 5, duration_s: 40.0, ..Default::default() }).unwrap();
     // a window cut out of the middle: tracks present at its start enter there
     let cut: Vec<_> = pts.into_iter().filter(|p| (150..450).contains(&p.frame_id)).collect();

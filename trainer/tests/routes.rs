@@ -10,14 +10,14 @@ use vibe_trainer::learn::config::{Algorithm, TrainConfig};
 use vibe_trainer::learn::env::expert_pairs;
 use vibe_trainer::learn::ppo::mean_actions;
 use vibe_trainer::learn::train::{train, TrainRequest};
-use vibe_trainer::sim::expert::{simulate, ExpertConfig};
 use vibe_trainer::sim::obs::ROUTE_AHEAD_M;
 use vibe_trainer::sim::record::Recording;
 use vibe_trainer::sim::routes::Routes;
 use vibe_trainer::sim::world::{Control, Env, SceneIndex, SimConfig, StepInfo};
+use vibe_trainer::synth::expert::{simulate, ExpertConfig};
 
 fn scene() -> Arc<SceneIndex> {
-    Arc::new(SceneIndex::new(vibe_trainer::sim::builtin::scene(), Default::default()).unwrap())
+    Arc::new(SceneIndex::new(vibe_trainer::synth::builtin::scene(), Default::default()).unwrap())
 }
 
 fn traffic(scene: &SceneIndex, seed: u64, seconds: f64) -> Arc<Recording> {

@@ -3,11 +3,11 @@
 
 use std::sync::Arc;
 use vibe_shared::alloc_count::{allocations_in, CountingAllocator};
-use vibe_trainer::sim::builtin;
-use vibe_trainer::sim::expert::{simulate, ExpertConfig};
 use vibe_trainer::sim::lidar::LidarConfig;
 use vibe_trainer::sim::record::Recording;
 use vibe_trainer::sim::world::{Control, Env, SceneIndex, SimConfig, StepInfo};
+use vibe_trainer::synth::builtin;
+use vibe_trainer::synth::expert::{simulate, ExpertConfig};
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;

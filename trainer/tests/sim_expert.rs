@@ -2,7 +2,7 @@
 
 use vibe_shared::RoadUserClass;
 use vibe_trainer::sim::collision::overlapping_pairs;
-use vibe_trainer::sim::expert::{simulate, ExpertConfig};
+use vibe_trainer::synth::expert::{simulate, ExpertConfig};
 
 #[test]
 fn same_seed_same_traffic_other_seed_other_traffic() {

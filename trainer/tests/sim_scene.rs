@@ -9,10 +9,10 @@ use vibe_shared::formats::scene::read_scene;
 use vibe_shared::formats::trajectory::read_trajectories;
 use vibe_shared::rng::SplitMix64;
 use vibe_shared::GroundPoint;
-use vibe_trainer::sim::builtin;
-use vibe_trainer::sim::expert::ExpertConfig;
-use vibe_trainer::sim::files::{write_builtin, CAMERA_FILE, LANDMARKS_FILE, SCENE_FILE, TRAJECTORIES_FILE};
 use vibe_trainer::sim::grid::{EdgeGrid, EdgeKind};
+use vibe_trainer::synth::builtin;
+use vibe_trainer::synth::expert::ExpertConfig;
+use vibe_trainer::synth::files::{write_builtin, CAMERA_FILE, LANDMARKS_FILE, SCENE_FILE, TRAJECTORIES_FILE};
 
 #[test]
 fn builtin_files_read_back() {

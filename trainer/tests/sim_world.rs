@@ -4,11 +4,11 @@
 
 use std::collections::BTreeSet;
 use std::sync::Arc;
-use vibe_trainer::sim::builtin;
-use vibe_trainer::sim::expert::{simulate, ExpertConfig};
 use vibe_trainer::sim::lidar::LidarConfig;
 use vibe_trainer::sim::record::Recording;
 use vibe_trainer::sim::world::{Control, Env, Goal, SceneIndex, SimConfig, SimError, StepInfo};
+use vibe_trainer::synth::builtin;
+use vibe_trainer::synth::expert::{simulate, ExpertConfig};
 
 fn setup(seconds: f64) -> (Arc<SceneIndex>, Arc<Recording>) {
     let points = simulate(ExpertConfig { seed: 3, duration_s: seconds, ..ExpertConfig::default() }).unwrap();

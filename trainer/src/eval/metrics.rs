@@ -368,7 +368,7 @@ mod tests {
     fn weights_sum_to_one_and_features_are_what_they_say() {
         let total: f64 = REALISM_WEIGHTS.iter().map(|w| w.1).sum();
         assert!((total - 1.0).abs() < 1e-12);
-        let scene = SceneIndex::new(crate::sim::builtin::scene(), Default::default()).unwrap();
+        let scene = SceneIndex::new(crate::synth::builtin::scene(), Default::default()).unwrap();
         // car 1 at 10 m/s closes on car 2 (2 m/s, 20 m ahead: bumper gap 16 m over 8 m/s = 2 s)
         // and on car 3 (stopped, 21 m ahead: 17 m over 10 m/s = 1.7 s), which overlaps car 2
         let pts = vec![

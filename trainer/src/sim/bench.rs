@@ -9,12 +9,12 @@
 //! actions, so agents stay on their routes; an agent-step is one occupied slot stepped and
 //! observed.
 
-use super::builtin;
-use super::expert::{simulate, ExpertConfig};
 use super::lidar::LidarConfig;
 use super::record::Recording;
 use super::world::{Control, Env, SceneIndex, SimConfig, StepInfo};
 use super::Batch;
+use crate::synth::builtin;
+use crate::synth::expert::{simulate, ExpertConfig};
 use anyhow::{Context, Result};
 use std::fmt::Write as _;
 use std::sync::Arc;

@@ -317,8 +317,8 @@ impl Lidar {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::builtin;
     use crate::sim::collision::OrientedBox;
+    use crate::synth::builtin;
     use vibe_shared::rng::SplitMix64;
 
     fn shape(b: &OrientedBox, vx: f64, vy: f64) -> AgentShape {

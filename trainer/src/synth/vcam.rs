@@ -797,8 +797,8 @@ pub fn summary(s: &VcamStats) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::builtin;
-    use crate::sim::expert::{simulate, ExpertConfig};
+    use crate::synth::builtin;
+    use crate::synth::expert::{simulate, ExpertConfig};
 
     fn traffic(seconds: f64, seed: u64) -> Vec<TrajectoryPoint> {
         simulate(ExpertConfig { seed, duration_s: seconds, ..ExpertConfig::default() }).unwrap()
@@ -1016,9 +1016,11 @@ mod tests {
     #[test]
     fn the_command_writes_detections_and_ground_truth_and_names_bad_files() {
         let dir = tempfile::tempdir().unwrap();
-        let w =
-            crate::sim::files::write_builtin(dir.path(), ExpertConfig { duration_s: 20.0, ..ExpertConfig::default() })
-                .unwrap();
+        let w = crate::synth::files::write_builtin(
+            dir.path(),
+            ExpertConfig { duration_s: 20.0, ..ExpertConfig::default() },
+        )
+        .unwrap();
         let traffic = w.paths.iter().find(|p| p.ends_with("trajectories.csv")).unwrap().clone();
         let camera = w.paths.iter().find(|p| p.ends_with("camera.toml")).unwrap().clone();
         let args = VcamArgs {

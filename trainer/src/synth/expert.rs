@@ -280,7 +280,7 @@ impl Expert {
                 y: snap(at.y, 1e3),
                 vx: snap(v * heading.cos(), 1e3),
                 vy: snap(v * heading.sin(), 1e3),
-                psi_rad: snap(super::path::wrap_angle(heading), 1e4),
+                psi_rad: snap(crate::sim::path::wrap_angle(heading), 1e4),
                 length: pl,
                 width: pw,
             });

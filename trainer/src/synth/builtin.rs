@@ -5,7 +5,7 @@
 //! Frame: the roundabout's centre is the origin, x east, y north, metres. Arms point east (exit
 //! 1), north (2), west (3) and south (4); traffic keeps right and circulates counter-clockwise.
 
-use super::path::{bezier, Path};
+use crate::sim::path::{bezier, Path};
 use nalgebra::Vector3;
 use std::f64::consts::{FRAC_PI_2, TAU};
 use vibe_calib::camera::look_rotation;
