@@ -1,3 +1,4 @@
+
 use super::*;
 
 #[test]
@@ -14,7 +15,7 @@ fn gaps_count_lost_items_per_publisher() {
 fn camera(rotation: &str, translation: &str) -> vibe_calib::Camera {
     let text = format!(
         "[image]\nwidth = 768\nheight = 576\n[intrinsics]\nfx = 800.0\nfy = 800.0\ncx = 384.0\ncy = 288.0\n\
-         [pose]\nrotation = {rotation}\ntranslation = {translation}\n"
+             [pose]\nrotation = {rotation}\ntranslation = {translation}\n"
     );
     let file = vibe_shared::formats::camera::parse_camera(&text, std::path::Path::new("cam.toml")).unwrap();
     vibe_calib::Camera::from_file(&file)
