@@ -34,6 +34,44 @@ impl HeadingHold {
     }
 }
 
+/// The velocities (m/s) of one track's positions `xy` (rows in time order) by centred
+/// differences over ±`half` rows (at least one): the window shrinks at the ends, and the first
+/// and last rows take a one-sided difference over up to `half` rows. `span_s(a, b)` is the time
+/// from row `a` to row `b` in seconds; a non-positive span gives a zero velocity. Fewer than
+/// two rows have no velocity: empty.
+pub fn centred_velocities(xy: &[(f64, f64)], half: usize, span_s: impl Fn(usize, usize) -> f64) -> Vec<(f64, f64)> {
+    let n = xy.len();
+    if n < 2 {
+        return Vec::new();
+    }
+    let half = half.max(1);
+    (0..n)
+        .map(|i| {
+            let m = half.min(i).min(n - 1 - i);
+            let (a, b) = match (m, i) {
+                (0, 0) => (0, half.min(n - 1)),
+                (0, _) => (i - half.min(i), i),
+                _ => (i - m, i + m),
+            };
+            let dt = span_s(a, b);
+            if dt > 0.0 {
+                ((xy[b].0 - xy[a].0) / dt, (xy[b].1 - xy[a].1) / dt)
+            } else {
+                (0.0, 0.0)
+            }
+        })
+        .collect()
+}
+
+/// The headings of one track's rows from their velocities `v`, by [`HeadingHold`] from the
+/// track's first moving heading (offline, it is known before the track moves); `standing` for a
+/// track that never moves.
+pub fn held_headings(v: &[(f64, f64)], standing: f64) -> Vec<f64> {
+    let first = v.iter().find_map(|q| HeadingHold::moving(q.0, q.1)).unwrap_or(standing);
+    let mut heading = HeadingHold::new(Some(first));
+    v.iter().map(|q| heading.update(q.0, q.1)).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -50,5 +88,20 @@ mod tests {
         assert_eq!(HeadingHold::new(Some(1.5)).update(0.0, 0.0), 1.5);
         assert_eq!(HeadingHold::moving(0.5, 0.0), None, "exactly the threshold is standing");
         assert!(HeadingHold::moving(0.51, 0.0).is_some());
+    }
+
+    #[test]
+    fn centred_velocities_shrink_at_the_ends_and_headings_hold_from_the_first_move() {
+        // x = t² at 1 s steps: centred differences are exact for a quadratic (2t)
+        let xy: Vec<(f64, f64)> = (0..6).map(|t| ((t * t) as f64, 0.0)).collect();
+        let v = centred_velocities(&xy, 2, |a, b| (b - a) as f64);
+        assert_eq!(v.iter().map(|q| q.0).collect::<Vec<_>>(), [2.0, 2.0, 4.0, 6.0, 8.0, 8.0]);
+        let v1 = centred_velocities(&xy, 1, |a, b| (b - a) as f64);
+        assert_eq!(v1.iter().map(|q| q.0).collect::<Vec<_>>(), [1.0, 2.0, 4.0, 6.0, 8.0, 9.0]);
+        assert_eq!(centred_velocities(&xy, 1, |_, _| 0.0)[3], (0.0, 0.0), "no time: no velocity");
+        assert!(centred_velocities(&xy[..1], 3, |_, _| 1.0).is_empty());
+        let h = held_headings(&[(0.0, 0.0), (0.0, 2.0), (0.1, 0.0)], 1.0);
+        assert_eq!(h, [std::f64::consts::FRAC_PI_2; 3], "held before and after the move");
+        assert_eq!(held_headings(&[(0.0, 0.0); 2], 1.0), [1.0, 1.0]);
     }
 }

@@ -412,8 +412,8 @@ pub fn simulate(
     env.reset(start, &Control::Vehicles)?;
     let bounds = map_bounds(scene, rec);
     let mut eps: Vec<Option<Episode>> = vec![None; slots];
-    // episodes of vehicles released at their goal: (track, episode), scored by the recorded end
-    let mut released: Vec<Episode> = Vec::new();
+    // episodes that ended (at the goal or after the recording), scored together at the end
+    let mut closed: Vec<Episode> = Vec::new();
     let mut out = Rolled { points: Vec::new(), controlled: Vec::new(), driven: 0, finished: 0, failed: 0, overflow: 0 };
     let check = |env: &Env, k: usize, ep: &mut Episode| {
         if let Some(s) = env.slot_state(k) {
@@ -459,16 +459,11 @@ pub fn simulate(
         }
         for k in 0..slots {
             let i = info[k];
-            if i.done && i.goal && !i.timeout {
-                // left at its goal (release_at_goal): its slot is free from the next step on
+            if i.timeout || (i.done && i.goal) {
+                // after its recording, or left at its goal (release_at_goal)
                 if let Some(mut ep) = eps[k].take() {
-                    ep.reached = true;
-                    released.push(ep);
-                }
-            } else if i.timeout {
-                if let Some(ep) = eps[k].take() {
-                    out.finished += 1;
-                    out.failed += (!ep.reached || ep.left_map) as usize;
+                    ep.reached |= i.goal;
+                    closed.push(ep);
                 }
             } else if let (true, Some(track)) = (i.entered, env.slot_track(k)) {
                 let mut ep = Episode { track, reached: false, left_map: false };
@@ -483,21 +478,12 @@ pub fn simulate(
         }
         record(&env, &mut out);
     }
-    // vehicles whose recording ends on the window's last frame finished inside it too
-    for (k, e) in eps.iter_mut().enumerate() {
-        let Some(t) = env.slot_track(k) else { continue };
-        if rec.tracks[t].last_frame() <= end {
-            if let Some(ep) = e.take() {
-                out.finished += 1;
-                out.failed += (!ep.reached || ep.left_map) as usize;
-            }
-        }
-    }
-    for ep in released {
-        if rec.tracks[ep.track].last_frame() <= end {
-            out.finished += 1;
-            out.failed += ep.left_map as usize;
-        }
+    // a vehicle finished inside the window when its recording ends in it (on its last frame
+    // included), whenever and however its episode ended
+    closed.extend(eps.into_iter().flatten());
+    for ep in closed.iter().filter(|ep| rec.tracks[ep.track].last_frame() <= end) {
+        out.finished += 1;
+        out.failed += (!ep.reached || ep.left_map) as usize;
     }
     out.overflow = env.overflow;
     Ok(out)

@@ -2,7 +2,7 @@
 //! positions.
 
 use serde::Serialize;
-use vibe_shared::motion::HeadingHold;
+use vibe_shared::motion::{centred_velocities, held_headings};
 use vibe_shared::TrajectoryPoint;
 
 /// How positions are smoothed.
@@ -90,31 +90,17 @@ pub fn smooth(rows: &mut [TrajectoryPoint], how: Smoothing) {
 }
 
 /// vx, vy from central differences of the positions over the timestamps (one-sided at the ends),
-/// psi_rad from the velocity while moving, held while standing ([`HeadingHold`]).
+/// psi_rad from the velocity while moving, held while standing ([`held_headings`]; the rule is the
+/// edge exporter's, so a row gets the same heading on both sides).
 pub fn recompute_motion(rows: &mut [TrajectoryPoint]) {
-    let n = rows.len();
-    if n < 2 {
-        return;
-    }
-    let v: Vec<(f64, f64)> = (0..n)
-        .map(|i| {
-            let (a, b) = (i.saturating_sub(1), (i + 1).min(n - 1));
-            let dt = (rows[b].timestamp_ms as f64 - rows[a].timestamp_ms as f64) / 1000.0;
-            if dt > 0.0 {
-                ((rows[b].x - rows[a].x) / dt, (rows[b].y - rows[a].y) / dt)
-            } else {
-                (0.0, 0.0)
-            }
-        })
-        .collect();
-    // the heading of a track that starts standing is its first moving heading (or as recorded);
-    // the rule is the edge exporter's, so a row gets the same heading on both sides
-    let first = v.iter().find_map(|q| HeadingHold::moving(q.0, q.1)).unwrap_or(rows[0].psi_rad);
-    let mut heading = HeadingHold::new(Some(first));
-    for (row, q) in rows.iter_mut().zip(v) {
+    let xy: Vec<(f64, f64)> = rows.iter().map(|p| (p.x, p.y)).collect();
+    let v = centred_velocities(&xy, 1, |a, b| (rows[b].timestamp_ms as f64 - rows[a].timestamp_ms as f64) / 1000.0);
+    let Some(first) = rows.first() else { return };
+    let headings = held_headings(&v, first.psi_rad);
+    for ((row, q), psi) in rows.iter_mut().zip(v).zip(headings) {
         row.vx = q.0;
         row.vy = q.1;
-        row.psi_rad = heading.update(q.0, q.1);
+        row.psi_rad = psi;
     }
 }
 

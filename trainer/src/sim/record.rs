@@ -24,7 +24,7 @@
 
 use super::grid::EdgeGrid;
 use std::collections::BTreeMap;
-use vibe_shared::motion::HeadingHold;
+use vibe_shared::motion::{centred_velocities, held_headings};
 use vibe_shared::{GroundPoint, RoadUserClass, TrajectoryPoint};
 
 /// The kinematic state of one agent at one frame.
@@ -257,32 +257,17 @@ pub const VELOCITY_HALF_WINDOW_S: f64 = 0.2;
 /// recorded; velocity the centred difference of the positions over ±[`VELOCITY_HALF_WINDOW_S`]
 /// (at least one frame; the window shrinks at the ends, one-sided at the first and last row);
 /// heading the velocity's direction, held while slower than
-/// [`vibe_shared::motion::MIN_HEADING_SPEED`] ([`HeadingHold`], from the first moving heading;
+/// [`vibe_shared::motion::MIN_HEADING_SPEED`] ([`held_headings`], from the first moving heading;
 /// the recorded heading for a track that never moves). A single row keeps its recorded state.
 pub fn states_from_positions(rows: &[&TrajectoryPoint], dt: f64) -> Vec<State> {
-    let n = rows.len();
-    if n < 2 {
+    let xy: Vec<(f64, f64)> = rows.iter().map(|p| (p.x, p.y)).collect();
+    let half = (VELOCITY_HALF_WINDOW_S / dt).round() as usize;
+    let v = centred_velocities(&xy, half, |a, b| (b - a) as f64 * dt);
+    let Some(first) = rows.first().filter(|_| !v.is_empty()) else {
         return rows.iter().map(|p| State::of(p)).collect();
-    }
-    let half = ((VELOCITY_HALF_WINDOW_S / dt).round() as usize).max(1);
-    let v: Vec<(f64, f64)> = (0..n)
-        .map(|i| {
-            let m = half.min(i).min(n - 1 - i);
-            // the ends: one-sided over the nearest `half` frames
-            let (a, b) = if m > 0 {
-                (i - m, i + m)
-            } else if i == 0 {
-                (0, half.min(n - 1))
-            } else {
-                (i - half.min(i), i)
-            };
-            let span = (b - a) as f64 * dt;
-            ((rows[b].x - rows[a].x) / span, (rows[b].y - rows[a].y) / span)
-        })
-        .collect();
-    let first = v.iter().find_map(|q| HeadingHold::moving(q.0, q.1)).unwrap_or(rows[0].psi_rad);
-    let mut heading = HeadingHold::new(Some(first));
-    rows.iter().zip(v).map(|(p, (vx, vy))| State { x: p.x, y: p.y, vx, vy, psi: heading.update(vx, vy) }).collect()
+    };
+    let headings = held_headings(&v, first.psi_rad);
+    rows.iter().zip(v).zip(headings).map(|((p, (vx, vy)), psi)| State { x: p.x, y: p.y, vx, vy, psi }).collect()
 }
 
 /// Why the simulator cannot play back one track (its rows sorted by frame, `dt` seconds

@@ -1,4 +1,3 @@
-
 use super::*;
 
 fn det(frame: u32, x: f64, y: f64, class: Option<RoadUserClass>) -> Detection {

@@ -1,4 +1,3 @@
-
 use super::super::trajectory::test_support::{finite, mutated, positive};
 use super::*;
 use proptest::prelude::*;

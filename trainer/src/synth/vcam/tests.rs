@@ -1,4 +1,3 @@
-
 use super::*;
 use crate::synth::builtin;
 use crate::synth::expert::{simulate, ExpertConfig};
