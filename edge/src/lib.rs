@@ -13,7 +13,7 @@
 //! - [`source`]: frames from a video file with their index and timestamp.
 //! - [`detect`]: the ONNX detector (YOLOX, FastestDet), its decoders and NMS.
 //! - [`config`]: the runtime's TOML configuration; [`export`]: the crash-safe exporter;
-//!   [`metrics`]: the Prometheus endpoint; [`supervisor`]: stage processes and restarts.
+//!   [`telemetry`]: the Prometheus endpoint; [`supervisor`]: stage processes and restarts.
 //! - [`cli`]: the offline commands of the binary (`track`, `detect`, `crops`).
 
 pub mod appearance;
@@ -22,10 +22,10 @@ pub mod config;
 pub mod detect;
 pub mod doctor;
 pub mod export;
-pub mod metrics;
 pub mod pipeline;
 pub mod runtime;
 pub mod source;
 pub mod supervisor;
+pub mod telemetry;
 pub mod track;
 pub mod wire;

@@ -13,7 +13,7 @@ use vibe_edge::track::run::{detections_by_frame, track_detections_moving, RunOpt
 use vibe_edge::track::variants::{extent_centre, CameraMotion, CameraPath};
 use vibe_edge::track::{ImageSpace, ViBeConfig};
 use vibe_shared::formats::mot::{read_mot, MotKind, MotRow};
-use vibe_shared::metrics::{boxes, evaluate, IouMatcher, Metrics};
+use vibe_shared::mot_metrics::{boxes, evaluate, IouMatcher, Metrics};
 use vibe_shared::testdata::require;
 
 const SEQ: &str = "data/mot15/train/TUD-Stadtmitte";

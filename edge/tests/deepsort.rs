@@ -16,7 +16,7 @@ use vibe_edge::track::deepsort::{DeepSortConfig, DeepSortTracker};
 use vibe_edge::track::run::{detections_by_frame, run_sequence, split_by_frame, synthetic_crowd};
 use vibe_edge::track::{FrameTracker, ImageSpace, SortConfig, SortTracker, ViBeConfig, ViBeTracker};
 use vibe_shared::formats::mot::{read_mot, MotKind, MotRow};
-use vibe_shared::metrics::{boxes, evaluate, Counts, IouMatcher, Metrics};
+use vibe_shared::mot_metrics::{boxes, evaluate, Counts, IouMatcher, Metrics};
 use vibe_shared::testdata::require;
 use vibe_shared::{Detection, Track};
 

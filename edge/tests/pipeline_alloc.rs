@@ -29,8 +29,8 @@
 use std::time::Duration;
 
 use vibe_edge::export::{ExportOptions, Exporter};
-use vibe_edge::metrics::{Metrics, StageState};
 use vibe_edge::pipeline::stages::{ground_point, step_over_gap};
+use vibe_edge::telemetry::{Metrics, StageState};
 use vibe_edge::track::{FrameTracker, ImageSpace, ViBeConfig, ViBeTracker};
 use vibe_edge::wire::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg};
 use vibe_shared::{BBox, Detection, RoadUserClass};

@@ -17,7 +17,7 @@ use vibe_edge::track::run::{detections_by_frame, track_detections, track_image_s
 use vibe_edge::track::ViBeConfig;
 use vibe_shared::formats::camera::format_camera;
 use vibe_shared::formats::mot::{read_mot, MotKind, MotRow};
-use vibe_shared::metrics::{boxes, evaluate, IouMatcher, Metrics};
+use vibe_shared::mot_metrics::{boxes, evaluate, IouMatcher, Metrics};
 use vibe_shared::testdata::require;
 use vibe_shared::RoadUserClass;
 

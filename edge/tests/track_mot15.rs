@@ -12,7 +12,7 @@ use std::path::Path;
 use vibe_edge::track::run::{detections_by_frame, track_image_space, RunOptions, TrackerKind};
 use vibe_edge::track::ViBeConfig;
 use vibe_shared::formats::mot::{read_mot, MotKind, MotRow};
-use vibe_shared::metrics::{boxes, evaluate, Counts, IouMatcher, Metrics};
+use vibe_shared::mot_metrics::{boxes, evaluate, Counts, IouMatcher, Metrics};
 use vibe_shared::testdata::require;
 
 #[path = "common/pets.rs"]
@@ -118,7 +118,7 @@ fn vibe_beats_sort_on_mot15_and_our_sort_reproduces_the_reference() {
 fn pets_on_the_ground_plane() {
     use vibe_calib::BoxAnchor;
     use vibe_edge::track::run::{camera_ground, track_detections};
-    use vibe_shared::metrics::{ground_points, GroundMatcher, Observation};
+    use vibe_shared::mot_metrics::{ground_points, GroundMatcher, Observation};
     use vibe_shared::RoadUserClass;
 
     let Some(dir) = require("data/mot15/train/PETS09-S2L1", "pets_on_the_ground_plane") else { return };

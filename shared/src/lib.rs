@@ -5,7 +5,7 @@
 //! - [`types`]: detections, tracks and trajectory points.
 //! - [`formats`]: readers, writers and validation for MOTChallenge text, trajectory CSV
 //!   (INTERACTION columns), landmarks CSV, camera TOML, scene GeoJSON and TOML configuration.
-//! - [`metrics`]: multi-object tracking metrics (CLEAR-MOT, IDF1, HOTA) as py-motmetrics and
+//! - [`mot_metrics`]: multi-object tracking metrics (CLEAR-MOT, IDF1, HOTA) as py-motmetrics and
 //!   TrackEval compute them.
 //! - [`onnx`]: a small writer of ONNX models (the trainer exports policies with it).
 //! - [`output`]: safe output files (temporary file, fsync, rename; devices and inputs refused)
@@ -21,7 +21,7 @@ pub mod doctor;
 pub mod error;
 pub mod formats;
 pub mod geom;
-pub mod metrics;
+pub mod mot_metrics;
 pub mod motion;
 pub mod onnx;
 pub mod output;

@@ -15,8 +15,8 @@ use vibe_shared::formats::lanelet2::{read_lanelet2, ImportOptions};
 use vibe_shared::formats::scene::write_scene;
 use vibe_shared::formats::trajectory::{write_trajectories, TrajectoryTable};
 use vibe_shared::{RoadUserClass, TrajectoryPoint};
-use vibe_trainer::eval::cli::{evaluate, EvalArgs};
 use vibe_trainer::eval::protocol::AfterGoal;
+use vibe_trainer::eval::run::{evaluate, EvalRequest, Select};
 use vibe_trainer::learn::config::{Algorithm, TrainConfig};
 use vibe_trainer::learn::train::{train, TrainRequest};
 use vibe_trainer::prepare::{run as prepare, PrepareConfig};
@@ -120,7 +120,7 @@ fn a_lanelet2_map_and_interaction_csv_go_through_prepare_train_and_eval() {
     runs.push("builtin:expert".into());
 
     // eval on the held-out split, with model selection on the validation split
-    let report = evaluate(&EvalArgs {
+    let report = evaluate(&EvalRequest {
         scene: scene_path,
         test: prep.join("test.csv"),
         val: Some(prep.join("validation.csv")),
@@ -129,6 +129,7 @@ fn a_lanelet2_map_and_interaction_csv_go_through_prepare_train_and_eval() {
         window: 4000,
         max_snapshots: 0,
         after_goal: AfterGoal::Leave,
+        select: Select::Jsd,
         out: dir.path().join("eval"),
     })
     .expect("eval");

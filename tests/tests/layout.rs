@@ -118,3 +118,33 @@ fn the_simulator_core_does_not_import_the_synthetic_world() {
         assert!(!body.contains("crate::synth::"), "{p} imports crate::synth outside its tests");
     }
 }
+
+/// A newcomer can read any file in one sitting: no source file is longer than 800 lines.
+#[test]
+fn no_source_file_exceeds_800_lines() {
+    let long: Vec<(String, usize)> =
+        sources().into_iter().map(|(p, t)| (p, t.lines().count())).filter(|(_, n)| *n > 800).collect();
+    assert!(long.is_empty(), "source files over 800 lines: {long:?}");
+}
+
+/// The binaries only parse and dispatch: their commands live in the libraries' `cli` modules.
+#[test]
+fn the_binaries_are_thin() {
+    for (p, t) in sources().iter().filter(|(p, _)| p.ends_with("/main.rs")) {
+        let n = t.lines().count();
+        assert!(n <= 120, "{p} has {n} lines: move its commands into the library's cli module");
+    }
+}
+
+/// "metrics" names one thing: the behaviour metrics of the trainer's evaluation. Tracking scores
+/// are `vibe_shared::mot_metrics`, the edge's Prometheus endpoint `vibe_edge::telemetry`.
+#[test]
+fn metrics_names_one_thing() {
+    for (p, t) in sources().iter().filter(|(p, _)| p.ends_with("/lib.rs") || p.ends_with("/mod.rs")) {
+        for line in t.lines().map(str::trim) {
+            if line == "pub mod metrics;" || line == "mod metrics;" {
+                assert_eq!(p, "trainer/src/eval/mod.rs", "{p} declares another module named metrics");
+            }
+        }
+    }
+}

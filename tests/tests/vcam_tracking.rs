@@ -14,7 +14,7 @@ use vibe_edge::track::run::{camera_ground, detections_by_frame, track_detections
 use vibe_edge::track::vibe::GroundPlane;
 use vibe_edge::track::{Projector, ViBeConfig};
 use vibe_shared::formats::mot::MotRow;
-use vibe_shared::metrics::{self, GroundMatcher, IouMatcher, Metrics, Observation};
+use vibe_shared::mot_metrics::{self, GroundMatcher, IouMatcher, Metrics, Observation};
 use vibe_shared::{BBox, GroundPoint, RoadUserClass, Track, TrajectoryPoint};
 use vibe_trainer::synth::builtin;
 use vibe_trainer::synth::expert::{simulate, ExpertConfig};
@@ -58,7 +58,7 @@ fn on_ground(tracks: &[Track]) -> Vec<Observation<GroundPoint>> {
 }
 
 fn score(gt: &[Observation<GroundPoint>], hyp: &[Observation<GroundPoint>]) -> Metrics {
-    let counts = metrics::evaluate(&GroundMatcher::new(MATCH_M).unwrap(), gt, hyp).unwrap();
+    let counts = mot_metrics::evaluate(&GroundMatcher::new(MATCH_M).unwrap(), gt, hyp).unwrap();
     Metrics::from_counts(&counts)
 }
 
@@ -113,10 +113,10 @@ fn vibe_tracker_on_the_virtual_camera_tracks_in_metres() {
     // the same run in image space, against the virtual camera's MOTChallenge ground truth
     let hyp_boxes: Vec<MotRow> = shipped_tracks.iter().map(MotRow::from_track).collect();
     let image_m = Metrics::from_counts(
-        &metrics::evaluate(
+        &mot_metrics::evaluate(
             &IouMatcher::MOTCHALLENGE,
-            &metrics::boxes(&faulty.gt_rows(), None),
-            &metrics::boxes(&hyp_boxes, None),
+            &mot_metrics::boxes(&faulty.gt_rows(), None),
+            &mot_metrics::boxes(&hyp_boxes, None),
         )
         .unwrap(),
     );

@@ -1,12 +1,12 @@
 //! `vibe-train score`: a tracker's output against ground truth, in the metrics of
-//! [`vibe_shared::metrics`] (CLEAR-MOT, IDF1, HOTA), one row per sequence plus an overall row.
+//! [`vibe_shared::mot_metrics`] (CLEAR-MOT, IDF1, HOTA), one row per sequence plus an overall row.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use vibe_shared::formats::mot::{read_mot, read_mot_or_empty, MotKind};
 use vibe_shared::formats::trajectory::{read_trajectories, read_trajectories_or_empty};
-use vibe_shared::metrics::{self, Counts, GroundMatcher, IouMatcher, Metrics, Observation};
+use vibe_shared::mot_metrics::{self, Counts, GroundMatcher, IouMatcher, Metrics, Observation};
 use vibe_shared::GroundPoint;
 
 /// What `vibe-train score` reads and how it matches.
@@ -64,13 +64,13 @@ pub fn render(args: &ScoreArgs) -> Result<String> {
     let rows: Vec<(String, Metrics)> = counts.iter().map(|(name, c)| (name.clone(), Metrics::from_counts(c))).collect();
     let overall = Metrics::from_counts(&Counts::merge(counts.iter().map(|(_, c)| c)));
     if args.json {
-        return Ok(metrics::render_json(&rows, &overall)? + "\n");
+        return Ok(mot_metrics::render_json(&rows, &overall)? + "\n");
     }
     let mut table = rows;
     if table.len() > 1 {
         table.push(("OVERALL".to_owned(), overall));
     }
-    Ok(format!("{}\n{}", settings(args), metrics::render_table(&table)))
+    Ok(format!("{}\n{}", settings(args), mot_metrics::render_table(&table)))
 }
 
 /// One line saying how the table was computed.
@@ -89,10 +89,14 @@ fn settings(args: &ScoreArgs) -> String {
 fn score_pair(args: &ScoreArgs, gt: &Path, tracks: &Path) -> Result<Counts> {
     if args.ground {
         let matcher = GroundMatcher::new(args.max_dist)?;
-        Ok(metrics::evaluate(&matcher, &ground_points(gt, args.min_conf, false)?, &ground_points(tracks, None, true)?)?)
+        Ok(mot_metrics::evaluate(
+            &matcher,
+            &ground_points(gt, args.min_conf, false)?,
+            &ground_points(tracks, None, true)?,
+        )?)
     } else {
         let matcher = IouMatcher::new(args.iou)?;
-        Ok(metrics::evaluate(&matcher, &boxes(gt, args.min_conf, false)?, &boxes(tracks, None, true)?)?)
+        Ok(mot_metrics::evaluate(&matcher, &boxes(gt, args.min_conf, false)?, &boxes(tracks, None, true)?)?)
     }
 }
 
@@ -110,16 +114,16 @@ fn boxes(path: &Path, min_conf: Option<f64>, may_be_empty: bool) -> Result<Vec<O
     if is_csv(path) {
         bail!("{}: a trajectory CSV holds ground positions, not boxes: score it with --ground", path.display());
     }
-    Ok(metrics::boxes(&mot_rows(path, may_be_empty)?, min_conf))
+    Ok(mot_metrics::boxes(&mot_rows(path, may_be_empty)?, min_conf))
 }
 
 fn ground_points(path: &Path, min_conf: Option<f64>, may_be_empty: bool) -> Result<Vec<Observation<GroundPoint>>> {
     if is_csv(path) {
         // trajectories carry no confidence: every row counts
         let table = if may_be_empty { read_trajectories_or_empty(path)? } else { read_trajectories(path)? };
-        Ok(metrics::trajectory_points(&table))
+        Ok(mot_metrics::trajectory_points(&table))
     } else {
-        Ok(metrics::ground_points(&mot_rows(path, may_be_empty)?, min_conf))
+        Ok(mot_metrics::ground_points(&mot_rows(path, may_be_empty)?, min_conf))
     }
 }
 

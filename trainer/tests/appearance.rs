@@ -8,11 +8,11 @@ use vibe_shared::onnx::proto::{type_proto, ValueInfoProto};
 use vibe_shared::rng::SplitMix64;
 use vibe_trainer::appearance::data::FamilyCrops;
 use vibe_trainer::appearance::export::{embedder_onnx, ExportInfo, INPUT, OUTPUT};
-use vibe_trainer::appearance::metrics::{auc, roc, threshold_at};
 use vibe_trainer::appearance::net::{EmbedConfig, EmbedNet};
 use vibe_trainer::appearance::pairs::{tracklets, Augment, PairRule, PairSampler};
 use vibe_trainer::appearance::synthetic::{generate, SyntheticSpec};
 use vibe_trainer::appearance::train::{evaluate, train, Labels, TrainConfig};
+use vibe_trainer::appearance::verification::{auc, roc, threshold_at};
 
 fn small_config(steps: usize, seed: u64) -> TrainConfig {
     TrainConfig { steps, batch: 32, seed, log_every: 10, ..TrainConfig::default() }

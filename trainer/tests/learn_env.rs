@@ -3,7 +3,7 @@
 //! (no survival bias under GAIL's positive reward); leaving the road is terminal.
 
 use std::sync::Arc;
-use vibe_trainer::learn::env::{Episodes, SimVecEnv};
+use vibe_trainer::learn::env::{Episodes, Penalties, SimVecEnv};
 use vibe_trainer::learn::ppo::{Outcome, VecEnv};
 use vibe_trainer::sim::lidar::LidarConfig;
 use vibe_trainer::sim::record::Recording;
@@ -87,4 +87,31 @@ fn the_ablation_switch_makes_the_goal_terminal_again() {
         assert!(outcome.iter().all(|&o| o != Outcome::Truncated), "Episodes::Full and terminal goals: no truncation");
     });
     assert!(goals >= 5, "the expert's actions reach goals ({goals})");
+}
+
+#[test]
+fn reward_augmentation_costs_exactly_the_steps_that_collide_or_leave_the_road() {
+    for (collision, offroad) in [(0.0f32, 0.0f32), (100.0, 7.5)] {
+        let mut env = env(2);
+        env.set_penalties(Penalties { collision, offroad });
+        let (rows, len) = (env.rows(), env.obs_len());
+        let (mut obs, mut active) = (vec![0.0f32; rows * len], vec![false; rows]);
+        // straight ahead at 45 m/s: off the road, and into other cars, within a few steps
+        let actions = vec![[3.0f64, 0.0]; rows];
+        let (mut outcome, mut reward, mut boot) =
+            (vec![Outcome::Idle; rows], vec![0.0f32; rows], vec![0.0f32; rows * len]);
+        let mut offroad_steps = 0;
+        for _ in 0..40 {
+            env.observe(&mut obs, &mut active);
+            env.step(&actions, &mut outcome, &mut reward, &mut boot).unwrap();
+            let counts = env.take_counts();
+            offroad_steps += counts[2];
+            let want = -(collision * counts[1] as f32 + offroad * counts[2] as f32);
+            assert_eq!(reward.iter().sum::<f32>(), want, "counts {counts:?}");
+            for (r, o) in outcome.iter().enumerate() {
+                assert!(*o == Outcome::Terminal || reward[r] == 0.0, "row {r}: {o:?} is not penalised");
+            }
+        }
+        assert!(offroad_steps > 0, "driving straight on leaves the road");
+    }
 }

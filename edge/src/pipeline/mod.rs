@@ -27,7 +27,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::config::Loaded;
-use crate::metrics::Metrics;
+use crate::telemetry::Metrics;
 use stages::{run_stage, Stage, StageContext};
 
 /// Service carrying frames (header + pixels loaned from shared memory).

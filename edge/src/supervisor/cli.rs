@@ -8,8 +8,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::config::{self, StageMode};
-use crate::metrics::{Endpoint, Metrics};
 use crate::pipeline::stages::{run_stage, Stage, StageContext};
+use crate::telemetry::{Endpoint, Metrics};
 
 /// Arguments of `vibe-edge run`.
 #[derive(clap::Args, Debug)]

@@ -23,9 +23,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::metrics::{Metrics, StageState};
 use crate::pipeline::stages::Stage;
 use crate::pipeline::RunReport;
+use crate::telemetry::{Metrics, StageState};
 
 /// First restart delay.
 pub const FIRST_BACKOFF: Duration = Duration::from_millis(250);

@@ -329,7 +329,7 @@ fn reset<T: Copy>(buffer: &mut Vec<T>, len: usize, value: T) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use vibe_shared::metrics::assign::{min_cost, min_cost_partial};
+    use vibe_shared::mot_metrics::assign::{min_cost, min_cost_partial};
 
     /// A small deterministic generator (tests need no randomness crate).
     struct Lcg(u64);
@@ -345,7 +345,7 @@ mod tests {
     }
 
     /// The oracle is `lsap` (a port of scipy's `linear_sum_assignment`, through
-    /// `vibe_shared::metrics::assign`), the solver the metrics use; ours must reach the same optimum.
+    /// `vibe_shared::mot_metrics::assign`), the solver the metrics use; ours must reach the same optimum.
     #[test]
     fn agrees_with_scipy_linear_sum_assignment() {
         let mut rng = Lcg(7);

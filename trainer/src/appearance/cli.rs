@@ -3,10 +3,10 @@
 
 use super::data::{read_dir, FamilyCrops};
 use super::export::{embedder_onnx, ExportInfo};
-use super::metrics::verify;
 use super::net::EmbedConfig;
 use super::pairs::{Augment, PairRule, DEFAULT_NEGATIVE_GAP};
 use super::train::{evaluate, train, Evaluation, Scored, TrainConfig, Trained, DEFAULT_MARGIN, TARGET_FMR};
+use super::verification::verify;
 use crate::report::plot::{draw_curves, Band};
 use anyhow::{bail, Context, Result};
 use plotters::style::RGBColor;
@@ -290,7 +290,7 @@ fn curve(label: &str, s: &Scored, colour: usize) -> Band {
     }
 }
 
-fn cell(v: &Option<super::metrics::Verification>) -> String {
+fn cell(v: &Option<super::verification::Verification>) -> String {
     match v {
         Some(v) => format!("{:.3} | {:.3} | {:.3}", v.auc, v.threshold, v.tmr),
         None => "– | – | –".to_owned(),
@@ -301,7 +301,7 @@ fn report_section(
     family: CropFamily,
     t: &Trained,
     evaluations: &[Evaluation],
-    pooled: Option<&super::metrics::Verification>,
+    pooled: Option<&super::verification::Verification>,
     cfg: &TrainConfig,
     info: &ExportInfo,
 ) -> String {

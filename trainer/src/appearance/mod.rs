@@ -8,7 +8,7 @@
 //!   or far apart in time), balanced seeded batches, the augmentation.
 //! - [`net`]: the embedding network (tch); [`export`]: the same network as ONNX.
 //! - [`train`]: the contrastive loss, Adam, and verification on held-out or other sequences.
-//! - [`metrics`]: ROC AUC by the rank statistic, the ROC curve, the threshold at 1 % false matches.
+//! - [`verification`]: ROC AUC by the rank statistic, the ROC curve, the threshold at 1 % false matches.
 //! - [`baseline`]: a colour histogram, the trivial embedding to beat.
 //! - [`synthetic`]: seeded synthetic identities for tests.
 //! - [`cli`]: the command.
@@ -51,8 +51,8 @@ pub mod baseline;
 pub mod cli;
 pub mod data;
 pub mod export;
-pub mod metrics;
 pub mod net;
 pub mod pairs;
 pub mod synthetic;
 pub mod train;
+pub mod verification;

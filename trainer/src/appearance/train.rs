@@ -8,9 +8,9 @@
 
 use super::baseline;
 use super::data::FamilyCrops;
-use super::metrics::{cosine_distance, roc, verify, Verification};
 use super::net::{EmbedConfig, EmbedNet};
 use super::pairs::{tracklets, Augment, Pair, PairRule, PairSampler};
+use super::verification::{cosine_distance, roc, verify, Verification};
 use anyhow::{bail, Result};
 use rayon::prelude::*;
 use serde::Serialize;

@@ -8,8 +8,9 @@
 //! - [`protocol`]: windows of held-out data, every vehicle driven by a [`protocol::Driver`]
 //!   (a learnt policy, the expert replay or the do-nothing baseline), rollouts written as CSV,
 //!   the real-data floor, statistics over windows and seeds.
-//! - [`cli`]: `vibe-train eval` (model selection on the validation split, eval.json, eval.md)
-//!   and `vibe-train rollout` (one given window).
+//! - [`run`]: [`run::evaluate`] an [`run::EvalRequest`]: model selection on the validation split,
+//!   the test windows, eval.json and eval.md.
+//! - [`cli`]: `vibe-train eval` and `vibe-train rollout` (one given window).
 
 #![warn(missing_docs)]
 
@@ -17,3 +18,4 @@ pub mod cli;
 pub mod kde;
 pub mod metrics;
 pub mod protocol;
+pub mod run;

@@ -295,6 +295,13 @@ impl Validate for TrainConfig {
         if !(0.0..=1.0).contains(&self.bc.ego_dropout) {
             return err("bc.ego_dropout", "must be a fraction in [0, 1]");
         }
+        for (key, v) in
+            [("ppo.collision_penalty", self.ppo.collision_penalty), ("ppo.offroad_penalty", self.ppo.offroad_penalty)]
+        {
+            if !(v.is_finite() && v >= 0.0) {
+                return err(key, "must be a cost (0 or more)");
+            }
+        }
         if !(0.0..=1.0).contains(&self.ppo.gamma) || !(0.0..=1.0).contains(&self.ppo.gae_lambda) {
             return err("ppo.gamma", "gamma and gae_lambda must be in [0, 1]");
         }
@@ -363,6 +370,8 @@ minibatch = 256
 bc_pretrain_epochs = 1000     # epochs of BC before the first adversarial epoch (0: none)
 bc_coef = 20.0                # weight of a BC loss on expert pairs added to the PPO loss (0: none)
 goal_terminal = false         # true: reaching the goal ends the return (survival bias under GAIL; ablation only)
+collision_penalty = 0.0       # reward augmentation (RAIL): cost of a step that collides with another agent
+offroad_penalty = 0.0         # the same for a step that leaves the road
 
 [bc]
 lr = 0.001

@@ -41,6 +41,17 @@ pub enum Episodes {
     },
 }
 
+/// Reward augmentation (Bhattacharyya et al. 2019, RAIL): what a step that ends an episode by a
+/// collision with another agent, or by leaving the road, costs on top of the discriminator's
+/// reward. Both 0 by default (plain GAIL: the terminal step only loses the rewards to come).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Penalties {
+    /// Cost of a collision with another agent (either's fault).
+    pub collision: f32,
+    /// Cost of leaving the road.
+    pub offroad: f32,
+}
+
 /// Vehicle tracks long enough to learn from (at least two frames), as (track index, frames).
 pub fn vehicle_tracks(rec: &Recording) -> Vec<(usize, usize)> {
     rec.tracks
@@ -66,6 +77,9 @@ pub struct SimVecEnv {
     before: Vec<f32>,
     /// Whether the goal ends the return (an ablation; false by default).
     goal_terminal: bool,
+    /// Environment rewards at a step that ends the episode by a collision with an agent and by
+    /// leaving the road (reward augmentation; 0 by default).
+    penalties: Penalties,
     /// Episodes started.
     pub episodes_started: u64,
     /// Per-step outcome counts since the last [`take_counts`](Self::take_counts): goals,
@@ -109,6 +123,7 @@ impl SimVecEnv {
             after: vec![0.0; rows * len],
             before: vec![0.0; rows * len],
             goal_terminal: false,
+            penalties: Penalties::default(),
             episodes_started: 0,
             counts: [0; 4],
         };
@@ -122,6 +137,12 @@ impl SimVecEnv {
     /// ablation) or bootstrap from the observation before it (false, the default).
     pub fn set_goal_terminal(&mut self, terminal: bool) {
         self.goal_terminal = terminal;
+    }
+
+    /// Add these penalties to the rewards of steps that end an episode by a collision or off the
+    /// road (RAIL's reward augmentation; the discriminator's reward is added in the epoch).
+    pub fn set_penalties(&mut self, penalties: Penalties) {
+        self.penalties = penalties;
     }
 
     /// Use `routes` for the route waypoints of every environment (agents under control now
@@ -262,6 +283,8 @@ impl VecEnv for SimVecEnv {
                     boot[row * len..(row + 1) * len].copy_from_slice(&self.before[row * len..(row + 1) * len]);
                     Outcome::Truncated
                 } else if i.done {
+                    reward[row] = -(self.penalties.collision * f32::from(u8::from(i.collided_agent))
+                        + self.penalties.offroad * f32::from(u8::from(i.offroad)));
                     self.counts[0] += i.goal as u64;
                     self.counts[1] += i.collided_agent as u64;
                     self.counts[2] += i.offroad as u64;

@@ -81,6 +81,11 @@ pub struct PpoConfig {
     /// Reaching the goal ends the return (the behaviour before session 5, kept for the
     /// ablation); false: it bootstraps from the critic, no survival bias ([`super::env`]).
     pub goal_terminal: bool,
+    /// Reward augmentation (RAIL): subtracted from the reward of a step that ends an episode by
+    /// a collision with another agent (0: plain GAIL).
+    pub collision_penalty: f64,
+    /// The same for a step that leaves the road (0: plain GAIL).
+    pub offroad_penalty: f64,
 }
 
 impl Default for PpoConfig {
@@ -98,6 +103,8 @@ impl Default for PpoConfig {
             bc_pretrain_epochs: 1000,
             bc_coef: 20.0,
             goal_terminal: false,
+            collision_penalty: 0.0,
+            offroad_penalty: 0.0,
         }
     }
 }

@@ -15,7 +15,7 @@
 
 use super::adam::Adam;
 use super::config::{Algorithm, DiscConfig, TrainConfig};
-use super::env::{expert_pairs, perturbed_pairs, Episodes, Perturbation, SimVecEnv};
+use super::env::{expert_pairs, perturbed_pairs, Episodes, Penalties, Perturbation, SimVecEnv};
 use super::net::{matrix, values, Critic, Discriminator, Policy, Shape};
 use super::ppo::{self, VecEnv};
 use crate::sim::record::Recording;
@@ -388,7 +388,10 @@ fn gail_epoch(
     // reward −log D(s, a) with D the probability of "policy": softplus(−logit)
     let logits = tch::no_grad(|| nets.disc.logit(&xn, &a));
     let rewards = values(&(-&logits).softplus().clamp(0.0, dcfg.reward_clip));
-    rollout.reward.copy_from_slice(&rewards);
+    // plus the environment's own (the penalties of reward augmentation; 0 without them)
+    for (r, d) in rollout.reward.iter_mut().zip(&rewards) {
+        *r += d;
+    }
     m.mean_reward = rewards.iter().map(|&r| r as f64).sum::<f64>() / n.max(1) as f64;
     // the discriminator: policy pairs labelled 1, expert pairs 0
     let (mut dl, mut accp, mut acce) = (0.0, 0.0, 0.0);
@@ -587,6 +590,10 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
             )?;
             e.set_routes(&routes);
             e.set_goal_terminal(cfg.ppo.goal_terminal);
+            e.set_penalties(Penalties {
+                collision: cfg.ppo.collision_penalty as f32,
+                offroad: cfg.ppo.offroad_penalty as f32,
+            });
             e.restart_all(state.env_rng)?;
             Some((e, adv))
         }

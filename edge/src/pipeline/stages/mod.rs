@@ -33,9 +33,9 @@ use opencv::core::{Mat, Size, CV_8UC3};
 use opencv::prelude::*;
 
 use crate::config::Loaded;
-use crate::metrics::{Metrics, StageState, STAGES};
 use crate::source::pace::RatePacer;
 use crate::source::{SourceError, SourceSpec, VideoSource};
+use crate::telemetry::{Metrics, StageState, STAGES};
 use crate::track::{FrameTracker, ImageSpace, Projector, ViBeConfig, ViBeTracker};
 use crate::wire::{DetectionBatch, DetectionMsg, FrameHeader, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE, MAX_TRACKS};
 use vibe_shared::RoadUserClass;

@@ -69,7 +69,7 @@ pub(super) fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) ->
     // past this many empty frames every track is deleted: more steps change nothing
     let mut max_gap_steps = u64::from(tracker.config().max_missed()) + 1;
     let mut gaps = Gaps::default();
-    let matches = crate::metrics::MATCH_STAGES.map(|s| Metrics::counter(&m.tracker_matches, "stage", s));
+    let matches = crate::telemetry::MATCH_STAGES.map(|s| Metrics::counter(&m.tracker_matches, "stage", s));
     let mut counted = [0u64; 3];
     let mut told_mismatch = false;
     let mut detections: Vec<vibe_shared::Detection> = Vec::with_capacity(crate::wire::MAX_DETECTIONS);

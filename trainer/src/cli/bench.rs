@@ -1,0 +1,53 @@
+//! `vibe-train bench`: benchmarks that print a Markdown table.
+
+use clap::Subcommand;
+
+/// `vibe-train bench`'s subcommands.
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// The calibration benchmark: synthetic cameras with known truth, then PETS09-S2L1.
+    Calib {
+        /// Synthetic scenes per condition.
+        #[arg(long, default_value_t = 20)]
+        scenes: usize,
+        /// Seed of the synthetic scenes.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// PETS09-S2L1 gt.txt (default: the shared data folder's).
+        #[arg(long)]
+        pets_gt: Option<std::path::PathBuf>,
+    },
+    /// Simulator throughput: agent-steps per second with full 64-beam observations, on the
+    /// built-in roundabout's expert traffic (overlaid runs for more agents).
+    Sim {
+        /// Controlled agents per scene, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "10,50")]
+        agents: Vec<usize>,
+        /// Thread counts, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        threads: Vec<usize>,
+        /// Environments in the batch (enough that two threads stay balanced).
+        #[arg(long, default_value_t = 16)]
+        envs: usize,
+        /// Steps per environment.
+        #[arg(long, default_value_t = 300)]
+        steps: usize,
+        /// Seed of the expert traffic.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+}
+
+/// Run `vibe-train bench …`: the benchmark's Markdown table on standard output.
+pub fn run(c: BenchCommand) -> anyhow::Result<()> {
+    match c {
+        BenchCommand::Calib { scenes, seed, pets_gt } => {
+            let t = crate::calibrate::bench::run(scenes, seed, pets_gt.as_deref())?;
+            Ok(vibe_shared::out!("{t}")?)
+        }
+        BenchCommand::Sim { agents, threads, envs, steps, seed } => {
+            let rows = crate::sim::bench::run(&agents, &threads, envs, steps, seed)?;
+            Ok(vibe_shared::out!("{}", crate::sim::bench::markdown(&rows))?)
+        }
+    }
+}
