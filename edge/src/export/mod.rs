@@ -34,18 +34,15 @@ use vibe_shared::formats::trajectory::COLUMNS;
 use vibe_shared::motion::HeadingHold;
 use vibe_shared::RoadUserClass;
 
-use crate::wire::{DetectionBatch, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE};
+use crate::wire::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE};
 
-/// Name of the commit journal in the export folder.
-pub const JOURNAL: &str = "exporter.journal";
+mod journal;
+use journal::last_record;
+pub use journal::{fnv1a32, fnv1a64, read_watermark, Commit, JOURNAL};
+
 /// Suffix of a file that is still being written.
 pub const PARTIAL: &str = ".partial";
 const HOUR_NS: u64 = 3_600_000_000_000;
-/// Journal record version: `v2` adds the detections file's committed length; `v1` records
-/// (written before it existed) still read, with no detections file.
-const VERSION: &str = "v2";
-const VERSION_1: &str = "v1";
-
 /// What the exporter writes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ExportOptions {
@@ -69,94 +66,6 @@ impl ExportOptions {
             mot_detections: e.mot_detections,
             fsync_interval: Duration::from_millis(e.fsync_interval_ms),
         }
-    }
-}
-
-/// One durable commit: the journal's record.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Commit {
-    /// Hour of the open files (timestamp / 1 h).
-    pub hour: u64,
-    /// Whether the stream is live (file names carry the UTC date).
-    pub live: bool,
-    /// Stream identity of the last committed batch.
-    pub stream: u64,
-    /// Frame of the last committed batch: the watermark.
-    pub frame: u64,
-    /// Publisher (tracker) identity of the last committed batch.
-    pub origin: u128,
-    /// Committed length of the open trajectory partial file (0: none).
-    pub csv_len: u64,
-    /// Committed length of the open MOT partial file (0: none).
-    pub mot_len: u64,
-    /// Committed length of the open detections partial file (0: none).
-    pub det_len: u64,
-    /// Offset added to the tracker's ids.
-    pub offset: u32,
-    /// Largest id written so far.
-    pub max_id: u32,
-    /// Rows acknowledged in all, over the life of this folder.
-    pub rows: u64,
-    /// The stream ended and its files are final.
-    pub done: bool,
-}
-
-impl Commit {
-    fn line(&self) -> String {
-        let mut out = String::with_capacity(160);
-        self.write_line(&mut out);
-        out
-    }
-
-    /// The record into `out` (cleared first; no allocation once it has the capacity).
-    fn write_line(&self, out: &mut String) {
-        out.clear();
-        let _ = write!(
-            out,
-            "{VERSION} {} {} {:016x} {} {:032x} {} {} {} {} {} {} {}",
-            self.hour,
-            u8::from(self.live),
-            self.stream,
-            self.frame,
-            self.origin,
-            self.csv_len,
-            self.mot_len,
-            self.det_len,
-            self.offset,
-            self.max_id,
-            self.rows,
-            u8::from(self.done)
-        );
-        let crc = fnv1a32(out.as_bytes());
-        let _ = writeln!(out, " {crc:08x}");
-    }
-
-    fn parse(line: &str) -> Option<Self> {
-        let (body, crc) = line.rsplit_once(' ')?;
-        if u32::from_str_radix(crc, 16).ok()? != fnv1a32(body.as_bytes()) {
-            return None;
-        }
-        let mut f: Vec<&str> = body.split(' ').collect();
-        match (f.first().copied(), f.len()) {
-            (Some(VERSION), 13) => {}
-            // a v1 record: no detections file
-            (Some(VERSION_1), 12) => f.insert(8, "0"),
-            _ => return None,
-        }
-        Some(Self {
-            hour: f[1].parse().ok()?,
-            live: f[2] == "1",
-            stream: u64::from_str_radix(f[3], 16).ok()?,
-            frame: f[4].parse().ok()?,
-            origin: u128::from_str_radix(f[5], 16).ok()?,
-            csv_len: f[6].parse().ok()?,
-            mot_len: f[7].parse().ok()?,
-            det_len: f[8].parse().ok()?,
-            offset: f[9].parse().ok()?,
-            max_id: f[10].parse().ok()?,
-            rows: f[11].parse().ok()?,
-            done: f[12] == "1",
-        })
     }
 }
 
@@ -184,36 +93,6 @@ impl Headings {
         }
         slot.1.update(vx, vy)
     }
-}
-
-/// FNV-1a, 32 bits: the journal's checksum and the file streams' identity.
-pub fn fnv1a32(bytes: &[u8]) -> u32 {
-    bytes.iter().fold(0x811c_9dc5u32, |h, &b| (h ^ u32::from(b)).wrapping_mul(0x0100_0193))
-}
-
-/// FNV-1a, 64 bits.
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
-}
-
-/// The last good commit of a folder's journal, read only (for the source's resume point).
-pub fn read_watermark(dir: &Path) -> Option<Commit> {
-    let text = std::fs::read(dir.join(JOURNAL)).ok()?;
-    last_record(&text).map(|(c, _)| c)
-}
-
-/// The last record with a good checksum and the byte length up to the end of its line.
-fn last_record(text: &[u8]) -> Option<(Commit, usize)> {
-    let mut best = None;
-    let mut start = 0;
-    while let Some(nl) = text[start..].iter().position(|&b| b == b'\n') {
-        let end = start + nl;
-        if let Some(c) = std::str::from_utf8(&text[start..end]).ok().and_then(Commit::parse) {
-            best = Some((c, end + 1));
-        }
-        start = end + 1;
-    }
-    best
 }
 
 /// Civil date (y, m, d) of a day count since 1970-01-01 (Howard Hinnant's algorithm).
@@ -279,6 +158,37 @@ struct Hour {
     csv: Option<Output>,
     mot: Option<Output>,
     det: Option<Output>,
+}
+
+/// What the exporter needs of a frame besides its rows: where it comes from and when.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FrameMeta {
+    /// Identity of the source stream.
+    pub stream: u64,
+    /// The frame (0-based source index).
+    pub frame: u64,
+    /// Capture time, ns (wall clock for a live source, from the file's start otherwise).
+    pub timestamp_ns: u64,
+    /// Wall-clock time the source published the frame, ns since the Unix epoch (for the lag).
+    pub sent_ns: u64,
+    /// The source is live.
+    pub live: bool,
+    /// The stream ended here: complete its files.
+    pub end: bool,
+}
+
+impl FrameMeta {
+    /// The meta of a tracker batch.
+    pub fn of(batch: &TrackBatch) -> Self {
+        Self {
+            stream: batch.stream,
+            frame: batch.frame,
+            timestamp_ns: batch.timestamp_ns,
+            sent_ns: batch.sent_ns,
+            live: batch.flags & FLAG_LIVE != 0,
+            end: batch.flags & FLAG_END != 0,
+        }
+    }
 }
 
 /// What an exporter counted.
@@ -449,64 +359,77 @@ impl Exporter {
         self.written_sent_ns.saturating_sub(self.acked_sent_ns) as f64 * 1e-9
     }
 
-    /// Writes one batch from the tracker `origin`; commits when the interval has passed.
-    /// A batch with [`FLAG_END`] completes the stream's files.
+    /// Writes one batch from the tracker `origin` (the pipeline's adapter of [`write`](Self::write)).
     pub fn push(&mut self, batch: &TrackBatch, origin: u128) -> anyhow::Result<()> {
-        self.push_with_detections(batch, None, origin)
+        self.write(FrameMeta::of(batch), batch.as_slice(), None, origin)
     }
 
-    /// As [`push`](Self::push), also writing `detections` (the detector's batch of the same
-    /// frame, `None` when it was lost: counted) to the detections file when that is on. The
-    /// detection rows of a frame go into the same hour and the same commits as its track rows,
-    /// so they share the watermark: after a crash neither is lost or written twice.
+    /// As [`push`](Self::push), with the detector's batch of the same frame (`None` when it was
+    /// lost: counted) for the detections file; a batch of another frame or stream counts as lost.
     pub fn push_with_detections(
         &mut self,
         batch: &TrackBatch,
         detections: Option<&DetectionBatch>,
         origin: u128,
     ) -> anyhow::Result<()> {
-        let live = batch.flags & FLAG_LIVE != 0;
-        if batch.flags & FLAG_END != 0 {
+        let dets = detections.filter(|d| d.frame == batch.frame && d.stream == batch.stream).map(|d| d.as_slice());
+        self.write(FrameMeta::of(batch), batch.as_slice(), Some(dets), origin)
+    }
+
+    /// Writes one frame's confirmed track rows from the tracker `origin`; commits when the
+    /// interval has passed. `detections`: `None` when the detections file is not fed, `Some(None)`
+    /// when the frame's detections were lost (counted), else the detector's rows of this frame,
+    /// which go into the same hour and the same commits as its track rows, so they share the
+    /// watermark: after a crash neither is lost or written twice. A frame with `end` set
+    /// completes the stream's files.
+    pub fn write(
+        &mut self,
+        meta: FrameMeta,
+        rows: &[TrackMsg],
+        detections: Option<Option<&[DetectionMsg]>>,
+        origin: u128,
+    ) -> anyhow::Result<()> {
+        let live = meta.live;
+        if meta.end {
             return self.finish();
         }
         // At or before the watermark of this stream: already written (a resumed source, or a
         // tracker that replays); never write a row twice.
         let have_state = self.seen_origin || self.committed.is_some();
-        if have_state && batch.stream == self.state.stream && batch.frame <= self.state.frame {
+        if have_state && meta.stream == self.state.stream && meta.frame <= self.state.frame {
             self.stats.skipped_batches += 1;
             return Ok(());
         }
-        if origin != self.state.origin || batch.stream != self.state.stream {
+        if origin != self.state.origin || meta.stream != self.state.stream {
             let restart = self.state.origin != 0 || self.state.stream != 0;
             if restart && self.state.max_id > 0 {
                 self.state.offset = self.state.max_id;
                 self.stats.id_offsets += 1;
             }
             self.state.origin = origin;
-            self.state.stream = batch.stream;
+            self.state.stream = meta.stream;
         }
         self.seen_origin = true;
-        let hour = batch.timestamp_ns / HOUR_NS;
+        let hour = meta.timestamp_ns / HOUR_NS;
         if self.open.as_ref().is_some_and(|h| h.hour != hour || self.state.live != live) {
             self.complete_hour()?;
         }
         self.state.live = live;
         if self.open.is_none() {
-            self.start_hour(hour, live, batch.stream)?;
+            self.start_hour(hour, live, meta.stream)?;
         }
         self.state.hour = hour;
-        self.state.frame = batch.frame;
+        self.state.frame = meta.frame;
         if self.options.mot_detections {
-            match detections.filter(|d| d.frame == batch.frame && d.stream == batch.stream) {
-                Some(d) => self.write_detections(d)?,
+            match detections.flatten() {
+                Some(d) => self.write_detections(meta.frame, d)?,
                 None => self.stats.missing_detections += 1,
             }
         }
-        let rows = batch.as_slice();
         for row in rows {
             self.write_row(row)?;
         }
-        self.written_sent_ns = self.written_sent_ns.max(batch.sent_ns);
+        self.written_sent_ns = self.written_sent_ns.max(meta.sent_ns);
         if self.options.fsync_interval.is_zero() || self.last_sync.elapsed() >= self.options.fsync_interval {
             self.commit()?;
         }
@@ -583,10 +506,10 @@ impl Exporter {
     }
 
     /// The detection rows of one frame: `frame, -1, box, score, class code (-1: none), -1, -1`.
-    fn write_detections(&mut self, batch: &DetectionBatch) -> anyhow::Result<()> {
+    fn write_detections(&mut self, frame: u64, detections: &[DetectionMsg]) -> anyhow::Result<()> {
         let Some(out) = self.open.as_mut().and_then(|h| h.det.as_mut()) else { return Ok(()) };
-        let frame_id = batch.frame + 1;
-        for d in batch.as_slice() {
+        let frame_id = frame + 1;
+        for d in detections {
             let [bx, by, bw, bh] = d.bbox;
             let class = d.class().map_or(-1, |c| i64::from(c.code()));
             self.line.clear();
