@@ -13,7 +13,8 @@
 //! - [`source`]: frames from a video file with their index and timestamp.
 //! - [`detect`]: the ONNX detector (YOLOX, FastestDet), its decoders and NMS.
 //! - [`config`]: the runtime's TOML configuration; [`export`]: the crash-safe exporter;
-//!   [`telemetry`]: the Prometheus endpoint; [`supervisor`]: stage processes and restarts.
+//!   [`telemetry`]: the Prometheus endpoint; [`supervisor`]: stage processes and restarts;
+//!   [`service`]: systemd's notify protocol (readiness, watchdog, status).
 //! - [`cli`]: the offline commands of the binary (`track`, `detect`, `crops`).
 
 pub mod appearance;
@@ -24,6 +25,7 @@ pub mod doctor;
 pub mod export;
 pub mod pipeline;
 pub mod runtime;
+pub mod service;
 pub mod source;
 pub mod supervisor;
 pub mod telemetry;

@@ -138,3 +138,54 @@ fn config_example_parses_and_bad_files_are_one_line() {
     assert!(!out.status.success());
     assert!(err.contains("nope.onnx") && err.trim().lines().count() == 1, "{err}");
 }
+
+/// Under systemd (`Type=notify`, `WatchdogSec=`): a datagram socket stands in for the service
+/// manager. The run says READY=1 once, feeds the watchdog at half its timeout while healthy,
+/// reports its status and says STOPPING=1 at the end.
+#[test]
+fn a_run_speaks_the_systemd_notify_protocol() {
+    use std::os::unix::net::UnixDatagram;
+    let Some(video) = video() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_config(dir.path(), "notify", &video, 30, "");
+    let sock_path = dir.path().join("notify.sock");
+    let sock = UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(100))).unwrap();
+    // systemd names the watched process: WATCHDOG_PID is the service's own pid (exec keeps it)
+    let mut child = Command::new("sh")
+        .arg("-c")
+        .arg("WATCHDOG_PID=$$ exec \"$0\" run --config \"$1\" --realtime")
+        .arg(BIN)
+        .arg(&config)
+        .env("NOTIFY_SOCKET", &sock_path)
+        .env("WATCHDOG_USEC", "1000000")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut messages = Vec::new();
+    let mut buf = [0u8; 4096];
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        if let Ok(n) = sock.recv(&mut buf) {
+            messages.push(String::from_utf8_lossy(&buf[..n]).into_owned());
+        }
+        if child.try_wait().unwrap().is_some() || Instant::now() > deadline {
+            break;
+        }
+    }
+    while let Ok(n) = sock.recv(&mut buf) {
+        messages.push(String::from_utf8_lossy(&buf[..n]).into_owned());
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines: Vec<&str> = messages.iter().flat_map(|m| m.lines()).collect();
+    let count = |l: &str| lines.iter().filter(|&&x| x == l).count();
+    assert_eq!(count("READY=1"), 1, "{lines:?}");
+    // 30 frames at 10 fps: about 3 s, pinged every 0.5 s
+    assert!(count("WATCHDOG=1") >= 4, "{lines:?}");
+    assert!(lines.iter().any(|l| l.starts_with("STATUS=") && l.contains("frames/s")), "{lines:?}");
+    assert_eq!(lines.last(), Some(&"STOPPING=1"), "{lines:?}");
+    let ready = lines.iter().position(|&l| l == "READY=1").unwrap();
+    assert!(lines[ready..].iter().any(|l| l.starts_with("STATUS=running")), "{lines:?}");
+}

@@ -99,8 +99,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let _endpoint = if port != 0 { Some(Endpoint::start(port, Arc::clone(&metrics))?) } else { None };
     let stop = Arc::new(AtomicBool::new(false));
     let processes = args.processes || loaded.config.pipeline.mode == StageMode::Processes;
+    let mut notifier = crate::service::Notifier::from_env(processes);
     if processes {
-        let (report, restarts) = crate::supervisor::run_processes(&loaded, args.realtime, metrics, stop)?;
+        let (report, restarts) =
+            crate::supervisor::run_processes(&loaded, args.realtime, metrics, stop, notifier.as_mut())?;
+        if let Some(n) = &notifier {
+            n.stopping();
+        }
         eprintln!(
             "ran 4 stage processes for {:.1} s; restarts: source {}, detector {}, tracker {}, exporter {}",
             report.elapsed.as_secs_f64(),
@@ -124,12 +129,18 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     };
     while !handle.is_finished() {
         std::thread::sleep(Duration::from_millis(250));
+        if let Some(n) = notifier.as_mut() {
+            n.tick(&metrics);
+        }
         bar.set_message(format!(
             "dropped {} | tracks {} | rows acked {}",
             dropped(&metrics),
             metrics.tracks_confirmed.get(),
             metrics.rows_acked.get()
         ));
+    }
+    if let Some(n) = &notifier {
+        n.stopping();
     }
     let report = handle.join().map_err(|_| anyhow::anyhow!("the pipeline thread panicked"))??;
     let secs = report.elapsed.as_secs_f64();

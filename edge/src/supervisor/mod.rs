@@ -77,12 +77,14 @@ fn signal(child: &Child, sig: i32) {
 /// Restart counts per stage, as [`Stage::ALL`].
 pub type Restarts = [u64; 4];
 
-/// Runs the four stages as processes until every one has finished (or `stop` is set).
+/// Runs the four stages as processes until every one has finished (or `stop` is set), telling
+/// the service manager how they are through `notifier` (when systemd started the run).
 pub fn run_processes(
     config: &crate::config::Loaded,
     realtime: bool,
     metrics: Arc<Metrics>,
     stop: Arc<AtomicBool>,
+    mut notifier: Option<&mut crate::service::Notifier>,
 ) -> anyhow::Result<(RunReport, Restarts)> {
     crate::pipeline::preflight(config)?;
     let started = Instant::now();
@@ -155,6 +157,9 @@ pub fn run_processes(
                 Metrics::counter(&metrics.restarts, "stage", s.stage.name()).inc();
                 metrics.set_state(s.stage as usize, StageState::Running);
             }
+        }
+        if let Some(n) = notifier.as_deref_mut() {
+            n.tick(&metrics);
         }
         if slots.iter().all(|s| s.finished) {
             break;

@@ -64,6 +64,11 @@ impl LatencyLog {
         }
     }
 
+    /// Latencies recorded (items the stage handled, up to the capacity).
+    pub fn count(&self) -> usize {
+        self.values.lock().unwrap_or_else(|p| p.into_inner()).len()
+    }
+
     /// (count, p50, p99) in milliseconds.
     pub fn summary(&self) -> (usize, f64, f64) {
         let mut v = self.values.lock().unwrap_or_else(|p| p.into_inner()).clone();
@@ -267,6 +272,11 @@ impl Metrics {
         };
         let idle = since(&self.busy_ns[stage]).max(since(&self.pending_ns[stage]));
         (idle > Duration::from_millis(limit)).then_some(idle)
+    }
+
+    /// Whether every stage is running (started, not finished or failed).
+    pub fn all_running(&self) -> bool {
+        self.states.iter().all(|s| s.load(Ordering::Relaxed) == StageState::Running as u8)
     }
 
     /// Whether no stage failed or stalled, and one line per stage.
