@@ -14,7 +14,8 @@
 //! - [`detect`]: the ONNX detector (YOLOX, FastestDet), its decoders and NMS.
 //! - [`config`]: the runtime's TOML configuration; [`export`]: the crash-safe exporter;
 //!   [`telemetry`]: the Prometheus endpoint; [`supervisor`]: stage processes and restarts;
-//!   [`service`]: systemd's notify protocol (readiness, watchdog, status).
+//!   [`service`]: systemd's notify protocol (readiness, watchdog, status); [`logging`]: events
+//!   to standard error or the journal.
 //! - [`cli`]: the offline commands of the binary (`track`, `detect`, `crops`).
 
 pub mod appearance;
@@ -23,6 +24,7 @@ pub mod config;
 pub mod detect;
 pub mod doctor;
 pub mod export;
+pub mod logging;
 pub mod pipeline;
 pub mod runtime;
 pub mod service;

@@ -71,13 +71,15 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
-        .with_writer(std::io::stderr)
-        .init();
+    let cli = Cli::parse();
+    let level = match &cli.command {
+        Command::Run(a) => vibe_edge::config::log_level(&a.config),
+        Command::Stage(a) => vibe_edge::config::log_level(&a.config),
+        _ => None,
+    };
+    vibe_edge::logging::init(level.as_deref());
     // iceoryx2 logs through its own logger; keep it to errors unless IOX2_LOG_LEVEL says otherwise.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let cli = Cli::parse();
     match cli.command {
         Command::Doctor => match vibe_shared::doctor::print_report(&vibe_edge::doctor::run_checks()) {
             Ok(true) => ExitCode::SUCCESS,

@@ -106,6 +106,12 @@ port = 9464
 # item waits in its queue); 0 = off.
 healthz_stall_s = 30.0
 
+[log]
+# Messages at this level and above (error, warn, info, debug, trace) go to standard error, one
+# line each; under systemd (JOURNAL_STREAM set) without colours or timestamps, which the journal
+# adds. RUST_LOG overrides it.
+level = "info"
+
 [pipeline]
 # "threads": all stages as threads of one process; "processes": each stage its own process
 # under a supervisor that restarts a stage that died (`--processes` sets it too).
@@ -137,6 +143,8 @@ pub struct EdgeConfig {
     pub export: ExportSection,
     #[serde(default)]
     pub metrics: MetricsSection,
+    #[serde(default)]
+    pub log: LogSection,
     #[serde(default)]
     pub pipeline: PipelineSection,
 }
@@ -258,6 +266,30 @@ impl Default for MetricsSection {
     }
 }
 
+/// `[log]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogSection {
+    /// error, warn, info, debug or trace.
+    pub level: String,
+}
+
+impl Default for LogSection {
+    fn default() -> Self {
+        Self { level: "info".into() }
+    }
+}
+
+/// The levels `[log] level` takes.
+pub const LOG_LEVELS: [&str; 5] = ["error", "warn", "info", "debug", "trace"];
+
+/// The `[log] level` of a configuration file, read leniently (`None` when the file does not read
+/// or parse: the command that loads it reports why).
+pub fn log_level(path: &std::path::Path) -> Option<String> {
+    let text = std::fs::read_to_string(path).ok()?;
+    parse(&text, path).ok().map(|l| l.config.log.level.to_ascii_lowercase())
+}
+
 /// How the stages run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -367,6 +399,9 @@ impl Validate for EdgeConfig {
                 "metrics.healthz_stall_s",
                 format!("{} must be 0 (off) or more seconds", self.metrics.healthz_stall_s),
             );
+        }
+        if !LOG_LEVELS.contains(&self.log.level.to_ascii_lowercase().as_str()) {
+            return key("log.level", format!("{:?} must be one of {}", self.log.level, LOG_LEVELS.join(", ")));
         }
         if self.export.dir.trim().is_empty() {
             return key("export.dir", "must name a folder".into());
@@ -553,6 +588,9 @@ mod tests {
         let text = "[source]\nvideo = \"v\"\n[tracker]\ncamera = \"c\"\n[metrics]\nhealthz_stall_s = -1.0\n";
         let e = parse(text, p()).unwrap_err();
         assert_eq!((e.location.line, e.location.field.as_deref()), (Some(6), Some("metrics.healthz_stall_s")));
+        let text = "[source]\nvideo = \"v\"\n[tracker]\ncamera = \"c\"\n[log]\nlevel = \"loud\"\n";
+        let e = parse(text, p()).unwrap_err();
+        assert_eq!((e.location.line, e.location.field.as_deref()), (Some(6), Some("log.level")));
         let e = parse("[source]\nvideo = \"v\"\n[pipeline]\nmode = \"fibers\"\n", p()).unwrap_err();
         assert_eq!(e.location.field.as_deref(), Some("pipeline.mode"));
         let e = parse("", p()).unwrap_err();
