@@ -19,18 +19,25 @@ pub enum RuntimeError {
 }
 
 /// Where to look for `libonnxruntime.so`: `$ORT_DYLIB_PATH` alone when it is set (a path the
-/// user chose is never silently replaced); otherwise the path cargo was pointed at when this
-/// binary was built (`.deps/` of the checkout), then `lib/` beside the binary.
+/// user chose is never silently replaced); otherwise the installed layout of the Debian package
+/// (`../lib/vibe/` from the binary: `/usr/bin/vibe-edge` loads `/usr/lib/vibe/`), the path cargo
+/// was pointed at when this binary was built (`.deps/` of the checkout), then `lib/` beside the
+/// binary.
 pub fn candidate_paths() -> Vec<PathBuf> {
     if let Some(p) = std::env::var_os("ORT_DYLIB_PATH") {
         return vec![PathBuf::from(p)];
     }
+    let file = format!("libonnxruntime.so.{ORT_VERSION}");
+    let exe_dir = std::env::current_exe().ok().as_deref().and_then(Path::parent).map(Path::to_path_buf);
     let mut paths = Vec::new();
+    if let Some(dir) = exe_dir.as_deref().filter(|d| d.ends_with("bin")).and_then(Path::parent) {
+        paths.push(dir.join("lib").join("vibe").join(&file));
+    }
     if let Some(p) = option_env!("ORT_DYLIB_PATH") {
         paths.push(PathBuf::from(p));
     }
-    if let Some(dir) = std::env::current_exe().ok().as_deref().and_then(Path::parent) {
-        paths.push(dir.join("lib").join(format!("libonnxruntime.so.{ORT_VERSION}")));
+    if let Some(dir) = exe_dir {
+        paths.push(dir.join("lib").join(&file));
     }
     paths
 }
