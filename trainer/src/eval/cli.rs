@@ -25,7 +25,7 @@ pub struct EvalArgs {
     /// velocity-occupancy JSD) or `targets` (of the snapshots whose joint JSD is at most 1.5 × the
     /// lowest snapshot's, the lowest sum of goal-failure, collision and off-road rates, ties to
     /// the lower JSD).
-    #[arg(long, value_enum, default_value_t = Select::Jsd)]
+    #[arg(long, value_enum, default_value_t = Select::Targets)]
     pub select: Select,
     /// A training output folder, a .ot inside one, or builtin:expert / builtin:zero / builtin:cv /
     /// builtin:linear (repeatable).

@@ -56,7 +56,8 @@ pub struct EvalRequest {
 
 impl EvalRequest {
     /// A request with the command's defaults: no validation split, mean actions, windows of
-    /// [`DEFAULT_WINDOW`] steps, every snapshot, cars leave at their goal, selection by JSD.
+    /// [`DEFAULT_WINDOW`] steps, every snapshot, cars leave at their goal, selection by the
+    /// targets.
     pub fn new(scene: PathBuf, test: PathBuf, runs: Vec<String>, out: PathBuf) -> Self {
         Self {
             scene,
@@ -67,7 +68,7 @@ impl EvalRequest {
             window: DEFAULT_WINDOW,
             max_snapshots: 0,
             after_goal: AfterGoal::Leave,
-            select: Select::Jsd,
+            select: Select::Targets,
             out,
         }
     }
@@ -272,11 +273,11 @@ pub(crate) fn check_layout(
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Select {
-    /// The lowest mean joint velocity-occupancy JSD.
-    #[default]
+    /// The lowest mean joint velocity-occupancy JSD (the default before 2026-12-24).
     Jsd,
-    /// Within 1.5 × the lowest snapshot JSD ([`TARGETS_JSD_SLACK`]), the lowest sum of the
+    /// The default. Within 1.5 × the lowest snapshot JSD ([`TARGETS_JSD_SLACK`]), the lowest sum of the
     /// goal-failure, collision and off-road rates.
+    #[default]
     Targets,
 }
 
