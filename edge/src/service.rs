@@ -7,7 +7,11 @@
 //! - `WATCHDOG=1` every half of `WATCHDOG_USEC`, **only while `/healthz` would answer 200**
 //!   ([`Metrics::health`]: no stage stalled with live input, none failed). A hung stage — a read
 //!   that never returns, an inference or a write that blocks — stops the pings, and systemd
-//!   restarts the service (`Restart=on-failure` covers the watchdog); a crash is not needed.
+//!   restarts the service (`Restart=on-failure` covers the watchdog); a crash is not needed. In
+//!   process mode each stage process knows its own stalls and serves them on its own `/healthz`
+//!   (`metrics.port` + 1 + its index): before each ping the supervisor asks them
+//!   ([`stage_healthy`]); a stage it cannot reach (restarting, or `metrics.port = 0`) is judged by
+//!   the supervisor's own view (it restarts dead stages itself).
 //! - `STATUS=` every [`STATUS_EVERY`] and whenever the state changes (starting, running,
 //!   unhealthy): frames per second since the last status, confirmed tracks, rows acknowledged
 //!   (shown by `systemctl status vibe-edge`).
@@ -78,6 +82,11 @@ impl Watch {
         }
     }
 
+    /// Whether a watchdog ping would be sent at `now` if the service were healthy.
+    pub fn ping_due(&self, now: Instant) -> bool {
+        self.ping_every.is_some_and(|every| self.last_ping.is_none_or(|t| now.duration_since(t) >= every))
+    }
+
     /// What to send at `now` for the service as `view` shows it.
     pub fn poll(&mut self, now: Instant, view: &View) -> Tell {
         let mut tell = Tell::default();
@@ -85,12 +94,9 @@ impl Watch {
             self.ready_sent = true;
             tell.ready = true;
         }
-        if let Some(every) = self.ping_every {
-            let due = self.last_ping.is_none_or(|t| now.duration_since(t) >= every);
-            if due && view.healthy {
-                self.last_ping = Some(now);
-                tell.watchdog = true;
-            }
+        if self.ping_due(now) && view.healthy {
+            self.last_ping = Some(now);
+            tell.watchdog = true;
         }
         let state = if !view.started {
             "starting"
@@ -118,22 +124,49 @@ impl Watch {
     }
 }
 
+/// Asks the `/healthz` of a stage process on the loopback `port`: `Some(true)` for 200,
+/// `Some(false)` for any other answer (503: stalled or failed), `None` when nothing answers
+/// within half a second.
+pub fn stage_healthy(port: u16) -> Option<bool> {
+    use std::io::{Read, Write};
+    let addr = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    let mut s = std::net::TcpStream::connect_timeout(&addr, Duration::from_millis(200)).ok()?;
+    s.set_read_timeout(Some(Duration::from_millis(500))).ok()?;
+    s.set_write_timeout(Some(Duration::from_millis(200))).ok()?;
+    s.write_all(b"GET /healthz HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n").ok()?;
+    let mut head = [0u8; 64];
+    let mut n = 0;
+    while n < head.len() {
+        match s.read(&mut head[n..]) {
+            Ok(0) | Err(_) => break,
+            Ok(k) => n += k,
+        }
+    }
+    let line = std::str::from_utf8(&head[..n]).ok()?.lines().next()?.to_string();
+    let code = line.split_whitespace().nth(1)?;
+    Some(code == "200")
+}
+
 /// Sends the [`Watch`]'s decisions to the service manager.
 pub struct Notifier {
     watch: Watch,
     processes: bool,
+    /// Process mode with `metrics.port` set: stage N answers `/healthz` on this + N.
+    stage_ports: Option<u16>,
 }
 
 impl Notifier {
     /// The notifier of a service manager that started this process (`NOTIFY_SOCKET` set), with
     /// its watchdog when `WATCHDOG_USEC` (and `WATCHDOG_PID`, if set, is this process) asks for
-    /// one; `None` when no service manager is listening. `processes`: the stages run as processes.
-    pub fn from_env(processes: bool) -> Option<Self> {
+    /// one; `None` when no service manager is listening. `processes`: the stages run as processes;
+    /// `metrics_port`: the configuration's `metrics.port` (0: off).
+    pub fn from_env(processes: bool, metrics_port: u16) -> Option<Self> {
         std::env::var_os("NOTIFY_SOCKET")?;
         let mut usec = 0u64;
         let watchdog = sd_notify::watchdog_enabled(false, &mut usec).then(|| Duration::from_micros(usec));
         tracing::info!(watchdog_s = watchdog.map(|d| d.as_secs_f64()), "speaking the systemd notify protocol");
-        Some(Self { watch: Watch::new(watchdog), processes })
+        let stage_ports = (processes && metrics_port != 0).then(|| metrics_port.saturating_add(1));
+        Some(Self { watch: Watch::new(watchdog), processes, stage_ports })
     }
 
     /// The service as `metrics` show it.
@@ -151,8 +184,17 @@ impl Notifier {
 
     /// Send what is due now (call often: every few hundred milliseconds at most).
     pub fn tick(&mut self, metrics: &Metrics) {
-        let view = self.view(metrics);
-        let tell = self.watch.poll(Instant::now(), &view);
+        let now = Instant::now();
+        let mut view = self.view(metrics);
+        // process mode: the stages' own /healthz, asked only when a ping is due
+        if let Some(base) = self.stage_ports.filter(|_| view.healthy && self.watch.ping_due(now)) {
+            let stalled = (0..4u16).filter_map(|n| stage_healthy(base.saturating_add(n))).any(|ok| !ok);
+            if stalled {
+                tracing::warn!("a stage process reports itself unhealthy: the systemd watchdog is not fed");
+                view.healthy = false;
+            }
+        }
+        let tell = self.watch.poll(now, &view);
         if tell.is_empty() {
             return;
         }
@@ -180,6 +222,18 @@ impl Notifier {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_stage_process_health_is_read_from_its_healthz() {
+        let m = Metrics::with_log_capacity(16);
+        let e = crate::telemetry::Endpoint::start(0, std::sync::Arc::clone(&m)).unwrap();
+        assert_eq!(stage_healthy(e.port), Some(true));
+        m.set_state(2, crate::telemetry::StageState::Failed);
+        assert_eq!(stage_healthy(e.port), Some(false), "503 is unhealthy");
+        let port = e.port;
+        drop(e);
+        assert_eq!(stage_healthy(port), None, "nothing listens");
+    }
 
     fn view(started: bool, healthy: bool, frames: u64) -> View {
         View { started, healthy, frames, tracks: 3, rows_acked: 10 }

@@ -21,7 +21,13 @@ const STREAM: u64 = 0x5eed;
 const ORIGIN: u128 = 42;
 
 fn options() -> ExportOptions {
-    ExportOptions { trajectories: true, mot: true, mot_detections: false, fsync_interval: Duration::ZERO }
+    ExportOptions {
+        trajectories: true,
+        mot: true,
+        mot_detections: false,
+        fsync_interval: Duration::ZERO,
+        budget: Default::default(),
+    }
 }
 
 /// Batch `frame`: three tracks (ids 1..3, a new set every 100 frames), 20 s apart, so 400
@@ -238,6 +244,7 @@ fn live_hours_are_named_by_utc_date_and_the_journal_stays_small() {
         mot: false,
         mot_detections: false,
         fsync_interval: Duration::from_secs(3600),
+        budget: Default::default(),
     };
     let mut e = Exporter::open(dir.path(), options).unwrap();
     // 2026-12-12T09:59:00Z, one batch a minute for three hours
@@ -274,8 +281,13 @@ fn live_hours_are_named_by_utc_date_and_the_journal_stays_small() {
 fn detections_file_and_held_headings() {
     use vibe_shared::{BBox, RoadUserClass};
     let dir = tempfile::tempdir().unwrap();
-    let options =
-        ExportOptions { trajectories: true, mot: false, mot_detections: true, fsync_interval: Duration::ZERO };
+    let options = ExportOptions {
+        trajectories: true,
+        mot: false,
+        mot_detections: true,
+        fsync_interval: Duration::ZERO,
+        budget: Default::default(),
+    };
     let mut e = Exporter::open(dir.path(), options).unwrap();
     // one track: standing (frames 0, 1), north-east at 1.4 m/s (2..6), standing with slow
     // jitter (6..10), then west

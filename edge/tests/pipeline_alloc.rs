@@ -93,6 +93,7 @@ fn exporter_push_and_commit_allocate_nothing() {
         mot: true,
         mot_detections: true,
         fsync_interval: Duration::from_secs(3600),
+        budget: Default::default(),
     };
     let mut e = Exporter::open(dir.path(), options).unwrap();
     let frames: Vec<_> = (0..300).map(frame).collect();

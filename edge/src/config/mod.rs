@@ -95,6 +95,13 @@ mot_detections = false
 # Rows are acknowledged (durable) at most this long after they arrive: the data files and the
 # journal are fsynced at this interval; 0 = after every batch.
 fsync_interval_ms = 1000
+# Disk budget (0 = off). The completed hour files may take at most max_disk_gb together: the
+# oldest files already shipped to the trainer (a `.shipped` marker beside them) go first, files
+# not yet shipped never for this reason. If the filesystem's free space falls below min_free_gb,
+# the oldest shipped files go, then the oldest unshipped ones (each logged as a warning and
+# counted in vibe_export_deleted_total{reason}). The hour being written is never touched.
+max_disk_gb = 0.0
+min_free_gb = 0.0
 
 [metrics]
 # Prometheus text endpoint (/metrics) and /healthz on this loopback port; 0 = off. In process
@@ -244,11 +251,21 @@ pub struct ExportSection {
     pub mot: bool,
     pub mot_detections: bool,
     pub fsync_interval_ms: u64,
+    pub max_disk_gb: f64,
+    pub min_free_gb: f64,
 }
 
 impl Default for ExportSection {
     fn default() -> Self {
-        Self { dir: "out/edge".into(), trajectories: true, mot: false, mot_detections: false, fsync_interval_ms: 1000 }
+        Self {
+            dir: "out/edge".into(),
+            trajectories: true,
+            mot: false,
+            mot_detections: false,
+            fsync_interval_ms: 1000,
+            max_disk_gb: 0.0,
+            min_free_gb: 0.0,
+        }
     }
 }
 
@@ -402,6 +419,12 @@ impl Validate for EdgeConfig {
         }
         if !LOG_LEVELS.contains(&self.log.level.to_ascii_lowercase().as_str()) {
             return key("log.level", format!("{:?} must be one of {}", self.log.level, LOG_LEVELS.join(", ")));
+        }
+        for (k, v) in [("export.max_disk_gb", self.export.max_disk_gb), ("export.min_free_gb", self.export.min_free_gb)]
+        {
+            if !(v.is_finite() && v >= 0.0) {
+                return key(k, format!("{v} must be 0 (off) or more gigabytes"));
+            }
         }
         if self.export.dir.trim().is_empty() {
             return key("export.dir", "must name a folder".into());
@@ -588,6 +611,9 @@ mod tests {
         let text = "[source]\nvideo = \"v\"\n[tracker]\ncamera = \"c\"\n[metrics]\nhealthz_stall_s = -1.0\n";
         let e = parse(text, p()).unwrap_err();
         assert_eq!((e.location.line, e.location.field.as_deref()), (Some(6), Some("metrics.healthz_stall_s")));
+        let text = "[source]\nvideo = \"v\"\n[tracker]\ncamera = \"c\"\n[export]\nmin_free_gb = -1.0\n";
+        let e = parse(text, p()).unwrap_err();
+        assert_eq!((e.location.line, e.location.field.as_deref()), (Some(6), Some("export.min_free_gb")));
         let text = "[source]\nvideo = \"v\"\n[tracker]\ncamera = \"c\"\n[log]\nlevel = \"loud\"\n";
         let e = parse(text, p()).unwrap_err();
         assert_eq!((e.location.line, e.location.field.as_deref()), (Some(6), Some("log.level")));

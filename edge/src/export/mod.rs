@@ -36,6 +36,7 @@ use vibe_shared::RoadUserClass;
 
 use crate::wire::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE};
 
+pub mod budget;
 mod journal;
 use journal::last_record;
 pub use journal::{fnv1a32, fnv1a64, read_watermark, Commit, JOURNAL};
@@ -55,7 +56,13 @@ pub struct ExportOptions {
     pub mot_detections: bool,
     /// Longest time between two commits (zero: commit after every batch).
     pub fsync_interval: Duration,
+    /// The folder's disk budget (off by default): applied when an hour completes, at start-up
+    /// and every [`BUDGET_EVERY`].
+    pub budget: budget::Budget,
 }
+
+/// How often the disk budget is checked between hour boundaries.
+pub const BUDGET_EVERY: Duration = Duration::from_secs(10);
 
 impl ExportOptions {
     /// The options of a configuration's `[export]` section.
@@ -65,6 +72,7 @@ impl ExportOptions {
             mot: e.mot,
             mot_detections: e.mot_detections,
             fsync_interval: Duration::from_millis(e.fsync_interval_ms),
+            budget: budget::Budget::from_gb(e.max_disk_gb, e.min_free_gb),
         }
     }
 }
@@ -211,6 +219,9 @@ pub struct ExportStats {
     /// Batches whose detections were asked for but did not arrive (lost on the way): their
     /// frames have no detection rows.
     pub missing_detections: u64,
+    /// Completed files deleted by the disk budget, by [`budget::Reason`] (budget, low space
+    /// shipped, low space unshipped).
+    pub deleted: [u64; 3],
 }
 
 /// The exporter of one folder.
@@ -234,6 +245,7 @@ pub struct Exporter {
     record: String,
     line: String,
     stats: ExportStats,
+    last_budget: Instant,
 }
 
 fn io_err(path: &Path, what: &str, e: std::io::Error) -> anyhow::Error {
@@ -305,7 +317,28 @@ impl Exporter {
             record: String::with_capacity(256),
             line: String::with_capacity(256),
             stats: ExportStats::default(),
+            last_budget: Instant::now(),
         })
+        .map(|mut e| {
+            e.apply_budget();
+            e
+        })
+    }
+
+    /// Apply the disk budget now (a failure is logged: it must not stop the export).
+    fn apply_budget(&mut self) {
+        self.last_budget = Instant::now();
+        if !self.options.budget.is_on() {
+            return;
+        }
+        match budget::enforce(&self.dir, self.options.budget) {
+            Ok(gone) => {
+                for d in gone {
+                    self.stats.deleted[d.reason as usize] += 1;
+                }
+            }
+            Err(e) => tracing::warn!(dir = %self.dir.display(), "disk budget: {e}"),
+        }
     }
 
     fn recover_file(
@@ -441,6 +474,9 @@ impl Exporter {
         if self.dirty && self.last_sync.elapsed() >= self.options.fsync_interval {
             self.commit()?;
         }
+        if self.last_budget.elapsed() >= BUDGET_EVERY {
+            self.apply_budget();
+        }
         Ok(())
     }
 
@@ -574,7 +610,9 @@ impl Exporter {
         self.state.csv_len = 0;
         self.state.mot_len = 0;
         self.state.det_len = 0;
-        self.rotate_journal()
+        self.rotate_journal()?;
+        self.apply_budget();
+        Ok(())
     }
 
     /// Rewrites the journal to one record (through a temporary file renamed into place).

@@ -99,7 +99,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let _endpoint = if port != 0 { Some(Endpoint::start(port, Arc::clone(&metrics))?) } else { None };
     let stop = Arc::new(AtomicBool::new(false));
     let processes = args.processes || loaded.config.pipeline.mode == StageMode::Processes;
-    let mut notifier = crate::service::Notifier::from_env(processes);
+    let mut notifier = crate::service::Notifier::from_env(processes, port);
     if processes {
         let (report, restarts) =
             crate::supervisor::run_processes(&loaded, args.realtime, metrics, stop, notifier.as_mut())?;

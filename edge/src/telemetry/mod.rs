@@ -89,6 +89,9 @@ pub struct Metrics {
     /// Frames dropped, by reason: `queue_full` (the detector fell behind, drop-oldest), `rate`
     /// (surplus frames of a faster source), `no_consumer` (no detector connected).
     pub frames_dropped: Family<Labels, Counter>,
+    /// Completed export files deleted by the disk budget, by reason (`export.max_disk_gb`,
+    /// `export.min_free_gb`: budget, low_space_shipped, low_space_unshipped).
+    pub export_deleted: Family<Labels, Counter>,
     /// Detection / track batches lost between stages (drop-oldest), by receiving stage.
     pub batches_dropped: Family<Labels, Counter>,
     /// Time a stage spends on one item (receive → publish), by stage.
@@ -154,6 +157,7 @@ impl Metrics {
         let m = Self {
             frames_in: Counter::default(),
             frames_dropped: Family::default(),
+            export_deleted: Family::default(),
             batches_dropped: Family::default(),
             stage_latency: Family::new_with_constructor(latency_histogram as fn() -> Histogram),
             pipeline_latency: Family::new_with_constructor(latency_histogram as fn() -> Histogram),
@@ -179,6 +183,11 @@ impl Metrics {
         };
         registry.register("frames_in", "Frames the source published", m.frames_in.clone());
         registry.register("frames_dropped", "Frames dropped, by reason", m.frames_dropped.clone());
+        registry.register(
+            "export_deleted",
+            "Export files deleted by the disk budget, by reason",
+            m.export_deleted.clone(),
+        );
         registry.register("batches_dropped", "Batches lost between stages, by stage", m.batches_dropped.clone());
         registry.register("stage_latency_seconds", "Time a stage spends on one item", m.stage_latency.clone());
         registry.register(

@@ -1,6 +1,8 @@
 //! The exporter stage: track batches to crash-safe trajectory files.
 
 use super::*;
+use crate::export::budget::Reason;
+use prometheus_client::metrics::counter::Counter;
 
 pub(super) fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
     let cfg = &ctx.config;
@@ -39,9 +41,19 @@ pub(super) fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
     let since_source = Metrics::histogram(&m.pipeline_latency, "exporter");
     let mut gaps = Gaps::default();
     let mut acked = 0u64;
+    let deleted: [Counter; 3] = [Reason::Budget, Reason::LowSpaceShipped, Reason::LowSpaceUnshipped]
+        .map(|r| Metrics::counter(&m.export_deleted, "reason", r.label()));
+    let mut seen = [0u64; 3];
+    let mut count_deleted = |now: [u64; 3]| {
+        for k in 0..3 {
+            deleted[k].inc_by(now[k] - seen[k]);
+        }
+        seen = now;
+    };
     loop {
         let Some(sample) = subscriber.receive().map_err(ice("receive tracks"))? else {
             exporter.tick()?;
+            count_deleted(exporter.stats().deleted);
             match idle(ctx, &node) {
                 Idle::Again => continue,
                 Idle::UpstreamDone => {
@@ -71,6 +83,7 @@ pub(super) fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
             let s = exporter.stats();
             m.rows_acked.inc_by(s.acked_rows - acked);
             acked = s.acked_rows;
+            count_deleted(s.deleted);
             m.rows_pending.set(s.pending_rows as i64);
             m.exporter_lag.set(exporter.lag_seconds());
             if batch.flags & FLAG_END != 0 {
