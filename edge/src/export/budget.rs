@@ -32,7 +32,7 @@ pub struct Budget {
 impl Budget {
     /// From gigabytes (10⁹ bytes) as the configuration gives them; 0 turns a limit off.
     pub fn from_gb(max_disk_gb: f64, min_free_gb: f64) -> Self {
-        let bytes = |gb: f64| (gb.is_finite() && gb > 0.0).then(|| (gb * 1e9) as u64);
+        let bytes = |gb: f64| (gb.is_finite() && gb > 0.0).then_some((gb * 1e9) as u64);
         Self { max_bytes: bytes(max_disk_gb), min_free_bytes: bytes(min_free_gb) }
     }
 
@@ -166,6 +166,8 @@ pub fn free_bytes(dir: &Path) -> std::io::Result<u64> {
     }
     // SAFETY: statvfs succeeded and filled the struct.
     let st = unsafe { st.assume_init() };
+    // fsblkcnt_t and c_ulong are 64 bits here but 32 on some targets
+    #[allow(clippy::useless_conversion)]
     Ok(u64::from(st.f_bavail).saturating_mul(u64::from(st.f_frsize)))
 }
 
