@@ -153,7 +153,12 @@ pub struct Notifier {
     processes: bool,
     /// Process mode with `metrics.port` set: stage N answers `/healthz` on this + N.
     stage_ports: Option<u16>,
+    last_tick: Option<Instant>,
 }
+
+/// [`Notifier::tick`] looks at the service at most this often, however often it is called (the
+/// supervisor's loop turns every 20 ms).
+pub const TICK_EVERY: Duration = Duration::from_millis(200);
 
 impl Notifier {
     /// The notifier of a service manager that started this process (`NOTIFY_SOCKET` set), with
@@ -166,7 +171,7 @@ impl Notifier {
         let watchdog = sd_notify::watchdog_enabled(false, &mut usec).then(|| Duration::from_micros(usec));
         tracing::info!(watchdog_s = watchdog.map(|d| d.as_secs_f64()), "speaking the systemd notify protocol");
         let stage_ports = (processes && metrics_port != 0).then(|| metrics_port.saturating_add(1));
-        Some(Self { watch: Watch::new(watchdog), processes, stage_ports })
+        Some(Self { watch: Watch::new(watchdog), processes, stage_ports, last_tick: None })
     }
 
     /// The service as `metrics` show it.
@@ -182,9 +187,13 @@ impl Notifier {
         }
     }
 
-    /// Send what is due now (call often: every few hundred milliseconds at most).
+    /// Send what is due now (call often; it looks at most every [`TICK_EVERY`]).
     pub fn tick(&mut self, metrics: &Metrics) {
         let now = Instant::now();
+        if self.last_tick.is_some_and(|t| now.duration_since(t) < TICK_EVERY) {
+            return;
+        }
+        self.last_tick = Some(now);
         let mut view = self.view(metrics);
         // process mode: the stages' own /healthz, asked only when a ping is due
         if let Some(base) = self.stage_ports.filter(|_| view.healthy && self.watch.ping_due(now)) {

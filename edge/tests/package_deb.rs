@@ -6,8 +6,10 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-/// A camera 20 m above the ground looking straight down (as the `run` tests use).
-const CAMERA: &str = "[image]\nwidth = 768\nheight = 576\n[intrinsics]\nfx = 800.0\nfy = 800.0\ncx = 384.0\ncy = 288.0\n[pose]\nrotation = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]\ntranslation = [0.0, 0.0, 20.0]\n";
+#[path = "common/run.rs"]
+#[allow(dead_code)]
+mod run_common;
+use run_common::CAMERA;
 
 fn ci() -> bool {
     std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")

@@ -301,7 +301,7 @@ impl Exporter {
             }
         }
         let state = committed.unwrap_or_default();
-        Ok(Self {
+        let mut exporter = Self {
             dir: dir.to_path_buf(),
             options,
             journal,
@@ -318,11 +318,9 @@ impl Exporter {
             line: String::with_capacity(256),
             stats: ExportStats::default(),
             last_budget: Instant::now(),
-        })
-        .map(|mut e| {
-            e.apply_budget();
-            e
-        })
+        };
+        exporter.apply_budget();
+        Ok(exporter)
     }
 
     /// Apply the disk budget now (a failure is logged: it must not stop the export).

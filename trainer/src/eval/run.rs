@@ -299,29 +299,29 @@ impl Select {
 
     /// The index of the chosen candidate (`None` when none has a JSD).
     pub fn choose(self, candidates: &[Candidate]) -> Option<usize> {
-        let jsd = |c: &Candidate| c.jsd_joint.filter(|v| v.is_finite());
-        let by_jsd = |ix: &mut dyn Iterator<Item = usize>| {
-            ix.filter(|&i| jsd(&candidates[i]).is_some()).min_by(|&x, &y| {
-                jsd(&candidates[x]).unwrap_or(f64::INFINITY).total_cmp(&jsd(&candidates[y]).unwrap_or(f64::INFINITY))
-            })
-        };
+        // (index, JSD) of the candidates that have one
+        let scored: Vec<(usize, f64)> = candidates
+            .iter()
+            .enumerate()
+            .filter_map(|(i, c)| c.jsd_joint.filter(|v| v.is_finite()).map(|j| (i, j)))
+            .collect();
+        let (best, best_jsd) = scored.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1))?;
         match self {
-            Self::Jsd => by_jsd(&mut (0..candidates.len())),
+            Self::Jsd => Some(best),
             Self::Targets => {
-                let rates = |c: &Candidate| {
+                let rates = |i: usize| {
+                    let c = &candidates[i];
                     [c.goal_failure_rate, c.collision_rate, c.offroad_rate]
                         .iter()
                         .map(|r| r.unwrap_or(0.0))
                         .sum::<f64>()
                 };
-                let best = by_jsd(&mut (0..candidates.len())).and_then(|i| jsd(&candidates[i]))?;
-                let limit = TARGETS_JSD_SLACK * best;
-                (0..candidates.len()).filter(|&i| jsd(&candidates[i]).is_some_and(|j| j <= limit)).min_by(|&x, &y| {
-                    let (cx, cy) = (&candidates[x], &candidates[y]);
-                    rates(cx)
-                        .total_cmp(&rates(cy))
-                        .then(jsd(cx).unwrap_or(f64::INFINITY).total_cmp(&jsd(cy).unwrap_or(f64::INFINITY)))
-                })
+                let limit = TARGETS_JSD_SLACK * best_jsd;
+                scored
+                    .iter()
+                    .filter(|&&(_, j)| j <= limit)
+                    .min_by(|a, b| rates(a.0).total_cmp(&rates(b.0)).then(a.1.total_cmp(&b.1)))
+                    .map(|&(i, _)| i)
             }
         }
     }

@@ -283,8 +283,9 @@ impl VecEnv for SimVecEnv {
                     boot[row * len..(row + 1) * len].copy_from_slice(&self.before[row * len..(row + 1) * len]);
                     Outcome::Truncated
                 } else if i.done {
-                    reward[row] = -(self.penalties.collision * f32::from(u8::from(i.collided_agent))
-                        + self.penalties.offroad * f32::from(u8::from(i.offroad)));
+                    let p = self.penalties;
+                    reward[row] =
+                        -(if i.collided_agent { p.collision } else { 0.0 } + if i.offroad { p.offroad } else { 0.0 });
                     self.counts[0] += i.goal as u64;
                     self.counts[1] += i.collided_agent as u64;
                     self.counts[2] += i.offroad as u64;
