@@ -15,7 +15,8 @@
 //! - [`config`]: the runtime's TOML configuration; [`export`]: the crash-safe exporter;
 //!   [`telemetry`]: the Prometheus endpoint; [`supervisor`]: stage processes and restarts;
 //!   [`service`]: systemd's notify protocol (readiness, watchdog, status); [`logging`]: events
-//!   to standard error or the journal.
+//!   to standard error or the journal; [`ship`]: completed hour files to the trainer (rsync over
+//!   ssh, verified, marked).
 //! - [`cli`]: the offline commands of the binary (`track`, `detect`, `crops`).
 
 pub mod appearance;
@@ -28,6 +29,7 @@ pub mod logging;
 pub mod pipeline;
 pub mod runtime;
 pub mod service;
+pub mod ship;
 pub mod source;
 pub mod supervisor;
 pub mod telemetry;

@@ -56,6 +56,10 @@ enum Command {
     /// (default) or as supervised stage processes (--processes). Exports crash-safe hourly
     /// trajectory CSV; serves Prometheus metrics and /healthz on metrics.port (loopback).
     Run(vibe_edge::supervisor::cli::RunArgs),
+    /// Ship the export folder's completed hour files to the trainer (`[ship] dest`: rsync over
+    /// ssh to user@host:/folder, or a local folder): each verified by size and SHA-256 before its
+    /// `.shipped` marker is written; retried with back-off; the open hour is never shipped.
+    Ship(vibe_edge::cli::ship::ShipArgs),
     /// Run one stage of the pipeline as this process (what `run --processes` starts).
     Stage(vibe_edge::supervisor::cli::StageArgs),
     /// Print the commented default configuration (--example) or check a file (--check).
@@ -75,6 +79,7 @@ fn main() -> ExitCode {
     let level = match &cli.command {
         Command::Run(a) => vibe_edge::config::log_level(&a.config),
         Command::Stage(a) => vibe_edge::config::log_level(&a.config),
+        Command::Ship(a) => vibe_edge::config::log_level(&a.config),
         _ => None,
     };
     vibe_edge::logging::init(level.as_deref());
@@ -92,6 +97,7 @@ fn main() -> ExitCode {
         Command::Agree(args) => exit(vibe_edge::detect::cli::agree(&args)),
         Command::Run(args) => exit(vibe_edge::supervisor::cli::run(&args)),
         Command::Stage(args) => exit(vibe_edge::supervisor::cli::stage(&args)),
+        Command::Ship(args) => exit(vibe_edge::cli::ship::run(&args)),
         Command::Config(args) => exit(vibe_edge::supervisor::cli::config(&args)),
         Command::Bench(args) => exit(vibe_edge::supervisor::cli::bench(&args)),
         Command::Crops(args) => exit(vibe_edge::cli::crops::run(&args)),

@@ -4,6 +4,7 @@
 
 pub mod crops;
 pub mod detect;
+pub mod ship;
 pub mod track;
 
 /// The edge's progress bar: frames on a terminal (with a message where one is set), hidden

@@ -103,6 +103,28 @@ fsync_interval_ms = 1000
 max_disk_gb = 0.0
 min_free_gb = 0.0
 
+[ship]
+# Where completed hour files go (`vibe-edge ship`, and `vibe-edge run` every interval_s): an
+# rsync-over-SSH destination "user@host:/folder" or a local folder (a mounted share); "" = off.
+# A file is marked shipped (a `.shipped` marker beside it) only after the remote copy's size and
+# SHA-256 match; the hour being written (.partial) is never shipped.
+dest = ""
+# SSH port, private key and known_hosts file ("" = ssh's defaults). The trainer's host key must
+# be in known_hosts: it is always checked, and nothing is ever asked on a terminal.
+port = 22
+identity = ""
+known_hosts = ""
+# Look for completed files this often while `vibe-edge run` (or `ship --watch`) runs, seconds.
+interval_s = 60.0
+# Tries per file and pass; the wait between them doubles from backoff_s up to 300 s.
+attempts = 5
+backoff_s = 2.0
+# Give a transfer up after this many seconds without progress (rsync --timeout, ssh's connect
+# and keep-alive timeouts).
+timeout_s = 60
+# Bandwidth limit, kB/s (rsync --bwlimit), so the uplink is not saturated; 0 = none.
+bwlimit_kbps = 0
+
 [metrics]
 # Prometheus text endpoint (/metrics) and /healthz on this loopback port; 0 = off. In process
 # mode the supervisor serves /healthz here and stage N (source 1 .. exporter 4) serves its
@@ -148,6 +170,8 @@ pub struct EdgeConfig {
     pub appearance: AppearanceSection,
     #[serde(default)]
     pub export: ExportSection,
+    #[serde(default)]
+    pub ship: ShipSection,
     #[serde(default)]
     pub metrics: MetricsSection,
     #[serde(default)]
@@ -265,6 +289,37 @@ impl Default for ExportSection {
             fsync_interval_ms: 1000,
             max_disk_gb: 0.0,
             min_free_gb: 0.0,
+        }
+    }
+}
+
+/// `[ship]` (see [`crate::ship`]).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShipSection {
+    pub dest: String,
+    pub port: u16,
+    pub identity: String,
+    pub known_hosts: String,
+    pub interval_s: f64,
+    pub attempts: u32,
+    pub backoff_s: f64,
+    pub timeout_s: u32,
+    pub bwlimit_kbps: u32,
+}
+
+impl Default for ShipSection {
+    fn default() -> Self {
+        Self {
+            dest: String::new(),
+            port: 22,
+            identity: String::new(),
+            known_hosts: String::new(),
+            interval_s: 60.0,
+            attempts: 5,
+            backoff_s: 2.0,
+            timeout_s: 60,
+            bwlimit_kbps: 0,
         }
     }
 }
@@ -429,6 +484,28 @@ impl Validate for EdgeConfig {
         if self.export.dir.trim().is_empty() {
             return key("export.dir", "must name a folder".into());
         }
+        let sh = &self.ship;
+        if let Err(m) = crate::ship::Destination::parse(&sh.dest) {
+            return key("ship.dest", m);
+        }
+        if sh.port == 0 {
+            return key("ship.port", "must be from 1 to 65535".into());
+        }
+        check_positive(source, "ship.interval_s", sh.interval_s)?;
+        if !(1..=100).contains(&sh.attempts) {
+            return key("ship.attempts", format!("{} must be from 1 to 100", sh.attempts));
+        }
+        if !(sh.backoff_s.is_finite() && (0.0..=300.0).contains(&sh.backoff_s)) {
+            return key("ship.backoff_s", format!("{} must be from 0 to 300 seconds", sh.backoff_s));
+        }
+        if !(1..=3600).contains(&sh.timeout_s) {
+            return key("ship.timeout_s", format!("{} must be from 1 to 3600 seconds", sh.timeout_s));
+        }
+        for (k, v) in [("ship.identity", &sh.identity), ("ship.known_hosts", &sh.known_hosts)] {
+            if v.chars().any(|c| c.is_whitespace() || c == '\'' || c == '"') {
+                return key(k, "a path without spaces or quotes (ssh's -i and -o take it unquoted)".into());
+            }
+        }
         if self.export.trajectories && self.tracker.camera.trim().is_empty() {
             return key(
                 "export.trajectories",
@@ -487,6 +564,11 @@ impl Loaded {
         }
         let path = Path::new(p);
         Some(if path.is_absolute() { path.to_path_buf() } else { self.base.join(path) })
+    }
+
+    /// The ship destination's SSH key and known_hosts file, resolved (`None`: ssh's defaults).
+    pub fn ship_files(&self) -> (Option<PathBuf>, Option<PathBuf>) {
+        (self.resolve(&self.config.ship.identity), self.resolve(&self.config.ship.known_hosts))
     }
 
     /// The source: a URL or `/dev/videoN` as written, a file resolved against the folder.
@@ -657,5 +739,28 @@ mod tests {
         let d = parse(text, p()).unwrap().detector();
         assert_eq!(d.thresholds.0[usize::from(RoadUserClass::Car.code())], 0.6);
         assert_eq!(d.thresholds.0[usize::from(RoadUserClass::Bus.code())], 0.4);
+    }
+
+    #[test]
+    fn ship_keys_are_checked_and_name_their_line() {
+        let base = "[source]\nvideo = \"v\"\n[export]\ntrajectories = false\nmot = true\n[ship]\n";
+        let l = parse(&format!("{base}dest = \"vibe@trainer:/srv/box\"\nidentity = \"k/id\"\n"), p()).unwrap();
+        assert_eq!(l.ship_files(), (Some(PathBuf::from("/etc/vibe/k/id")), None));
+        for (text, key) in [
+            ("dest = \"trainer:\"\n", "ship.dest"),
+            ("port = 0\n", "ship.port"),
+            ("attempts = 0\n", "ship.attempts"),
+            ("backoff_s = -1.0\n", "ship.backoff_s"),
+            ("timeout_s = 0\n", "ship.timeout_s"),
+            ("interval_s = 0.0\n", "ship.interval_s"),
+            ("known_hosts = \"a b\"\n", "ship.known_hosts"),
+            ("retries = 3\n", "ship.retries"),
+        ] {
+            let e = parse(&format!("{base}{text}"), p()).unwrap_err();
+            assert_eq!(e.location.field.as_deref(), Some(key), "{text}");
+            if key != "ship.interval_s" {
+                assert_eq!(e.location.line, Some(7), "{text}: {e}");
+            }
+        }
     }
 }

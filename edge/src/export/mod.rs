@@ -655,11 +655,17 @@ impl ExportLock {
 
     /// Takes the folder (creating it), or fails at once with a line that names the holder's pid.
     pub fn acquire(dir: &Path) -> anyhow::Result<Self> {
+        Self::acquire_named(dir, Self::FILE, "vibe-edge run")
+    }
+
+    /// The same hold through another lock file of the folder, for another kind of holder (`who`
+    /// names it in the error), e.g. the shipper's `.vibe-ship.lock`.
+    pub fn acquire_named(dir: &Path, file_name: &str, who: &str) -> anyhow::Result<Self> {
         use std::io::{Read as _, Seek as _, Write as _};
         use std::os::fd::AsRawFd;
         std::fs::create_dir_all(dir)
             .map_err(|e| anyhow::anyhow!("export folder {}: cannot create it: {e}", dir.display()))?;
-        let path = dir.join(Self::FILE);
+        let path = dir.join(file_name);
         let mut file = OpenOptions::new()
             .read(true)
             .write(true)
@@ -676,7 +682,7 @@ impl ExportLock {
                 let _ = file.read_to_string(&mut holder);
                 let holder = holder.trim();
                 anyhow::bail!(
-                    "export folder {} is in use by another vibe-edge run (pid {}); stop it or set export.dir to another folder",
+                    "export folder {} is in use by another {who} (pid {}); stop it or set export.dir to another folder",
                     dir.display(),
                     if holder.is_empty() { "unknown" } else { holder }
                 );

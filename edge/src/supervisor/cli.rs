@@ -97,6 +97,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let metrics = Metrics::new();
     let port = loaded.config.metrics.port;
     let _endpoint = if port != 0 { Some(Endpoint::start(port, Arc::clone(&metrics))?) } else { None };
+    // [ship]: completed hours to the trainer beside the pipeline (stopped when this returns)
+    let _ship = match crate::ship::Shipper::from_config(&loaded)? {
+        Some(s) => {
+            tracing::info!("shipping completed hours to {} every {} s", s.destination(), loaded.config.ship.interval_s);
+            Some(crate::ship::ShipThread::spawn(s, Arc::clone(&metrics))?)
+        }
+        None => None,
+    };
     let stop = Arc::new(AtomicBool::new(false));
     let processes = args.processes || loaded.config.pipeline.mode == StageMode::Processes;
     let mut notifier = crate::service::Notifier::from_env(processes, port);

@@ -92,6 +92,11 @@ pub struct Metrics {
     /// Completed export files deleted by the disk budget, by reason (`export.max_disk_gb`,
     /// `export.min_free_gb`: budget, low_space_shipped, low_space_unshipped).
     pub export_deleted: Family<Labels, Counter>,
+    /// Completed export files the shipper handled (`[ship]`), by result: `shipped` (verified and
+    /// marked) or `failed` (every try of a pass failed; tried again at the next pass).
+    pub ship_files: Family<Labels, Counter>,
+    /// Bytes of the files shipped.
+    pub ship_bytes: Counter,
     /// Detection / track batches lost between stages (drop-oldest), by receiving stage.
     pub batches_dropped: Family<Labels, Counter>,
     /// Time a stage spends on one item (receive → publish), by stage.
@@ -158,6 +163,8 @@ impl Metrics {
             frames_in: Counter::default(),
             frames_dropped: Family::default(),
             export_deleted: Family::default(),
+            ship_files: Family::default(),
+            ship_bytes: Counter::default(),
             batches_dropped: Family::default(),
             stage_latency: Family::new_with_constructor(latency_histogram as fn() -> Histogram),
             pipeline_latency: Family::new_with_constructor(latency_histogram as fn() -> Histogram),
@@ -188,6 +195,8 @@ impl Metrics {
             "Export files deleted by the disk budget, by reason",
             m.export_deleted.clone(),
         );
+        registry.register("ship_files", "Completed export files shipped or failed, by result", m.ship_files.clone());
+        registry.register("ship_bytes", "Bytes of the export files shipped", m.ship_bytes.clone());
         registry.register("batches_dropped", "Batches lost between stages, by stage", m.batches_dropped.clone());
         registry.register("stage_latency_seconds", "Time a stage spends on one item", m.stage_latency.clone());
         registry.register(
