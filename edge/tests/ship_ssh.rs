@@ -217,3 +217,42 @@ fn ship_survives_a_broken_connection_and_delivers_each_completed_file_once() {
     assert!(log.contains("shipped 0 files (0 bytes); 0 failed; 3 shipped before"), "{log}");
     drop(sshd);
 }
+
+#[path = "common/run.rs"]
+#[allow(dead_code)]
+mod run_common;
+
+/// `vibe-edge run` with `[ship]` ships beside the pipeline: an hour completed by an earlier run is
+/// delivered (to a local folder here) and marked while this run writes its own; nothing that is
+/// being written (`.partial`) reaches the far side.
+#[test]
+fn a_run_ships_completed_hours_beside_the_pipeline() {
+    let Some(video) = run_common::video() else { return };
+    if Command::new("rsync").arg("--version").output().is_err() {
+        assert!(!ci(), "rsync missing under CI (scripts/setup installs it)");
+        eprintln!("skipped: rsync not installed");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let old = "trajectories-earlier-h0000.csv";
+    std::fs::write(out.join(old), bytes(7, 100_000)).unwrap();
+    let config = run_common::write_config(
+        tmp.path(),
+        "ship",
+        &video,
+        120,
+        "[ship]\ndest = \"far\"\ninterval_s = 0.2\nbackoff_s = 0.1\n",
+    );
+    let o = run_common::run_with(&config, &["--realtime"], &[]);
+    let log = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "{log}");
+    let far = tmp.path().join("far");
+    assert_eq!(std::fs::read(far.join(old)).unwrap(), std::fs::read(out.join(old)).unwrap(), "{log}");
+    assert!(out.join(format!("{old}.shipped")).is_file(), "{log}");
+    assert!(log.contains("shipping completed hours to"), "{log}");
+    for n in files_in(&far) {
+        assert!(!n.ends_with(".partial"), "{n} was shipped while being written");
+    }
+}
