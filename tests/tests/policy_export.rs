@@ -1,6 +1,6 @@
 //! A policy exported by `vibe-train` runs in ONNX Runtime exactly as in libtorch: the file
 //! (normaliser inside) is run with ort on 1000 random observations and matches tch's forward
-//! pass to 1e-5; the sidecar describes the same layout.
+//! pass to 1e-5; the sidecar describes the same layout (route waypoints, then the pace).
 
 use tch::{Device, Kind, Tensor};
 use vibe_edge::runtime::{run_single_f32, session_from_bytes};
@@ -19,6 +19,8 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
         dt: 1.0 / 15.0,
         route_ahead_m: ROUTE_AHEAD_M.to_vec(),
         motion: Motion::Chord,
+        pace: true,
+        pace_default_mps: Some(4.2),
     };
     let shape = Shape::of(&layout);
     let mut policy = seeded(21, || Policy::new(shape, &NetConfig::default(), Device::Cpu));
@@ -54,9 +56,11 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
     })
     .unwrap();
     let side = sidecar(&layout, &routes, "horizon-gail", 1, 10);
-    assert_eq!(side["layout_version"], 2);
+    assert_eq!(side["layout_version"], 3);
     assert_eq!(side["observation"]["length"], len);
-    assert_eq!(side["observation"]["route_waypoints"]["offset"], len - 2 * ROUTE_AHEAD_M.len());
+    assert_eq!(side["observation"]["route_waypoints"]["offset"], len - 1 - 2 * ROUTE_AHEAD_M.len());
+    assert_eq!(side["observation"]["pace"]["offset"], len - 1);
+    assert_eq!(side["observation"]["pace"]["default_mps"], 4.2);
     assert_eq!(side["routes"]["routes"][0]["points"][1], serde_json::json!([10.0, 0.0]));
     assert_eq!(side["observation"]["lidar"]["shape"], serde_json::json!([4, 4, 64]));
     assert_eq!(side["onnx"]["input"], "observation");

@@ -119,8 +119,8 @@ fn observations_follow_the_sidecar_layout() {
     let layout = env.layout().clone();
     let sidecar = serde_json::to_value(layout.sidecar()).unwrap();
     assert_eq!(sidecar["observation"]["length"], layout.len());
-    assert_eq!(layout.len(), 4 * 4 * 64 + 6 + 4 + 2 * 8);
-    assert_eq!(sidecar["layout_version"], 2);
+    assert_eq!(layout.len(), 4 * 4 * 64 + 6 + 4 + 2 * 8 + 1);
+    assert_eq!(sidecar["layout_version"], 3);
     assert_eq!(sidecar["observation"]["route_waypoints"]["offset"], layout.route_offset());
     let scalars = sidecar["observation"]["scalars"]["offset"].as_u64().unwrap() as usize;
     let hot = sidecar["observation"]["goal_exit_one_hot"]["offset"].as_u64().unwrap() as usize;
@@ -154,6 +154,49 @@ fn observations_follow_the_sidecar_layout() {
     let scan = layout.scan_len();
     assert_eq!(&obs[..3 * scan], &before[scan..4 * scan]);
     assert!(obs[scalars + 3] < dist0, "the expert gets nearer its goal");
+}
+
+/// With `pace` the observation ends with the agent's recorded pace from the frame it took
+/// control (its path, sampled once a second, over the time to its last frame), constant over
+/// the episode; the sidecar says where and gives the recording's median for agents without one.
+#[test]
+fn the_pace_ends_the_observation_and_stays_constant() {
+    let (scene, rec) = setup(90.0);
+    let car = rec.tracks.iter().find(|t| t.class.is_vehicle() && t.states.len() > 200).unwrap();
+    let plain = Env::new(scene.clone(), rec.clone(), SimConfig { pace: false, ..SimConfig::default() }, 1);
+    assert_eq!(plain.layout().sidecar().layout_version, 2);
+    let plain = plain.layout().len();
+    let mut env = Env::new(scene, rec.clone(), SimConfig { pace: true, ..SimConfig::default() }, 1);
+    let start = car.first_frame + 30;
+    env.reset(start, &Control::Tracks(vec![car.id])).unwrap();
+    let layout = env.layout().clone();
+    assert_eq!(layout.len(), plain + 1);
+    let sidecar = serde_json::to_value(layout.sidecar()).unwrap();
+    assert_eq!(sidecar["layout_version"], 3);
+    assert_eq!(sidecar["observation"]["pace"]["offset"], layout.len() - 1);
+    let default = sidecar["observation"]["pace"]["default_mps"].as_f64().unwrap();
+    assert!((1.0..15.0).contains(&default), "median pace {default}");
+    // the pace by hand: the recorded path from `start`, a point a second, to the last state
+    let rest = &car.states[30..];
+    let every = (1.0 / rec.dt).round() as usize;
+    let mut pts: Vec<_> = rest.iter().step_by(every).map(|s| (s.x, s.y)).collect();
+    if (rest.len() - 1) % every != 0 {
+        pts.push((rest[rest.len() - 1].x, rest[rest.len() - 1].y));
+    }
+    let length: f64 = pts.windows(2).map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1)).sum();
+    let want = length / ((rest.len() - 1) as f64 * rec.dt);
+    let mut obs = vec![0.0f32; layout.len()];
+    env.observe(0, &mut obs);
+    assert!((obs[layout.len() - 1] as f64 - want).abs() < 1e-4, "pace {} vs {want}", obs[layout.len() - 1]);
+    let mut info = [StepInfo::default(); 1];
+    for _ in 0..20 {
+        env.step(&[[0.0, 0.0]], &mut info).unwrap();
+        env.observe(0, &mut obs);
+        assert!((obs[layout.len() - 1] as f64 - want).abs() < 1e-4, "the pace changed while standing still");
+    }
+    // a track's pace is its speed when under a second of it is left, and 0 outside it
+    assert_eq!(car.pace(car.last_frame(), rec.dt), car.states.last().unwrap().speed());
+    assert_eq!(car.pace(car.last_frame() + 1, rec.dt), 0.0);
 }
 
 #[test]

@@ -325,6 +325,7 @@ impl DriverSpec {
                     && layout.stack == env_layout.stack
                     && layout.route_ahead_m == env_layout.route_ahead_m
                     && layout.motion == env_layout.motion
+                    && layout.pace == env_layout.pace
                     && layout.exit_ids == env_layout.exit_ids,
                 "{}: the policy was trained on another observation layout (beams {}, stack {}, exits {:?}) than this \
                  scene gives (beams {}, stack {}, exits {:?})",

@@ -146,6 +146,7 @@ impl RunSource {
         // a run from before the route waypoints (layout version 1) is simulated without them
         cfg.sim.route = !layout.route_ahead_m.is_empty();
         cfg.sim.motion = layout.motion;
+        cfg.sim.pace = layout.pace;
         let routes = Arc::new(crate::sim::routes::Routes::of_run(&dir, &layout)?);
         let json = |p: PathBuf| -> serde_json::Value {
             std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default()

@@ -89,6 +89,9 @@ pub struct SimSection {
     /// How controlled agents move by their actions: `arc` (a kinematic bicycle's arc, curvature
     /// limited per class) or `chord` (layout version 1: straight to the displaced point).
     pub motion: crate::sim::obs::Motion,
+    /// Observations end with the agent's pace, the mean speed of its recorded trip from the
+    /// frame it took control (layout version 3).
+    pub pace: bool,
 }
 
 impl Default for SimSection {
@@ -103,6 +106,7 @@ impl Default for SimSection {
             offroad_tolerance_m: crate::sim::world::DEFAULT_OFFROAD_TOLERANCE_M,
             route: d.route,
             motion: d.motion,
+            pace: d.pace,
         }
     }
 }
@@ -119,6 +123,7 @@ impl SimSection {
             release_at_goal: true,
             route: self.route,
             motion: self.motion,
+            pace: self.pace,
         }
     }
 
@@ -350,6 +355,7 @@ goal_radius_m = 3.0           # goal reached within this distance of the goal re
 offroad_tolerance_m = 1.0     # a vehicle is off-road only this far beyond the drivable surface
 route = true                  # observations carry waypoints of the route to the goal (learnt from the data)
 motion = "chord"              # "chord": to the displaced point, heading along it; "arc": a curvature-limited arc
+pace = true                   # observations end with the agent's pace (its recorded trip's mean speed)
 
 [net]
 conv1 = 15                    # channels of the first 1x1 convolution (paper: 15)

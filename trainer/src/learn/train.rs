@@ -740,6 +740,8 @@ mod tests {
             dt: 0.1,
             route_ahead_m: Vec::new(),
             motion: Default::default(),
+            pace: false,
+            pace_default_mps: None,
         };
         assert!(EgoCues::of(&layout, 0.0).is_none());
         let cues = EgoCues::of(&layout, 1.0).unwrap();

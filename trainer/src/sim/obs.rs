@@ -14,6 +14,9 @@
 //!    agent's progress along its route to the goal ([`super::routes`]), as `(forward, left)`
 //!    metres in the agent's frame; without a route, the point `d` metres along the straight line
 //!    from the agent to its goal region's nearest point.
+//! 5. (layout version 3, when [`ObsLayout::pace`] is set) the agent's pace: the mean speed of its
+//!    recorded trip from the frame it took control to its recorded end, m/s (a driver's own
+//!    tempo, as an IDM's desired speed is; see [`super::record::TrackRecord::pace`]).
 //!
 //! The action is a displacement over one step in the agent's own frame: `(forward, left)` metres
 //! along and across its heading at the start of the step.
@@ -82,8 +85,8 @@ pub const SCALARS: [(&str, &str); 6] = [
 ];
 
 /// Version of the layout written to sidecars; bump on any change of meaning or order.
-/// Version 2 added the route waypoints.
-pub const LAYOUT_VERSION: u32 = 2;
+/// Version 2 added the route waypoints, version 3 the pace.
+pub const LAYOUT_VERSION: u32 = 3;
 
 /// The distances ahead along the route of the waypoints in an observation, metres.
 pub const ROUTE_AHEAD_M: [f64; 8] = [1.0, 2.5, 4.5, 7.0, 10.0, 14.0, 19.0, 25.0];
@@ -105,6 +108,13 @@ pub struct ObsLayout {
     /// The motion model of the actions (layout version 1: [`Motion::Chord`]).
     #[serde(default)]
     pub motion: Motion,
+    /// Whether the observation ends with the agent's pace (layout version 3).
+    #[serde(default)]
+    pub pace: bool,
+    /// With the pace: the median pace of the recording's vehicles over their whole tracks, m/s,
+    /// for a simulator that drives an agent without a recording (in the sidecar).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pace_default_mps: Option<f64>,
 }
 
 impl ObsLayout {
@@ -125,7 +135,7 @@ impl ObsLayout {
 
     /// Values after the stack (scalars, the exit one-hot and the route waypoints).
     pub fn tail_len(&self) -> usize {
-        SCALARS.len() + self.exit_ids.len() + self.route_len()
+        SCALARS.len() + self.exit_ids.len() + self.route_len() + usize::from(self.pace)
     }
 
     /// Values of the route waypoints (two per waypoint).
@@ -136,6 +146,11 @@ impl ObsLayout {
     /// Offset of the route waypoints in an observation.
     pub fn route_offset(&self) -> usize {
         self.lidar_len() + SCALARS.len() + self.exit_ids.len()
+    }
+
+    /// Offset of the pace (the last value) in an observation, when the layout has it.
+    pub fn pace_offset(&self) -> Option<usize> {
+        self.pace.then(|| self.route_offset() + self.route_len())
     }
 
     /// Values per observation.
@@ -151,7 +166,11 @@ impl ObsLayout {
     /// The JSON sidecar describing this layout (and the action) for simulators loading a policy.
     pub fn sidecar(&self) -> Sidecar {
         Sidecar {
-            layout_version: if self.route_ahead_m.is_empty() { 1 } else { LAYOUT_VERSION },
+            layout_version: match (self.route_ahead_m.is_empty(), self.pace) {
+                (_, true) => LAYOUT_VERSION,
+                (false, false) => 2,
+                (true, false) => 1,
+            },
             dt_s: self.dt,
             observation: SidecarObservation {
                 length: self.len(),
@@ -200,6 +219,18 @@ impl ObsLayout {
                               straight line to the goal region's nearest point"
                         .into(),
                 }),
+                pace: self.pace_offset().map(|offset| SidecarPace {
+                    offset,
+                    default_mps: self.pace_default_mps,
+                    fields: vec![SidecarField {
+                        name: "pace".into(),
+                        meaning: "m/s: the mean speed the agent keeps from the step it takes control to its goal \
+                                  (in training, its recorded path length over the recorded time, the path sampled \
+                                  once a second); constant over an agent's episode, a driver's own tempo as an IDM's \
+                                  desired speed is; for an agent without a recording use default_mps, the training data's median"
+                            .into(),
+                    }],
+                }),
             },
             action: SidecarAction {
                 length: 2,
@@ -245,6 +276,18 @@ pub struct SidecarObservation {
     pub goal_exit_one_hot: SidecarOneHot,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub route_waypoints: Option<SidecarRoute>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pace: Option<SidecarPace>,
+}
+
+/// The pace block of the sidecar.
+#[derive(Debug, Clone, Serialize)]
+#[allow(missing_docs)]
+pub struct SidecarPace {
+    pub offset: usize,
+    pub fields: Vec<SidecarField>,
+    /// The training data's median pace, for an agent without a recording.
+    pub default_mps: Option<f64>,
 }
 
 /// The route waypoints block of the sidecar.

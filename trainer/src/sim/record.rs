@@ -86,6 +86,30 @@ impl TrackRecord {
     pub fn at(&self, frame: u32) -> Option<&State> {
         frame.checked_sub(self.first_frame).and_then(|i| self.states.get(i as usize))
     }
+
+    /// Its pace from `frame` on, m/s: the length of its recorded path from `frame` to its last
+    /// state over the time between them, the path sampled once a second (so that a tracker's
+    /// frame-to-frame jitter does not lengthen it) and at its last state. Under one second of
+    /// recording left, the speed at `frame`; 0 when `frame` is not in the track.
+    pub fn pace(&self, frame: u32, dt: f64) -> f64 {
+        let Some(i) = frame.checked_sub(self.first_frame).map(|i| i as usize).filter(|&i| i < self.states.len()) else {
+            return 0.0;
+        };
+        let rest = &self.states[i..];
+        let every = ((1.0 / dt).round() as usize).max(1);
+        if rest.len() <= every {
+            return rest[0].speed();
+        }
+        let last = rest.len() - 1;
+        let mut length = 0.0;
+        let mut prev = rest[0].position();
+        for j in (every..last).step_by(every).chain(std::iter::once(last)) {
+            let p = rest[j].position();
+            length += p.distance(prev);
+            prev = p;
+        }
+        length / (last as f64 * dt)
+    }
 }
 
 /// Plausibility limits checked while building a recording.

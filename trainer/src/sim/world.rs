@@ -67,6 +67,8 @@ pub struct SimConfig {
     pub route: bool,
     /// The motion model of the actions.
     pub motion: Motion,
+    /// Whether observations end with the agent's pace ([`super::record::TrackRecord::pace`]).
+    pub pace: bool,
 }
 
 impl Default for SimConfig {
@@ -80,6 +82,7 @@ impl Default for SimConfig {
             release_at_goal: true,
             route: true,
             motion: Motion::Chord,
+            pace: true,
         }
     }
 }
@@ -293,6 +296,8 @@ struct Slot {
     at: usize,
     /// Its route to the goal and its progress on it.
     route: Option<RouteProgress>,
+    /// Its recorded pace from the frame it took control, m/s.
+    pace: f64,
 }
 
 /// One simulated environment.
@@ -334,6 +339,8 @@ impl Env {
             dt: rec.dt,
             route_ahead_m,
             motion: cfg.motion,
+            pace: cfg.pace,
+            pace_default_mps: cfg.pace.then(|| median_pace(&rec)).flatten(),
         };
         let most = (rec.first_frame..=rec.last_frame()).map(|f| rec.active(f).len()).max().unwrap_or(0);
         let slot = Slot {
@@ -348,6 +355,7 @@ impl Env {
             released: false,
             at: 0,
             route: None,
+            pace: 0.0,
         };
         Self {
             scan_buf: ScanBuffer::new(&cfg.lidar),
@@ -512,6 +520,7 @@ impl Env {
         s.state = *t.at(self.frame).expect("present");
         s.goal = goal;
         s.reach_m = reach_m;
+        s.pace = t.pace(self.frame, self.rec.dt);
         s.head = 0;
         s.active = true;
         s.fresh = true;
@@ -756,7 +765,26 @@ impl Env {
             route[2 * i] = (cs * wx + sn * wy) as f32;
             route[2 * i + 1] = (-sn * wx + cs * wy) as f32;
         }
+        if let Some(i) = layout.pace_offset() {
+            out[i] = s.pace as f32;
+        }
     }
+}
+
+/// The median pace of a recording's vehicles over their whole tracks, m/s (`None`: no vehicle).
+fn median_pace(rec: &Recording) -> Option<f64> {
+    let mut v: Vec<f64> = rec
+        .tracks
+        .iter()
+        .filter(|t| t.class.is_vehicle())
+        .map(|t| t.pace(t.first_frame, rec.dt))
+        .filter(|p| p.is_finite())
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
 }
 
 fn shape_of(s: &State, length: f64, width: f64) -> AgentShape {
