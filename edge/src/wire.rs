@@ -207,22 +207,45 @@ impl DetectionBatch {
 }
 
 /// One confirmed track as it travels to the exporter.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
 pub struct TrackMsg {
     pub id: u32,
     /// `RoadUserClass::code()`, or [`NO_CLASS`].
     pub class: u8,
-    pub _pad: [u8; 3],
+    /// 1 when the row was filled in (interpolated), not matched to a detection; 0 observed.
+    pub filled: u8,
+    pub _pad: [u8; 2],
     pub bbox: [f32; 4],
     /// Ground position (m) and velocity (m/s); NaN without a camera.
     pub ground: [f32; 2],
     pub velocity: [f32; 2],
+    /// 1-σ of the ground position (m, from the tracker's Kalman covariance); NaN when unknown.
+    pub sigma_m: f32,
+    pub _pad2: [u8; 4],
     /// The frame (0-based source index) this row describes: earlier than the batch's frame for
     /// the rows a track had before its confirmation.
     pub frame: u64,
     /// Capture time of that frame (as [`DetectionBatch::timestamp_ns`]).
     pub timestamp_ns: u64,
+}
+
+impl Default for TrackMsg {
+    fn default() -> Self {
+        Self {
+            id: 0,
+            class: NO_CLASS,
+            filled: 0,
+            _pad: [0; 2],
+            bbox: [0.0; 4],
+            ground: [f32::NAN; 2],
+            velocity: [f32::NAN; 2],
+            sigma_m: f32::NAN,
+            _pad2: [0; 4],
+            frame: 0,
+            timestamp_ns: 0,
+        }
+    }
 }
 
 /// All confirmed tracks of one frame.

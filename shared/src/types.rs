@@ -27,6 +27,19 @@ pub struct Track {
     pub ground: Option<GroundPoint>,
     /// Ground velocity (m/s) when tracking on the ground plane.
     pub velocity: Option<(f64, f64)>,
+    /// 1-σ of the ground position, metres: the square root of the mean of the two axes'
+    /// variances in the tracker's Kalman covariance on the ground plane. `None` where the tracker
+    /// filters in image space (the baselines) or has no camera.
+    #[serde(default)]
+    pub sigma_m: Option<f64>,
+    /// Whether a detection was matched to the track in this frame (`false`: a row filled in by
+    /// interpolation across a gap).
+    #[serde(default = "observed_default")]
+    pub observed: bool,
+}
+
+fn observed_default() -> bool {
+    true
 }
 
 /// One row of a trajectory file: an agent's state on the ground plane at one instant, in the

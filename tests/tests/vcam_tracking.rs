@@ -219,3 +219,63 @@ fn dense_traffic_occludes_more_and_the_tracker_still_holds() {
     assert!(shipped.idf1 > 0.75 && shipped.hota > 0.68 && shipped.mota > 0.78, "as shipped: {shipped:?}");
     assert!(tuned.mota > 0.75 && tuned.idf1 > 0.75 && tuned.num_switches <= 40, "tuned: {tuned:?}");
 }
+
+/// The uncertainty the edge exports with every trajectory row: the ViBe tracker's position σ
+/// (per axis, from its ground-plane Kalman covariance) must be calibrated against the real ground
+/// error — for a 2-D Gaussian error of that σ per axis, 1 − e⁻² = 86.5 % of rows fall within
+/// 2σ; the test asks for 75–99 % — and the rows interpolation fills in are exactly the ones
+/// marked not observed. (Whether σ also *ranks* the rows' errors is printed, not asserted: on
+/// this camera it barely does, see BENCHMARKS.md.)
+#[test]
+fn the_exported_sigma_is_calibrated_and_filled_rows_are_marked() {
+    use vibe_edge::track::run::tracks_to_table;
+    use vibe_shared::formats::trajectory::UNCERTAINTY_COLUMNS;
+    let camera = builtin::camera();
+    let points = traffic(ExpertConfig::default().cars_per_hour);
+    let out = vcam::run(&camera, &points, &VcamConfig { seed: 1, ..VcamConfig::default() }).unwrap();
+    let plain = track(&out, &RunOptions::default(), camera_ground(&camera));
+    let filled = track(&out, &RunOptions { interpolate_s: 0.67, ..RunOptions::default() }, camera_ground(&camera));
+    assert!(plain.iter().all(|t| t.observed && t.sigma_m.is_some_and(|s| s.is_finite() && s > 0.0)));
+    let not_observed = filled.iter().filter(|t| !t.observed).count();
+    assert!(not_observed > 0, "interpolation filled nothing");
+    assert_eq!(filled.len() - not_observed, plain.len(), "the observed rows are the plain run's");
+
+    // each observed row's ground error against the nearest seen agent of its frame (within 2 m)
+    let truth: std::collections::HashMap<u32, Vec<GroundPoint>> =
+        out.frames.iter().map(|f| (f.frame, f.truth.iter().map(|s| s.ground).collect())).collect();
+    let mut rows: Vec<(f64, f64)> = plain
+        .iter()
+        .filter_map(|t| {
+            let g = t.ground?;
+            let e = truth.get(&t.frame)?.iter().map(|p| p.distance(g)).fold(f64::INFINITY, f64::min);
+            (e <= MATCH_M).then_some((t.sigma_m?, e))
+        })
+        .collect();
+    assert!(rows.len() > 1000, "{} matched rows", rows.len());
+    rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let q = rows.len() / 4;
+    let low = median(&mut rows[..q].iter().map(|r| r.1).collect());
+    let high = median(&mut rows[rows.len() - q..].iter().map(|r| r.1).collect());
+    let sigma = median(&mut rows.iter().map(|r| r.0).collect());
+    let err = median(&mut rows.iter().map(|r| r.1).collect());
+    let within = rows.iter().filter(|r| r.1 <= 2.0 * r.0).count() as f64 / rows.len() as f64;
+    let (s_low, s_high) = (rows[q / 2].0, rows[rows.len() - q / 2].0);
+    println!(
+        "σ against the ground error over {} rows: median σ {sigma:.3} m, median error {err:.3} m, \
+         error ≤ 2σ for {:.1} % (a calibrated σ: 86.5 %); lowest-σ quarter (median σ {s_low:.3} m): \
+         median error {low:.4} m; highest (median σ {s_high:.3} m): {high:.4} m",
+        rows.len(),
+        100.0 * within
+    );
+    assert!((0.75..=0.99).contains(&within), "σ is not calibrated: error ≤ 2σ for {:.1} % of rows", 100.0 * within);
+
+    // the exported table carries both columns, as the exporter writes them
+    let table = tracks_to_table(&filled, 15.0);
+    assert_eq!(table.extra_columns, UNCERTAINTY_COLUMNS);
+    assert_eq!(table.rows.iter().filter(|r| r.extra[1] == "0").count(), not_observed);
+    assert!(table.rows.iter().all(|r| r.extra[0].parse::<f64>().is_ok_and(|s| s > 0.0)));
+}

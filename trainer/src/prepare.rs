@@ -24,12 +24,17 @@
 //!    cut, so no smoothed value mixes frames of two splits.
 //! 5. **Write** `train.csv`, `validation.csv`, `test.csv`, `prepare_report.md` and
 //!    `prepare_summary.json` into the output folder.
+//!
+//! The edge's uncertainty columns (`pos_sigma_m`, `observed`) are kept on every row when every
+//! input has them and nothing is resampled; `max_sigma_m` first cuts the rows above it out of
+//! their tracks ([`uncertainty`]).
 
 #![warn(missing_docs)]
 
 pub mod checks;
 pub mod cli;
 pub mod filter;
+pub mod uncertainty;
 
 use crate::sim::grid::EdgeGrid;
 use crate::sim::record::{track_refusal, RecordingLimits};
@@ -72,6 +77,9 @@ pub struct PrepareConfig {
     pub resample_hz: Option<f64>,
     /// Fractions of each recording's time for train, validation and test (sum 1).
     pub fractions: [f64; 3],
+    /// Rows whose position σ (the edge's `pos_sigma_m` column) is above this are cut out
+    /// ([`uncertainty`]); `None`: none are.
+    pub max_sigma_m: Option<f64>,
 }
 
 impl Default for PrepareConfig {
@@ -86,6 +94,7 @@ impl Default for PrepareConfig {
             smoothing: Smoothing::None,
             resample_hz: None,
             fractions: [0.7, 0.15, 0.15],
+            max_sigma_m: None,
         }
     }
 }
@@ -108,6 +117,9 @@ impl PrepareConfig {
             }
         }
         positive("max_gap_s", self.kinematics.max_gap_s)?;
+        if let Some(m) = self.max_sigma_m {
+            positive("max_sigma_m", m)?;
+        }
         positive("window_s", self.kinematics.window_s)?;
         if !(self.kinematics.jump_slack_m.is_finite() && self.kinematics.jump_slack_m >= 0.0) {
             bail!("jump_slack_m = {}: must be ≥ 0", self.kinematics.jump_slack_m);
@@ -160,6 +172,8 @@ pub struct Recording {
     pub rows: usize,
     /// Its tracks, by id.
     pub tracks: Vec<Track>,
+    /// The edge's uncertainty columns, when the file has them.
+    pub uncertainty: Option<uncertainty::Uncertainty>,
 }
 
 /// Group points by track, each sorted by frame.
@@ -202,6 +216,7 @@ pub fn infer_fps(tracks: &[Track]) -> Option<f64> {
 pub fn read_recording(path: &Path, fps: Option<f64>) -> Result<Recording> {
     let table = trajectory::read_trajectories(path)?;
     let rows = table.rows.len();
+    let uncertainty = uncertainty::Uncertainty::of_table(&table, path)?;
     let tracks = tracks_of(table.rows.into_iter().map(|r| r.point));
     let fps = match fps {
         Some(f) => f,
@@ -209,7 +224,7 @@ pub fn read_recording(path: &Path, fps: Option<f64>) -> Result<Recording> {
             format!("{}: cannot infer the frame rate (no track has two timed rows); give --fps", path.display())
         })?,
     };
-    Ok(Recording { path: path.to_path_buf(), fps, rows, tracks })
+    Ok(Recording { path: path.to_path_buf(), fps, rows, tracks, uncertainty })
 }
 
 /// One dropped track (or piece of one), for the report.
@@ -354,9 +369,24 @@ pub fn run(inputs: &[PathBuf], scene: Option<&Path>, out: &Path, cfg: &PrepareCo
     }
     let scene_map = scene.map(vibe_shared::formats::scene::read_scene).transpose()?;
     let mut recordings = Vec::new();
+    // pieces dropped by --max-sigma, per recording, and the rows it cut
+    let mut uncertain: Vec<(Vec<(Track, Reason)>, usize)> = Vec::new();
     for p in inputs {
-        recordings.push(read_recording(p, cfg.fps)?);
+        let mut rec = read_recording(p, cfg.fps)?;
+        let cut = match (cfg.max_sigma_m, rec.uncertainty.as_mut()) {
+            (Some(m), Some(u)) => u.cut(&mut rec.tracks, m)?,
+            (Some(_), None) => bail!(
+                "--max-sigma: {} has no {} columns (the edge writes them since 2026-12-24)",
+                p.display(),
+                trajectory::UNCERTAINTY_COLUMNS.join(" and ")
+            ),
+            (None, _) => (Vec::new(), 0),
+        };
+        uncertain.push(cut);
+        recordings.push(rec);
     }
+    // the uncertainty columns go on when every input has them and rows keep their frames
+    let keep_uncertainty = cfg.resample_hz.is_none() && recordings.iter().all(|r| r.uncertainty.is_some());
     let multi = recordings.len() > 1;
     if multi && cfg.resample_hz.is_none() {
         if let Some(r) = recordings.iter().find(|r| (r.fps - recordings[0].fps).abs() > 1e-9) {
@@ -376,6 +406,9 @@ pub fn run(inputs: &[PathBuf], scene: Option<&Path>, out: &Path, cfg: &PrepareCo
         extra_columns: if multi { vec!["source_file".into(), "source_track_id".into()] } else { Vec::new() },
         cut: 0,
     };
+    if keep_uncertainty {
+        splits.extra_columns.extend(trajectory::UNCERTAINTY_COLUMNS.iter().map(|c| (*c).to_string()));
+    }
     let mut next_id: [u32; 3] = [1, 1, 1];
     // where the next recording starts in each split (multi-input only)
     let mut next_start_ms: [i64; 3] = [0; 3];
@@ -384,9 +417,11 @@ pub fn run(inputs: &[PathBuf], scene: Option<&Path>, out: &Path, cfg: &PrepareCo
     let mut rows_dropped = 0usize;
     let mut extremes: BTreeMap<String, [f64; 3]> = BTreeMap::new();
 
-    for rec in &recordings {
+    for (rec, (uncertain, cut_rows)) in recordings.iter().zip(uncertain) {
         rows_in += rec.rows;
-        let (kept, dropped) = check_recording(rec, scene_map.as_ref(), cfg);
+        let (kept, mut dropped) = check_recording(rec, scene_map.as_ref(), cfg);
+        rows_dropped += cut_rows;
+        dropped.extend(uncertain);
         for (class, m) in checks::extremes(&kept, rec.fps, cfg.kinematics.window_s) {
             let e = extremes.entry(class.name().to_string()).or_insert([0.0; 3]);
             for (a, b) in e.iter_mut().zip(m) {
@@ -454,6 +489,11 @@ pub fn run(inputs: &[PathBuf], scene: Option<&Path>, out: &Path, cfg: &PrepareCo
             }
             let shift_ms = if multi { next_start_ms[s].saturating_sub(first_ms) } else { 0 };
             for t in list.iter_mut() {
+                // by the rows as read (smoothing keeps the frames; a shift below renumbers them)
+                let unc: Vec<[String; 2]> = match rec.uncertainty.as_ref().filter(|_| keep_uncertainty) {
+                    Some(u) => t.rows.iter().map(|p| u.columns(t.key, p.frame_id)).collect(),
+                    None => Vec::new(),
+                };
                 filter::smooth(&mut t.rows, cfg.smoothing);
                 if let Some(hz) = cfg.resample_hz {
                     for p in t.rows.iter_mut() {
@@ -486,9 +526,12 @@ pub fn run(inputs: &[PathBuf], scene: Option<&Path>, out: &Path, cfg: &PrepareCo
                 }
                 let new_id = if multi { next_id[s] } else { t.key };
                 next_id[s] += 1;
-                for p in &t.rows {
+                for (i, p) in t.rows.iter().enumerate() {
                     let point = TrajectoryPoint { track_id: new_id, ..*p };
-                    let extra = if multi { vec![file_name(&rec.path), t.key.to_string()] } else { Vec::new() };
+                    let mut extra = if multi { vec![file_name(&rec.path), t.key.to_string()] } else { Vec::new() };
+                    if let Some(u) = unc.get(i) {
+                        extra.extend(u.iter().cloned());
+                    }
                     splits.rows[s].push(TrajectoryRow { point, extra });
                 }
             }

@@ -304,11 +304,8 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     }
     write_mot(&args.out, &out)?;
     if let Some(path) = &args.trajectories {
-        let points = crate::track::run::tracks_to_trajectories(&tracks, fps);
-        vibe_shared::formats::trajectory::write_trajectories(
-            path,
-            &vibe_shared::formats::trajectory::TrajectoryTable::from_points(points),
-        )?;
+        let table = crate::track::run::tracks_to_table(&tracks, fps);
+        vibe_shared::formats::trajectory::write_trajectories(path, &table)?;
     }
     let frames = detections.last().map_or(0, |d| d.frame);
     let ids = {

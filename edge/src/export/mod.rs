@@ -30,7 +30,7 @@ use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use vibe_shared::formats::trajectory::COLUMNS;
+use vibe_shared::formats::trajectory::{COLUMNS, UNCERTAINTY_COLUMNS};
 use vibe_shared::motion::HeadingHold;
 use vibe_shared::RoadUserClass;
 
@@ -132,13 +132,22 @@ struct Output {
     writer: BufWriter<File>,
     len: u64,
     rows: u64,
+    /// A trajectory file whose header has the [`UNCERTAINTY_COLUMNS`] (every file this version
+    /// starts; an hour resumed from an older version's partial file keeps its own columns).
+    uncertainty: bool,
+}
+
+/// The trajectory CSV header this version writes.
+fn csv_header() -> String {
+    format!("{},{}\n", COLUMNS.join(","), UNCERTAINTY_COLUMNS.join(","))
 }
 
 impl Output {
     fn create(path: PathBuf, header: &str) -> std::io::Result<Self> {
         let mut writer = BufWriter::with_capacity(64 * 1024, File::create(&path)?);
         writer.write_all(header.as_bytes())?;
-        Ok(Self { path, writer, len: header.len() as u64, rows: 0 })
+        let uncertainty = header == csv_header();
+        Ok(Self { path, writer, len: header.len() as u64, rows: 0, uncertainty })
     }
 
     fn reopen(path: PathBuf, len: u64) -> std::io::Result<Self> {
@@ -146,8 +155,10 @@ impl Output {
         file.set_len(len)?;
         file.sync_all()?;
         let mut file = file;
+        let mut head = vec![0u8; csv_header().len()];
+        let uncertainty = file.read_exact(&mut head).is_ok() && head == csv_header().as_bytes();
         file.seek(SeekFrom::End(0))?;
-        Ok(Self { path, writer: BufWriter::with_capacity(64 * 1024, file), len, rows: 1 })
+        Ok(Self { path, writer: BufWriter::with_capacity(64 * 1024, file), len, rows: 1, uncertainty })
     }
 
     fn sync(&mut self) -> std::io::Result<()> {
@@ -486,8 +497,7 @@ impl Exporter {
             let path = self.dir.join(format!("{}{PARTIAL}", hour_file(prefix, ext, live, stream, hour)));
             Ok(Some(Output::create(path.clone(), header).map_err(|e| io_err(&path, "create", e))?))
         };
-        let header = format!("{}\n", COLUMNS.join(","));
-        let csv = make(self.options.trajectories, "trajectories", "csv", &header)?;
+        let csv = make(self.options.trajectories, "trajectories", "csv", &csv_header())?;
         let mot = make(self.options.mot, "tracks", "txt", "")?;
         let det = make(self.options.mot_detections, "detections", "txt", "")?;
         self.open = Some(Hour { hour, csv, mot, det });
@@ -509,12 +519,23 @@ impl Exporter {
                 let psi = self.headings.update(id, f64::from(vx), f64::from(vy));
                 let (length, width) = class.footprint_m();
                 self.line.clear();
-                let _ = writeln!(
+                let _ = write!(
                     self.line,
                     "{id},{frame_id},{},{},{x:.3},{y:.3},{vx:.3},{vy:.3},{psi:.4},{length},{width}",
                     row.timestamp_ns / 1_000_000,
                     class.name()
                 );
+                if out.uncertainty {
+                    // σ empty where the tracker does not know it; observed 0 for a filled-in row
+                    let sigma = row.sigma_m;
+                    if sigma.is_finite() {
+                        let _ = write!(self.line, ",{sigma:.3}");
+                    } else {
+                        self.line.push(',');
+                    }
+                    let _ = write!(self.line, ",{}", u8::from(row.filled == 0));
+                }
+                self.line.push('\n');
                 out.writer.write_all(self.line.as_bytes()).map_err(|e| io_err(&out.path, "write", e))?;
                 out.len += self.line.len() as u64;
                 out.rows += 1;
@@ -750,5 +771,44 @@ mod tests {
         assert_eq!(hour_file("trajectories", "csv", true, 0, 0), "trajectories-19700101T00.csv");
         assert_eq!(hour_file("tracks", "txt", false, 0x1f, 3), "tracks-000000000000001f-h0003.txt");
         assert_eq!(civil_from_days(11_016), (2000, 2, 29));
+    }
+
+    /// Rows carry the tracker's σ (3 decimals; empty when unknown) and the observed flag; the
+    /// file reads back with both columns. An hour resumed from a partial file of an older version
+    /// (no such columns) goes on in that file's own columns, so it stays readable.
+    #[test]
+    fn trajectory_rows_carry_sigma_and_observed_and_old_partials_keep_their_columns() {
+        let dir = tempfile::tempdir().unwrap();
+        let options = ExportOptions {
+            trajectories: true,
+            mot: false,
+            mot_detections: false,
+            fsync_interval: Duration::ZERO,
+            budget: Default::default(),
+        };
+        let mut e = Exporter::open(dir.path(), options).unwrap();
+        let mut b = TrackBatch { frame: 0, timestamp_ns: 1_000_000_000, stream: 9, ..Default::default() };
+        let row = TrackMsg { id: 1, class: 0, ground: [1.0, 2.0], velocity: [3.0, 0.0], ..Default::default() };
+        b.push(TrackMsg { sigma_m: 0.25, ..row });
+        b.push(TrackMsg { id: 2, filled: 1, ..row });
+        e.push(&b, 1).unwrap();
+        e.push(&TrackBatch { flags: crate::wire::FLAG_END, stream: 9, frame: 1, ..Default::default() }, 1).unwrap();
+        drop(e);
+        let csv = std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .find(|p| p.extension().is_some_and(|x| x == "csv"))
+            .unwrap();
+        let t = vibe_shared::formats::trajectory::read_trajectories(&csv).unwrap();
+        assert_eq!(t.extra_columns, UNCERTAINTY_COLUMNS);
+        assert_eq!(t.rows[0].extra, ["0.250", "1"]);
+        assert_eq!(t.rows[1].extra, ["", "0"]);
+        for (header, want) in [(format!("{}\n", COLUMNS.join(",")), false), (csv_header(), true)] {
+            let p = dir.path().join("x.partial");
+            std::fs::write(&p, format!("{header}1,1,0,car,0,0,0,0,0,4.5,1.8\n")).unwrap();
+            let len = std::fs::metadata(&p).unwrap().len();
+            assert_eq!(Output::reopen(p, len).unwrap().uncertainty, want, "{header}");
+        }
     }
 }

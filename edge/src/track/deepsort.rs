@@ -427,7 +427,7 @@ fn clip(cost: f64, threshold: f64) -> f64 {
 /// The reported row of track `t` in `frame`: the box of its Kalman state.
 fn row(t: &DeepSortTrack, frame: u32) -> Option<Track> {
     let bbox = from_xyah(t.kf.position())?;
-    Some(Track { id: t.id, frame, class: t.class, bbox, ground: None, velocity: None })
+    Some(Track { id: t.id, frame, class: t.class, bbox, ground: None, velocity: None, sigma_m: None, observed: true })
 }
 
 impl FrameTracker for DeepSortTracker {

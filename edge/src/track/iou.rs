@@ -125,7 +125,16 @@ impl FrameTracker for IouTracker {
 
 /// Record this frame's row of `t`; once the track qualifies, report it (with what it had).
 fn report(t: &mut IouTrack, frame: u32, c: IouConfig, t_min: u32, out: &mut Vec<Track>) {
-    let row = Track { id: t.id, frame, class: t.class, bbox: t.last, ground: None, velocity: None };
+    let row = Track {
+        id: t.id,
+        frame,
+        class: t.class,
+        bbox: t.last,
+        ground: None,
+        velocity: None,
+        sigma_m: None,
+        observed: true,
+    };
     if t.reported {
         out.push(row);
         return;

@@ -89,6 +89,11 @@ impl<const N: usize> ConstantVelocity<N> {
         self.axes.map(|a| a.x)
     }
 
+    /// The variances of the estimated positions (units²).
+    pub fn position_variance(&self) -> [f64; N] {
+        self.axes.map(|a| a.pxx)
+    }
+
     /// The estimated velocities (units per frame).
     pub fn velocity(&self) -> [f64; N] {
         self.axes.map(|a| a.v)

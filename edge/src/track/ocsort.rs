@@ -374,6 +374,8 @@ impl FrameTracker for OcSortTracker {
                     bbox: t.trail.last(),
                     ground: None,
                     velocity: None,
+                    sigma_m: None,
+                    observed: true,
                 });
             }
         }

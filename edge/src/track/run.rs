@@ -188,6 +188,26 @@ pub fn camera_ground(camera: &Camera) -> CameraGround<'_> {
 /// moving heading before that: [`HeadingHold`], as the exporter does); the class's footprint as length × width.
 /// Rows without a ground point are left out. Sorted by track, then frame.
 pub fn tracks_to_trajectories(tracks: &[Track], fps: f64) -> Vec<vibe_shared::TrajectoryPoint> {
+    trajectory_rows(tracks, fps).into_iter().map(|(p, _)| p).collect()
+}
+
+/// As [`tracks_to_trajectories`], as a table with the uncertainty columns
+/// ([`UNCERTAINTY_COLUMNS`](vibe_shared::formats::trajectory::UNCERTAINTY_COLUMNS): the position's
+/// 1-σ in metres, empty where the tracker does not know it, and `observed` 1 or 0), as the
+/// exporter writes them.
+pub fn tracks_to_table(tracks: &[Track], fps: f64) -> vibe_shared::formats::trajectory::TrajectoryTable {
+    use vibe_shared::formats::trajectory::{TrajectoryRow, TrajectoryTable, UNCERTAINTY_COLUMNS};
+    let rows = trajectory_rows(tracks, fps)
+        .into_iter()
+        .map(|(point, t)| {
+            let sigma = t.sigma_m.filter(|s| s.is_finite()).map_or(String::new(), |s| format!("{s:.3}"));
+            TrajectoryRow { point, extra: vec![sigma, u8::from(t.observed).to_string()] }
+        })
+        .collect();
+    TrajectoryTable { extra_columns: UNCERTAINTY_COLUMNS.iter().map(|c| (*c).to_string()).collect(), rows }
+}
+
+fn trajectory_rows(tracks: &[Track], fps: f64) -> Vec<(vibe_shared::TrajectoryPoint, &Track)> {
     let mut rows: Vec<&Track> = tracks.iter().filter(|t| t.ground.is_some()).collect();
     rows.sort_by_key(|t| (t.id, t.frame));
     let mut out = Vec::with_capacity(rows.len());
@@ -215,7 +235,7 @@ pub fn tracks_to_trajectories(tracks: &[Track], fps: f64) -> Vec<vibe_shared::Tr
             let psi = heading.update(vx, vy);
             let class = t.class.unwrap_or(RoadUserClass::Pedestrian);
             let (length, width) = class.footprint_m();
-            out.push(vibe_shared::TrajectoryPoint {
+            let point = vibe_shared::TrajectoryPoint {
                 track_id: t.id,
                 frame_id: t.frame,
                 timestamp_ms: (t.frame as f64 * 1000.0 / fps).round() as i64,
@@ -227,7 +247,8 @@ pub fn tracks_to_trajectories(tracks: &[Track], fps: f64) -> Vec<vibe_shared::Tr
                 psi_rad: psi,
                 length,
                 width,
-            });
+            };
+            out.push((point, *t));
         }
     }
     out
@@ -455,7 +476,17 @@ pub fn interpolate(rows: &mut Vec<Track>, max_gap: u32) {
                 lerp(a.bbox.h, b.bbox.h),
             );
             let ground = a.ground.zip(b.ground).map(|(p, q)| GroundPoint::new(lerp(p.x, q.x), lerp(p.y, q.y)));
-            filled.push(Track { frame, bbox, ground, velocity: a.velocity.and(b.velocity), ..*a });
+            // the larger of the two ends' σ: a lower bound (the straight line adds its own error)
+            let sigma_m = a.sigma_m.zip(b.sigma_m).map(|(p, q)| p.max(q));
+            filled.push(Track {
+                frame,
+                bbox,
+                ground,
+                velocity: a.velocity.and(b.velocity),
+                sigma_m,
+                observed: false,
+                ..*a
+            });
         }
     }
     rows.extend(filled);
@@ -510,7 +541,16 @@ mod tests {
     use super::*;
 
     fn row(id: u32, frame: u32, x: f64) -> Track {
-        Track { id, frame, class: None, bbox: BBox::new(x, 0.0, 10.0, 20.0), ground: None, velocity: None }
+        Track {
+            id,
+            frame,
+            class: None,
+            bbox: BBox::new(x, 0.0, 10.0, 20.0),
+            ground: None,
+            velocity: None,
+            sigma_m: None,
+            observed: true,
+        }
     }
 
     #[test]

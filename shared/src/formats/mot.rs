@@ -332,6 +332,8 @@ mod tests {
             bbox: d.bbox,
             ground: None,
             velocity: None,
+            sigma_m: None,
+            observed: true,
         };
         let row = MotRow::from_track(&t);
         assert_eq!((row.frame, row.id, row.score, row.class()), (3, 9, 1.0, Some(RoadUserClass::Pedestrian)));

@@ -27,6 +27,11 @@ use std::str::FromStr;
 pub const COLUMNS: [&str; 11] =
     ["track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y", "vx", "vy", "psi_rad", "length", "width"];
 
+/// The columns the edge writes after [`COLUMNS`]: the ground position's 1-σ in metres (from the
+/// tracker's Kalman covariance; empty when the tracker does not know it) and `observed` (1: a
+/// detection was matched in that frame; 0: the row was filled in by interpolation).
+pub const UNCERTAINTY_COLUMNS: [&str; 2] = ["pos_sigma_m", "observed"];
+
 /// A trajectory file: its rows, and the names of any columns after the standard ones.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TrajectoryTable {

@@ -105,6 +105,14 @@ pub enum Reason {
         /// Its frame.
         frame: u32,
     },
+    /// Rows above `--max-sigma` cut the track, and this piece (or the whole track) was left with
+    /// fewer than two rows under the limit ([`super::uncertainty`]).
+    Uncertain {
+        /// The frame of the track's largest σ.
+        frame: u32,
+        /// That σ, metres.
+        sigma_m: f64,
+    },
     /// The simulator cannot play the track back as written ([`crate::sim::record::track_refusal`]:
     /// missing frames, a duplicate frame, a jump, a non-finite value or an empty box).
     Unplayable {
@@ -129,6 +137,7 @@ impl Reason {
             Reason::Collision { .. } => "collision",
             Reason::OffRoad { .. } => "off_road",
             Reason::ShortAfterCut { .. } => "short_after_cut",
+            Reason::Uncertain { .. } => "uncertain",
             Reason::Unplayable { .. } => "unplayable",
         }
     }
@@ -145,7 +154,8 @@ impl Reason {
             | Reason::Jerk { frame, .. }
             | Reason::Collision { frame, .. }
             | Reason::OffRoad { frame, .. }
-            | Reason::ShortAfterCut { frame } => Some(frame),
+            | Reason::ShortAfterCut { frame }
+            | Reason::Uncertain { frame, .. } => Some(frame),
             Reason::Unplayable { frame, .. } => Some(frame),
         }
     }
@@ -163,6 +173,9 @@ impl Reason {
             Reason::Collision { frame, other } => format!("overlaps track {other} at frame {frame}"),
             Reason::OffRoad { frame, seconds } => format!("off the road for {seconds:.2} s from frame {frame}"),
             Reason::ShortAfterCut { frame } => format!("a single row left at frame {frame} after the split cut"),
+            Reason::Uncertain { frame, sigma_m } => {
+                format!("fewer than 2 rows under --max-sigma (σ up to {sigma_m:.2} m at frame {frame})")
+            }
             Reason::Unplayable { frame, what } => format!("the simulator refuses frame {frame}: {what}"),
         }
     }

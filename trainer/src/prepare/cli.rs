@@ -49,6 +49,11 @@ pub struct PrepareArgs {
     /// simulator's tolerance; train's `[sim] offroad_tolerance_m`).
     #[arg(long, default_value_t = crate::sim::world::DEFAULT_OFFROAD_TOLERANCE_M)]
     pub offroad_tolerance: f64,
+    /// Cut out rows whose position 1-σ (the edge's `pos_sigma_m` column) is above this many
+    /// metres: the track goes on under a new id after each cut stretch, a piece of one row is
+    /// dropped (`uncertain` in the report). Every input must carry the column.
+    #[arg(long, value_name = "M")]
+    pub max_sigma: Option<f64>,
     /// Override a class's limits: CLASS:SPEED,ACCEL,JERK (m/s, m/s², m/s³), e.g. car:40,8,40;
     /// repeatable.
     #[arg(long = "limit")]
@@ -72,6 +77,7 @@ impl PrepareArgs {
             collision_shrink_m: self.collision_shrink,
             off_road_s: self.off_road,
             offroad_tolerance_m: self.offroad_tolerance,
+            max_sigma_m: self.max_sigma,
             ..PrepareConfig::default()
         };
         cfg.kinematics.max_gap_s = self.max_gap;

@@ -160,12 +160,14 @@ pub(super) fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) ->
                 tb.push(TrackMsg {
                     id: r.id,
                     class: r.class.map_or(crate::wire::NO_CLASS, |c| c.code()),
-                    _pad: [0; 3],
+                    filled: u8::from(!r.observed),
                     bbox: [r.bbox.x as f32, r.bbox.y as f32, r.bbox.w as f32, r.bbox.h as f32],
                     ground: g,
                     velocity: v,
+                    sigma_m: r.sigma_m.map_or(f32::NAN, |s| s as f32),
                     frame,
                     timestamp_ns: if f == frame { ts } else { batch.timestamp_ns },
+                    ..TrackMsg::default()
                 });
             }
             m.tracks_confirmed.set(confirmed);

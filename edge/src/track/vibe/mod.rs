@@ -680,14 +680,17 @@ impl<P: Projector> ViBeTracker<P> {
     /// The row of track `i` in `frame`, matched to `d`.
     fn row(&self, i: usize, frame: u32, d: &Detection) -> Track {
         let t = &self.tracks[i];
-        let (ground, velocity) = if self.projector.on_ground() {
+        let (ground, velocity, sigma_m) = if self.projector.on_ground() {
             let [x, y] = t.kf.position();
             let [vx, vy] = t.kf.velocity();
-            (Some(GroundPoint::new(x, y)), Some((vx * self.config.frame_rate, vy * self.config.frame_rate)))
+            let [pxx, pyy] = t.kf.position_variance();
+            let v =
+                (Some((vx * self.config.frame_rate, vy * self.config.frame_rate)), Some((0.5 * (pxx + pyy)).sqrt()));
+            (Some(GroundPoint::new(x, y)), v.0, v.1)
         } else {
-            (None, None)
+            (None, None, None)
         };
-        Track { id: t.id, frame, class: t.class, bbox: d.bbox, ground, velocity }
+        Track { id: t.id, frame, class: t.class, bbox: d.bbox, ground, velocity, sigma_m, observed: true }
     }
 
     /// A tentative track from the unmatched detection `d` (index `index`).
