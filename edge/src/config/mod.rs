@@ -53,6 +53,10 @@ class_score = {}
 nms_iou = 0.45
 # ONNX Runtime intra-op threads.
 threads = 2
+# Let those threads spin for a moment before they sleep (ONNX Runtime's own default). Off, at a
+# camera's rate: half the CPU (10 fps on 2 cores: 46 % of a core instead of 100 %) for ~3 ms more
+# detector time per frame; on speeds up back-filling a file as fast as possible.
+spin = false
 
 [tracker]
 # Camera file (vibe's camera TOML) to track on the ground plane in metres; "" = image space
@@ -209,6 +213,7 @@ pub struct DetectorSection {
     pub class_score: BTreeMap<String, f32>,
     pub nms_iou: f64,
     pub threads: usize,
+    pub spin: bool,
 }
 
 impl Default for DetectorSection {
@@ -220,6 +225,7 @@ impl Default for DetectorSection {
             class_score: BTreeMap::new(),
             nms_iou: crate::detect::DEFAULT_NMS_IOU,
             threads: crate::detect::DEFAULT_THREADS,
+            spin: false,
         }
     }
 }
@@ -610,6 +616,10 @@ impl Loaded {
             thresholds,
             nms_iou: d.nms_iou,
             threads: d.threads.max(1),
+            session: crate::detect::SessionOptions {
+                config: if d.spin { Vec::new() } else { vec![("session.intra_op.allow_spinning".into(), "0".into())] },
+                ..Default::default()
+            },
             ..DetectorConfig::default()
         }
     }
@@ -762,5 +772,14 @@ mod tests {
                 assert_eq!(e.location.line, Some(7), "{text}: {e}");
             }
         }
+    }
+
+    #[test]
+    fn spinning_is_off_unless_asked_for() {
+        let base = "[source]\nvideo = \"v\"\n[export]\ntrajectories = false\nmot = true\n";
+        let off = parse(base, p()).unwrap().detector().session.config;
+        assert_eq!(off, [("session.intra_op.allow_spinning".to_string(), "0".to_string())]);
+        let on = parse(&format!("{base}[detector]\nspin = true\n"), p()).unwrap().detector().session.config;
+        assert!(on.is_empty());
     }
 }
