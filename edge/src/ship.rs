@@ -376,17 +376,7 @@ fn run(mut c: Command, what: &str, stop: &AtomicBool, deadline: Duration) -> any
         }
     })?;
     // drain both pipes on threads so that a chatty child never blocks on a full pipe
-    let drain = |p: Option<Box<dyn std::io::Read + Send>>| {
-        std::thread::spawn(move || {
-            let mut s = String::new();
-            if let Some(mut p) = p {
-                let _ = p.read_to_string(&mut s);
-            }
-            s
-        })
-    };
-    let out = drain(child.stdout.take().map(|p| Box::new(p) as Box<dyn std::io::Read + Send>));
-    let err = drain(child.stderr.take().map(|p| Box::new(p) as Box<dyn std::io::Read + Send>));
+    let (out, err) = (drain(child.stdout.take()), drain(child.stderr.take()));
     let started = Instant::now();
     let status = loop {
         if let Some(s) = child.try_wait()? {
@@ -409,6 +399,17 @@ fn run(mut c: Command, what: &str, stop: &AtomicBool, deadline: Duration) -> any
         None if stop.load(Ordering::Relaxed) => anyhow::bail!("{what} stopped: shutting down"),
         None => anyhow::bail!("{what} killed after {} s", deadline.as_secs()),
     }
+}
+
+/// Reads a child's pipe to its end on a thread of its own.
+fn drain<R: std::io::Read + Send + 'static>(pipe: Option<R>) -> std::thread::JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut s = String::new();
+        if let Some(mut p) = pipe {
+            let _ = p.read_to_string(&mut s);
+        }
+        s
+    })
 }
 
 /// Size and SHA-256 (lower-case hex) of a file.

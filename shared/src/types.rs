@@ -42,6 +42,13 @@ fn observed_default() -> bool {
     true
 }
 
+impl Track {
+    /// An observed row of a tracker that filters in image space: no ground point, velocity or σ.
+    pub fn in_image(id: u32, frame: u32, class: Option<RoadUserClass>, bbox: BBox) -> Self {
+        Self { id, frame, class, bbox, ground: None, velocity: None, sigma_m: None, observed: true }
+    }
+}
+
 /// One row of a trajectory file: an agent's state on the ground plane at one instant, in the
 /// INTERACTION dataset's columns (metres, metres per second, radians).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -2,13 +2,23 @@
 
 use std::process::Command;
 
+/// Three minutes of the built-in roundabout's traffic in `dir/builtin`.
+fn builtin_scene(dir: &std::path::Path) -> std::path::PathBuf {
+    let builtin = dir.join("builtin");
+    let out = Command::new(env!("CARGO_BIN_EXE_vibe-train"))
+        .args(["scene", "builtin", "--minutes", "3", "--out"])
+        .arg(&builtin)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    builtin
+}
+
 #[test]
 fn prepare_writes_three_splits_and_the_reports() {
     let bin = env!("CARGO_BIN_EXE_vibe-train");
     let dir = tempfile::tempdir().unwrap();
-    let builtin = dir.path().join("builtin");
-    let out = Command::new(bin).args(["scene", "builtin", "--minutes", "3", "--out"]).arg(&builtin).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let builtin = builtin_scene(dir.path());
     let prepared = dir.path().join("prepared");
     let out = Command::new(bin)
         .args(["prepare", "--tracks"])
@@ -69,9 +79,7 @@ fn prepare_keeps_the_uncertainty_columns_and_cuts_above_max_sigma() {
     use vibe_shared::formats::trajectory::{read_trajectories, write_trajectories, TrajectoryTable};
     let bin = env!("CARGO_BIN_EXE_vibe-train");
     let dir = tempfile::tempdir().unwrap();
-    let builtin = dir.path().join("builtin");
-    let out = Command::new(bin).args(["scene", "builtin", "--minutes", "3", "--out"]).arg(&builtin).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let builtin = builtin_scene(dir.path());
     let mut t = read_trajectories(&builtin.join("trajectories.csv")).unwrap();
     // the longest car track gets σ 0.9 m over 20 frames in its middle; every other row 0.1 m,
     // every 7th row marked filled in
@@ -92,7 +100,7 @@ fn prepare_keeps_the_uncertainty_columns_and_cuts_above_max_sigma() {
         r.extra = vec![sigma.into(), if p.frame_id % 7 == 0 { "0" } else { "1" }.into()];
     }
     let input = dir.path().join("edge.csv");
-    write_trajectories(&input, &TrajectoryTable { ..t.clone() }).unwrap();
+    write_trajectories(&input, &t).unwrap();
     let run = |extra: &[&str], out: &str| {
         let o = Command::new(bin)
             .args(["prepare", "--tracks"])

@@ -30,7 +30,7 @@ use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use vibe_shared::formats::trajectory::{COLUMNS, UNCERTAINTY_COLUMNS};
+use vibe_shared::formats::trajectory::{SigmaField, COLUMNS, UNCERTAINTY_COLUMNS};
 use vibe_shared::motion::HeadingHold;
 use vibe_shared::RoadUserClass;
 
@@ -529,13 +529,8 @@ impl Exporter {
                 );
                 if out.uncertainty {
                     // σ empty where the tracker does not know it; observed 0 for a filled-in row
-                    let sigma = row.sigma_m;
-                    if sigma.is_finite() {
-                        let _ = write!(self.line, ",{sigma:.3}");
-                    } else {
-                        self.line.push(',');
-                    }
-                    let _ = write!(self.line, ",{}", u8::from(row.filled == 0));
+                    let sigma = SigmaField(Some(f64::from(row.sigma_m)));
+                    let _ = write!(self.line, ",{sigma},{}", u8::from(row.filled == 0));
                 }
                 self.line.push('\n');
                 out.writer.write_all(self.line.as_bytes()).map_err(|e| io_err(&out.path, "write", e))?;

@@ -282,16 +282,7 @@ impl FrameTracker for ByteTracker {
             if t.activated && t.state == State::Tracked && t.end_frame == frame {
                 if let Some(bbox) = from_xyah(t.kf.position()) {
                     if bbox.w / bbox.h <= c.aspect_ratio_thresh && bbox.w * bbox.h > c.min_box_area {
-                        self.out.push(Track {
-                            id: t.id,
-                            frame,
-                            class: t.class,
-                            bbox,
-                            ground: None,
-                            velocity: None,
-                            sigma_m: None,
-                            observed: true,
-                        });
+                        self.out.push(Track::in_image(t.id, frame, t.class, bbox));
                     }
                 }
             }

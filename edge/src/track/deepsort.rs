@@ -427,7 +427,7 @@ fn clip(cost: f64, threshold: f64) -> f64 {
 /// The reported row of track `t` in `frame`: the box of its Kalman state.
 fn row(t: &DeepSortTrack, frame: u32) -> Option<Track> {
     let bbox = from_xyah(t.kf.position())?;
-    Some(Track { id: t.id, frame, class: t.class, bbox, ground: None, velocity: None, sigma_m: None, observed: true })
+    Some(Track::in_image(t.id, frame, t.class, bbox))
 }
 
 impl FrameTracker for DeepSortTracker {

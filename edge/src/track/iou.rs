@@ -125,16 +125,7 @@ impl FrameTracker for IouTracker {
 
 /// Record this frame's row of `t`; once the track qualifies, report it (with what it had).
 fn report(t: &mut IouTrack, frame: u32, c: IouConfig, t_min: u32, out: &mut Vec<Track>) {
-    let row = Track {
-        id: t.id,
-        frame,
-        class: t.class,
-        bbox: t.last,
-        ground: None,
-        velocity: None,
-        sigma_m: None,
-        observed: true,
-    };
+    let row = Track::in_image(t.id, frame, t.class, t.last);
     if t.reported {
         out.push(row);
         return;

@@ -367,16 +367,7 @@ impl FrameTracker for OcSortTracker {
         for t in &self.tracks {
             if t.time_since_update < 1 && (t.hit_streak >= min_hits || frame_count <= min_hits) {
                 // the observation-centric output: the last observed box
-                self.out.push(Track {
-                    id: t.id,
-                    frame,
-                    class: t.class,
-                    bbox: t.trail.last(),
-                    ground: None,
-                    velocity: None,
-                    sigma_m: None,
-                    observed: true,
-                });
+                self.out.push(Track::in_image(t.id, frame, t.class, t.trail.last()));
             }
         }
         self.tracks.retain(|t| t.time_since_update <= c.max_age);

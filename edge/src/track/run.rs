@@ -196,12 +196,12 @@ pub fn tracks_to_trajectories(tracks: &[Track], fps: f64) -> Vec<vibe_shared::Tr
 /// 1-σ in metres, empty where the tracker does not know it, and `observed` 1 or 0), as the
 /// exporter writes them.
 pub fn tracks_to_table(tracks: &[Track], fps: f64) -> vibe_shared::formats::trajectory::TrajectoryTable {
-    use vibe_shared::formats::trajectory::{TrajectoryRow, TrajectoryTable, UNCERTAINTY_COLUMNS};
+    use vibe_shared::formats::trajectory::{SigmaField, TrajectoryRow, TrajectoryTable, UNCERTAINTY_COLUMNS};
     let rows = trajectory_rows(tracks, fps)
         .into_iter()
-        .map(|(point, t)| {
-            let sigma = t.sigma_m.filter(|s| s.is_finite()).map_or(String::new(), |s| format!("{s:.3}"));
-            TrajectoryRow { point, extra: vec![sigma, u8::from(t.observed).to_string()] }
+        .map(|(point, t)| TrajectoryRow {
+            point,
+            extra: vec![SigmaField(t.sigma_m).to_string(), u8::from(t.observed).to_string()],
         })
         .collect();
     TrajectoryTable { extra_columns: UNCERTAINTY_COLUMNS.iter().map(|c| (*c).to_string()).collect(), rows }
@@ -541,16 +541,7 @@ mod tests {
     use super::*;
 
     fn row(id: u32, frame: u32, x: f64) -> Track {
-        Track {
-            id,
-            frame,
-            class: None,
-            bbox: BBox::new(x, 0.0, 10.0, 20.0),
-            ground: None,
-            velocity: None,
-            sigma_m: None,
-            observed: true,
-        }
+        Track::in_image(id, frame, None, BBox::new(x, 0.0, 10.0, 20.0))
     }
 
     #[test]

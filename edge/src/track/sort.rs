@@ -160,16 +160,7 @@ impl FrameTracker for SortTracker {
         for t in &self.tracks {
             if t.time_since_update < 1 && (t.hit_streak >= min_hits || frame_count <= min_hits) {
                 if let Some(bbox) = from_centre_area_aspect(t.kf.position()) {
-                    self.out.push(Track {
-                        id: t.id,
-                        frame,
-                        class: t.class,
-                        bbox,
-                        ground: None,
-                        velocity: None,
-                        sigma_m: None,
-                        observed: true,
-                    });
+                    self.out.push(Track::in_image(t.id, frame, t.class, bbox));
                 }
             }
         }

@@ -325,16 +325,7 @@ mod tests {
         assert_eq!(MotRow { extra: [2.5, 0.0, 0.0], ..row }.class(), None);
         assert_eq!(MotRow { extra: [1e300, 0.0, 0.0], ..row }.class(), None);
 
-        let t = Track {
-            id: 9,
-            frame: 3,
-            class: Some(RoadUserClass::Pedestrian),
-            bbox: d.bbox,
-            ground: None,
-            velocity: None,
-            sigma_m: None,
-            observed: true,
-        };
+        let t = Track::in_image(9, 3, Some(RoadUserClass::Pedestrian), d.bbox);
         let row = MotRow::from_track(&t);
         assert_eq!((row.frame, row.id, row.score, row.class()), (3, 9, 1.0, Some(RoadUserClass::Pedestrian)));
         let text = format_mot(&[row]);

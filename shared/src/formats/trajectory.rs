@@ -32,6 +32,20 @@ pub const COLUMNS: [&str; 11] =
 /// detection was matched in that frame; 0: the row was filled in by interpolation).
 pub const UNCERTAINTY_COLUMNS: [&str; 2] = ["pos_sigma_m", "observed"];
 
+/// The `pos_sigma_m` field as it is written: metres to the millimetre, empty when unknown or not
+/// finite (a `Display`, so that the exporter writes it without allocating).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SigmaField(pub Option<f64>);
+
+impl Display for SigmaField {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0.filter(|s| s.is_finite()) {
+            Some(s) => write!(f, "{s:.3}"),
+            None => Ok(()),
+        }
+    }
+}
+
 /// A trajectory file: its rows, and the names of any columns after the standard ones.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TrajectoryTable {

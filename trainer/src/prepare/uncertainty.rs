@@ -14,7 +14,7 @@ use super::Track;
 use anyhow::{bail, Result};
 use std::collections::HashMap;
 use std::path::Path;
-use vibe_shared::formats::trajectory::{TrajectoryTable, UNCERTAINTY_COLUMNS};
+use vibe_shared::formats::trajectory::{SigmaField, TrajectoryTable, UNCERTAINTY_COLUMNS};
 
 /// One row's uncertainty.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,7 +79,7 @@ impl Uncertainty {
     /// not recorded) and `observed` (1 when not recorded: the row came without the columns).
     pub fn columns(&self, id: u32, frame: u32) -> [String; 2] {
         match self.get(id, frame) {
-            Some(u) => [u.sigma_m.map_or(String::new(), |s| format!("{s:.3}")), u8::from(u.observed).to_string()],
+            Some(u) => [SigmaField(u.sigma_m).to_string(), u8::from(u.observed).to_string()],
             None => [String::new(), "1".into()],
         }
     }
@@ -98,27 +98,31 @@ impl Uncertainty {
             let above = |p: &vibe_shared::TrajectoryPoint| {
                 self.get(t.key, p.frame_id).and_then(|u| u.sigma_m).filter(|&s| s > max_sigma_m)
             };
-            if t.rows.iter().all(|p| above(p).is_none()) {
-                out.push(t);
-                continue;
-            }
-            let mut runs: Vec<Vec<vibe_shared::TrajectoryPoint>> = vec![Vec::new()];
+            // one pass: the runs of rows under the limit, and the largest σ above it
+            let mut runs: Vec<Vec<vibe_shared::TrajectoryPoint>> = Vec::new();
+            let mut run = Vec::new();
             let mut worst: Option<(u32, f64)> = None;
             for p in &t.rows {
                 match above(p) {
                     Some(s) => {
-                        cut_rows += 1;
                         worst = worst.filter(|w| w.1 >= s).or(Some((p.frame_id, s)));
-                        if !runs.last().is_some_and(Vec::is_empty) {
-                            runs.push(Vec::new());
+                        if !run.is_empty() {
+                            runs.push(std::mem::take(&mut run));
                         }
                     }
-                    None => runs.last_mut().expect("one run").push(*p),
+                    None => run.push(*p),
                 }
             }
-            let (frame, sigma_m) = worst.expect("a row above the limit");
+            let Some((frame, sigma_m)) = worst else {
+                out.push(t);
+                continue;
+            };
+            if !run.is_empty() {
+                runs.push(run);
+            }
+            cut_rows += t.rows.len() - runs.iter().map(Vec::len).sum::<usize>();
             let mut first = true;
-            for rows in runs.into_iter().filter(|r| !r.is_empty()) {
+            for rows in runs {
                 if rows.len() < 2 {
                     dropped.push((Track { key: t.key, rows }, Reason::Uncertain { frame, sigma_m }));
                     continue;
