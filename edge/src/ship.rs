@@ -390,7 +390,13 @@ fn run(mut c: Command, what: &str, stop: &AtomicBool, deadline: Duration) -> any
         std::thread::sleep(Duration::from_millis(50));
     };
     let (out, err) = (out.join().unwrap_or_default(), err.join().unwrap_or_default());
-    let last = err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("").trim().to_string();
+    // ssh's own complaint (refused, host key, permission) comes first, rsync's summary last
+    let lines: Vec<&str> = err.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    let last = match (lines.first(), lines.last()) {
+        (Some(a), Some(b)) if a != b => format!("{a} … {b}"),
+        (Some(a), _) => (*a).to_string(),
+        _ => String::new(),
+    };
     match status {
         Some(s) if s.success() => Ok(out),
         Some(s) => {

@@ -53,8 +53,8 @@ pub fn run(args: &ShipArgs) -> anyhow::Result<()> {
     }
     let r = shipper.pass(&STOP)?;
     eprintln!("{} ({} to {})", summary(&r), dir.display(), shipper.destination());
-    for (f, e) in &r.failed {
-        eprintln!("  not shipped: {}: {e}", f.display());
+    for (_, e) in &r.failed {
+        eprintln!("  {e}");
     }
     anyhow::ensure!(r.failed.is_empty(), "{} of the completed files were not shipped", r.failed.len());
     anyhow::ensure!(!r.stopped, "stopped before every file was shipped");
