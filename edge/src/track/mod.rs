@@ -126,8 +126,9 @@ impl FeatureTracker for deepsort::DeepSortTracker {
     }
 }
 
-/// How many rows a track remembers before it is confirmed.
-pub const HISTORY: usize = 32;
+/// How many rows a track remembers before it is confirmed (the ViBe tracker: or, born on a box
+/// cut by the image border, before its first whole box has settled; 96 frames is 6.4 s at 15 Hz).
+pub const HISTORY: usize = 96;
 
 /// A track's rows from before its confirmation, kept in place (no heap).
 pub type History = heapless::Vec<Track, HISTORY>;

@@ -149,7 +149,8 @@ impl Projector for CameraGround<'_> {
         let moved = BBox::new(d.bbox.x, d.bbox.y + step, d.bbox.w, d.bbox.h);
         let spread = self.camera.box_to_ground(&moved, class, anchor).ok().map_or(0.0, |q| 20.0 * q.distance(g));
         let unit = class.height_m().max(if spread.is_finite() { spread } else { 0.0 });
-        (g.x.is_finite() && g.y.is_finite()).then_some(Located { position: [g.x, g.y], unit })
+        let clipped = touches_border(&d.bbox, self.camera.image);
+        (g.x.is_finite() && g.y.is_finite()).then_some(Located { position: [g.x, g.y], unit, clipped })
     }
 
     fn place(&self, last: &BBox, [x, y]: [f64; 2], class: Option<RoadUserClass>) -> BBox {
@@ -174,6 +175,16 @@ impl Projector for CameraGround<'_> {
     fn on_ground(&self) -> bool {
         true
     }
+}
+
+/// How close (pixels) a box's edge must come to the image border to count as cut by it:
+/// detectors clip their boxes to the frame, some a pixel or two short of it.
+pub const BORDER_PX: f64 = 2.0;
+
+/// Whether `b` reaches within [`BORDER_PX`] of the border of an image of `size`.
+pub fn touches_border(b: &BBox, size: vibe_shared::formats::camera::ImageSize) -> bool {
+    let (w, h) = (f64::from(size.width), f64::from(size.height));
+    b.x <= BORDER_PX || b.y <= BORDER_PX || b.x + b.w >= w - BORDER_PX || b.y + b.h >= h - BORDER_PX
 }
 
 /// The ground plane seen by `camera` (see [`CameraGround`]).

@@ -24,13 +24,14 @@
 //! class's height in metres on the ground), so one parameter set serves both spaces.
 
 use super::assign::{Assigner, CostMatrix};
-use super::boxes::centred_at;
 use super::cmc::ImageMotion;
 use super::gallery::{frame_features, mark, Gallery, Ring};
 use super::kalman::{AxisNoise, ConstantVelocity};
 use super::ocsort::{agreement, direction, Trail};
+mod space;
 use super::{remember, FrameTracker, History};
-use vibe_shared::{BBox, Detection, GroundPoint, ImagePoint, RoadUserClass, Track};
+pub use space::{GroundPlane, ImageSpace, Located, Projector};
+use vibe_shared::{BBox, Detection, GroundPoint, RoadUserClass, Track};
 
 /// Every threshold of the ViBe tracker, with its default and where the default comes from.
 ///
@@ -112,6 +113,16 @@ pub struct ViBeConfig {
     /// [`MOMENTUM_FRAMES`] frames back to the detection agrees with its observed direction of
     /// motion ((π/2 − angle) / π, in ±½); 0: off (OC-SORT's inertia is 0.2).
     pub momentum: f64,
+    /// Boxes cut by the image border ([`Located::clipped`]: a car driving into or out of the
+    /// frame) place the object where its visible part is — ahead of it as it enters, behind it
+    /// as it leaves — which made every tracked car on the built-in scene enter 1.9 m ahead of
+    /// itself at half its speed, and prepare drop half the tracks for their acceleration. With
+    /// this on (the default; ground plane only): a track born on a clipped box restarts its
+    /// filter at its first whole box and holds its rows until that box has settled (as long as
+    /// a confirmation takes), then reports the clipped ones on the line through the first whole
+    /// box and the latest; a clipped box after that reports the position dead-reckoned from the
+    /// last whole one. Image boxes and identities are as without it.
+    pub border: bool,
 }
 
 /// How far back (frames) the momentum's direction is taken from (OC-SORT's `delta_t`).
@@ -140,6 +151,7 @@ impl Default for ViBeConfig {
             capacity: 64,
             reupdate: false,
             momentum: 0.0,
+            border: true,
         }
     }
 }
@@ -192,82 +204,6 @@ impl ViBeConfig {
         let max = self.max_missed().max(1);
         let lost = lost.clamp(1, max);
         self.nn_radius * f64::from(max + 1 - lost) / f64::from(max)
-    }
-}
-
-/// Where a detection is in the tracking space.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Located {
-    /// The position the Kalman filter measures (pixels or metres).
-    pub position: [f64; 2],
-    /// The object's height in the same units: the scale of every gate and noise.
-    pub unit: f64,
-}
-
-/// The tracking space: where a detection is, in the units the tracker works in.
-pub trait Projector {
-    /// The detection's position and scale, or `None` when it has none in this space (a box
-    /// that maps nowhere on the ground); such detections are ignored.
-    fn locate(&self, detection: &Detection) -> Option<Located>;
-    /// A box of `last`'s size placed where `position` (tracking units) is seen in the image:
-    /// where stage 2 expects the object of a track predicted at `position`.
-    fn place(&self, last: &BBox, position: [f64; 2], class: Option<RoadUserClass>) -> BBox;
-    /// Whether positions are ground-plane metres (then reported in [`Track::ground`]).
-    fn on_ground(&self) -> bool;
-}
-
-/// Image space: the box centre in pixels, scaled by the box height.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct ImageSpace;
-
-impl Projector for ImageSpace {
-    fn locate(&self, d: &Detection) -> Option<Located> {
-        let c = d.bbox.centre();
-        (d.bbox.h > 0.0 && c.u.is_finite() && c.v.is_finite())
-            .then_some(Located { position: [c.u, c.v], unit: d.bbox.h })
-    }
-
-    fn place(&self, last: &BBox, [u, v]: [f64; 2], _: Option<RoadUserClass>) -> BBox {
-        centred_at(last, u, v)
-    }
-
-    fn on_ground(&self) -> bool {
-        false
-    }
-}
-
-/// The ground plane through a camera model: boxes mapped to metres, scaled by the class's
-/// height (a pedestrian's when the class is unknown).
-#[derive(Debug, Clone, Copy)]
-pub struct GroundPlane<F, G> {
-    /// A box's ground point (its foot point: the middle of the bottom edge on the ground).
-    pub to_ground: F,
-    /// The pixel where a ground point is seen (the inverse of `to_ground` for the foot point).
-    pub to_image: G,
-}
-
-impl<F, G> Projector for GroundPlane<F, G>
-where
-    F: Fn(&BBox, Option<RoadUserClass>) -> Option<GroundPoint>,
-    G: Fn(GroundPoint) -> Option<ImagePoint>,
-{
-    fn locate(&self, d: &Detection) -> Option<Located> {
-        let g = (self.to_ground)(&d.bbox, d.class)?;
-        let unit = d.class.unwrap_or(RoadUserClass::Pedestrian).height_m();
-        (g.x.is_finite() && g.y.is_finite()).then_some(Located { position: [g.x, g.y], unit })
-    }
-
-    fn place(&self, last: &BBox, [x, y]: [f64; 2], _: Option<RoadUserClass>) -> BBox {
-        match (self.to_image)(GroundPoint::new(x, y)) {
-            Some(p) if p.u.is_finite() && p.v.is_finite() => {
-                BBox::new(p.u - 0.5 * last.w, p.v - last.h, last.w, last.h)
-            }
-            _ => *last,
-        }
-    }
-
-    fn on_ground(&self) -> bool {
-        true
     }
 }
 
@@ -333,6 +269,14 @@ struct ViBeTrack {
     /// Its features in the gallery.
     ring: Ring,
     history: History,
+    /// Whether the track has been matched to a box the image border did not cut (see
+    /// [`ViBeConfig::border`]); until then it reports no ground point.
+    whole: bool,
+    /// The frame, position and velocity (per frame) of its last whole box: a clipped box's row
+    /// continues from there at that velocity.
+    last_whole: (u32, [f64; 2], [f64; 2]),
+    /// The frame and position of its first whole box.
+    whole_from: Option<(u32, [f64; 2])>,
 }
 
 /// The ViBe tracker over a [`Projector`].
@@ -541,7 +485,13 @@ impl<P: Projector> ViBeTracker<P> {
                     let t = &mut self.tracks[i];
                     match next_phase(t.phase, Event::Missed, &c) {
                         Some(p) => t.phase = p,
-                        None => t.deleted = true,
+                        None => {
+                            // a confirmed track still holding rows reports them as it goes
+                            if t.phase != Phase::Tentative && !t.history.is_empty() {
+                                self.release(i, c.backfill, frame, None);
+                            }
+                            self.tracks[i].deleted = true;
+                        }
                     }
                 }
             }
@@ -634,6 +584,15 @@ impl<P: Projector> ViBeTracker<P> {
     fn apply_match(&mut self, i: usize, frame: u32, d: &Detection, index: usize, features: &[f32]) {
         let c = self.config;
         let Some(l) = self.located.get(index).copied().flatten() else { return };
+        if c.border && !l.clipped && !self.tracks[i].whole {
+            // the first whole box: the filter starts again from it, as at a birth
+            let t = &mut self.tracks[i];
+            let (p, v) = (2.0 * c.std_position * l.unit, 10.0 * c.std_velocity * l.unit);
+            t.kf = ConstantVelocity::new(l.position, [(p * p, v * v); 2]);
+            t.direction = None;
+            t.whole = true;
+            t.whole_from = Some((frame, l.position));
+        }
         let q = noise(&c, l.unit);
         let t = &mut self.tracks[i];
         let (from, steps) = (t.trail.last(), t.trail.since_last());
@@ -659,28 +618,84 @@ impl<P: Projector> ViBeTracker<P> {
         let was_tentative = t.phase == Phase::Tentative;
         t.phase = next_phase(t.phase, Event::Matched { streak: t.streak }, &c).unwrap_or(t.phase);
         self.gallery.store(&mut t.ring, features, index);
-        let row = self.row(i, frame, d);
+        let mut row = self.row(i, frame, d);
         let t = &mut self.tracks[i];
+        if !(c.border && l.clipped) {
+            t.last_whole = (frame, t.kf.position(), t.kf.velocity());
+        } else if row.ground.is_some() {
+            // dead reckoning from the last whole box: the filter follows the clipped box for the
+            // association, but its position is the visible part's
+            let (f0, [x, y], [vx, vy]) = t.last_whole;
+            let k = f64::from(frame.saturating_sub(f0));
+            row.ground = Some(GroundPoint::new(x + k * vx, y + k * vy));
+            row.velocity = Some((vx * c.frame_rate, vy * c.frame_rate));
+        }
+        // a track born cut by the border holds its rows until it has been whole for as long
+        // as a confirmation takes, then gives the clipped ones their place on its path
+        let settled = t.whole_from.is_some_and(|(f, _)| frame >= f + c.confirm_after());
+        // (and no longer than its history holds: a box cut for that long gives its rows as they
+        // are, without a ground point before the first whole box)
+        let hold = c.border && c.backfill && self.projector.on_ground() && !settled && !t.history.is_full();
         match (was_tentative, t.phase) {
             (true, Phase::Confirmed) => {
                 t.id = self.next_id;
                 self.next_id = self.next_id.wrapping_add(1).max(1);
-                let id = t.id;
-                if c.backfill {
-                    self.out.extend(t.history.iter().map(|r| Track { id, ..*r }));
+                if hold {
+                    remember(&mut t.history, row);
+                } else {
+                    self.release(i, c.backfill, frame, Some(row));
                 }
-                t.history.clear();
-                self.out.push(Track { id, ..row });
             }
             (true, _) => remember(&mut t.history, row),
-            _ => self.out.push(row),
+            _ if hold => remember(&mut t.history, row),
+            _ => self.release(i, c.backfill, frame, Some(row)),
+        }
+    }
+
+    /// Report track `i`'s held rows (its backfill; with `backfill`) and then `row`. Held rows
+    /// without a ground point (their box was cut by the border before the track's first whole
+    /// one) are placed on the line through the first whole box and the latest one.
+    fn release(&mut self, i: usize, backfill: bool, frame: u32, row: Option<Track>) {
+        let rate = self.config.frame_rate;
+        let t = &mut self.tracks[i];
+        let id = t.id;
+        if backfill {
+            // the chord from the first whole box to the latest one: measured, not the filter's
+            // velocity, which is still rising from the restart
+            let (first, on_ground) = (t.whole_from, self.projector.on_ground());
+            let seen = frame.saturating_sub(t.trail.since_last());
+            let [vx, vy] = match first {
+                Some((f, p)) if seen > f => {
+                    let (q, k) = (t.trail.last(), f64::from(seen - f));
+                    [(q[0] - p[0]) / k, (q[1] - p[1]) / k]
+                }
+                _ => t.kf.velocity(),
+            };
+            let sigma_m = row.and_then(|r| r.sigma_m);
+            self.out.extend(t.history.iter().map(|r| match (r.ground, first) {
+                (None, Some((f, [x, y]))) if on_ground => {
+                    let k = f64::from(r.frame) - f64::from(f);
+                    Track {
+                        id,
+                        ground: Some(GroundPoint::new(x + k * vx, y + k * vy)),
+                        velocity: Some((vx * rate, vy * rate)),
+                        sigma_m: sigma_m.or(r.sigma_m),
+                        ..*r
+                    }
+                }
+                _ => Track { id, ..*r },
+            }));
+        }
+        t.history.clear();
+        if let Some(row) = row {
+            self.out.push(Track { id, ..row });
         }
     }
 
     /// The row of track `i` in `frame`, matched to `d`.
     fn row(&self, i: usize, frame: u32, d: &Detection) -> Track {
         let t = &self.tracks[i];
-        let (ground, velocity, sigma_m) = if self.projector.on_ground() {
+        let (ground, velocity, sigma_m) = if self.projector.on_ground() && t.whole {
             let [x, y] = t.kf.position();
             let [vx, vy] = t.kf.velocity();
             let [pxx, pyy] = t.kf.position_variance();
@@ -713,6 +728,9 @@ impl<P: Projector> ViBeTracker<P> {
             streak: 0,
             ring,
             history: History::new(),
+            whole: !(c.border && l.clipped),
+            last_whole: (frame, l.position, [0.0, 0.0]),
+            whole_from: (!(c.border && l.clipped)).then_some((frame, l.position)),
         };
         self.gallery.store(&mut t.ring, features, index);
         self.tracks.push(t);

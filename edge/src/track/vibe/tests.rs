@@ -1,4 +1,6 @@
 use super::*;
+use crate::track::boxes::centred_at;
+use vibe_shared::ImagePoint;
 
 fn det(frame: u32, x: f64, y: f64, class: Option<RoadUserClass>) -> Detection {
     Detection { frame, bbox: BBox::new(x, y, 40.0, 100.0), score: 0.9, class, ground: None }
@@ -263,4 +265,80 @@ fn momentum_prefers_the_detection_along_the_motion() {
         assert_eq!(out.len(), 1);
         assert_eq!(out[0].bbox, along.bbox, "along first: {along_first}");
     }
+}
+
+/// A ground plane of 1 m per 10 px across a 640 px wide image: boxes reaching either side edge
+/// are clipped.
+#[derive(Debug, Clone, Copy)]
+struct FramedGround;
+
+impl Projector for FramedGround {
+    fn locate(&self, d: &Detection) -> Option<Located> {
+        let c = d.bbox.centre();
+        let clipped = d.bbox.x <= 0.0 || d.bbox.x + d.bbox.w >= 640.0;
+        Some(Located { position: [c.u / 10.0, c.v / 10.0], unit: 1.5, clipped })
+    }
+
+    fn place(&self, last: &BBox, [x, y]: [f64; 2], _: Option<RoadUserClass>) -> BBox {
+        centred_at(last, 10.0 * x, 10.0 * y)
+    }
+
+    fn on_ground(&self) -> bool {
+        true
+    }
+}
+
+/// A 40 px car driving right at 8 px (0.8 m) a frame, its box cut by the image's edges: the
+/// frame is 0..640 px, so it is whole from frame 6 to 79 and clipped before and after.
+fn entering_car(f: u32) -> Detection {
+    let front = 8.0 * f as f64;
+    let (left, right) = ((front - 40.0).max(0.0), front.min(640.0));
+    Detection { frame: f, bbox: BBox::new(left, 100.0, right - left, 30.0), score: 0.9, class: None, ground: None }
+}
+
+#[test]
+fn a_car_cut_by_the_image_border_reports_ground_only_where_its_box_is_whole() {
+    let mut t = ViBeTracker::new(ViBeConfig::default(), FramedGround);
+    let (mut rows, mut emitted) = (Vec::new(), Vec::new());
+    for f in 1..=84 {
+        let out = t.update(f, &[entering_car(f)]);
+        emitted.extend(out.iter().map(|r| (r.frame, f)));
+        rows.extend_from_slice(out);
+    }
+    let ground = |f: u32| rows.iter().find(|r| r.frame == f).and_then(|r| r.ground);
+    let truth = |f: u32| (8.0 * f as f64 - 20.0) / 10.0;
+    // entering: the visible part's centre runs ahead of the car; the rows are held until the
+    // track has been whole for a confirmation's time, then placed back along its path
+    for f in 1..=5 {
+        let g = ground(f).expect("a ground point once settled");
+        assert!(
+            (g.x - truth(f)).abs() < 0.2,
+            "frame {f}: {} vs {} m (the visible part's: {})",
+            g.x,
+            truth(f),
+            (8.0 * f as f64 / 2.0) / 10.0
+        );
+    }
+    // first whole at frame 6, settled five frames later: the held rows come out then
+    assert!(emitted.iter().filter(|&&(r, _)| r <= 11).all(|&(_, at)| at == 11), "{emitted:?}");
+    // the first whole box restarts the filter there: no trace of the clipped positions
+    let g6 = ground(6).expect("whole at frame 6");
+    assert!((g6.x - truth(6)).abs() < 1e-9, "restarted at the first whole box: {} vs {}", g6.x, truth(6));
+    // within a second the speed is the car's (0.8 m a frame = 12 m/s at 15 Hz)
+    let v = rows.iter().find(|r| r.frame == 20).and_then(|r| r.velocity).expect("velocity");
+    assert!((v.0 - 12.0).abs() < 0.6, "speed {} m/s one second after entering", v.0);
+    // leaving (box cut from frame 80): dead reckoning from the last whole box
+    for f in 80..=84 {
+        let g = ground(f).expect("ground while leaving");
+        assert!((g.x - truth(f)).abs() < 0.3, "frame {f}: {} vs {} m", g.x, truth(f));
+    }
+    assert_eq!(rows.len(), 84, "one row a frame");
+    // without the rule the clipped centre is reported: 1.6 m ahead of the car on frame 1
+    let mut plain = ViBeTracker::new(ViBeConfig { border: false, ..ViBeConfig::default() }, FramedGround);
+    let mut rows = Vec::new();
+    for f in 1..=8 {
+        rows.extend_from_slice(plain.update(f, &[entering_car(f)]));
+    }
+    let g1 = rows.iter().find(|r| r.frame == 1).and_then(|r| r.ground).expect("ground");
+    assert!((g1.x - truth(1) - 1.6).abs() < 1e-9, "{} vs {}", g1.x, truth(1));
 }
