@@ -227,8 +227,28 @@ fn differences(t: &[f64], values: &[(f64, f64)], k: usize) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// The first kinematic problem of one track (rows sorted by frame), if any.
-pub fn kinematic_problem(rows: &[TrajectoryPoint], fps: f64, checks: &KinematicChecks) -> Option<Reason> {
+/// The half-window (seconds) over which position noise of `sigma_m` metres (per axis, as the
+/// edge's `pos_sigma_m`) reads as at most half of `max_accel` at three standard deviations: the
+/// acceleration differenced over ±w from positions with independent noise σ has a per-axis
+/// standard deviation of √6·σ / (2w)². (A tracker's filtered positions are correlated, so
+/// this errs towards the wider window.)
+pub fn noise_window_s(sigma_m: f64, max_accel: f64) -> f64 {
+    if !(sigma_m.is_finite() && sigma_m > 0.0 && max_accel > 0.0) {
+        return 0.0;
+    }
+    (3.0 * 6f64.sqrt() * sigma_m / (2.0 * max_accel)).sqrt()
+}
+
+/// The first kinematic problem of one track (rows sorted by frame), if any. With `sigma_m` (the
+/// track's typical position 1-σ, from the edge's uncertainty column), speed, acceleration and
+/// jerk are differenced over at least [`noise_window_s`] so that the tracker's position noise
+/// far from the camera does not read as a car braking at 10 m/s²; the limits stay the same.
+pub fn kinematic_problem(
+    rows: &[TrajectoryPoint],
+    fps: f64,
+    checks: &KinematicChecks,
+    sigma_m: Option<f64>,
+) -> Option<Reason> {
     if rows.len() < 2 {
         return Some(Reason::TooShort { rows: rows.len() });
     }
@@ -248,7 +268,8 @@ pub fn kinematic_problem(rows: &[TrajectoryPoint], fps: f64, checks: &KinematicC
             return Some(Reason::Jump { frame: b.frame_id, metres: step });
         }
     }
-    let d = Derivatives::of(rows, fps, checks.window_s);
+    let window_s = checks.window_s.max(sigma_m.map_or(0.0, |s| noise_window_s(s, lim.max_accel)));
+    let d = Derivatives::of(rows, fps, window_s);
     for (i, p) in rows.iter().enumerate() {
         let (s, a, j) = d.at(i);
         if s.is_some_and(|s| s > lim.max_speed) {
@@ -412,16 +433,16 @@ mod tests {
     #[test]
     fn steady_driving_passes_and_each_fault_is_named() {
         let c = KinematicChecks::default();
-        assert_eq!(kinematic_problem(&straight(1, 10.0, 50), 10.0, &c), None);
+        assert_eq!(kinematic_problem(&straight(1, 10.0, 50), 10.0, &c, None), None);
         let mut jump = straight(1, 10.0, 50);
         for p in &mut jump[20..] {
             p.x += 8.0;
         }
-        assert_eq!(kinematic_problem(&jump, 10.0, &c).map(|r| (r.name(), r.frame())), Some(("jump", Some(20))));
+        assert_eq!(kinematic_problem(&jump, 10.0, &c, None).map(|r| (r.name(), r.frame())), Some(("jump", Some(20))));
         let mut gap = straight(1, 10.0, 50);
         gap.drain(10..20);
-        assert_eq!(kinematic_problem(&gap, 10.0, &c).map(|r| (r.name(), r.frame())), Some(("frame_gap", Some(20))));
-        assert_eq!(kinematic_problem(&straight(1, 55.0, 50), 10.0, &c).map(|r| r.name()), Some("speed"));
+        assert_eq!(kinematic_problem(&gap, 10.0, &c, None).map(|r| (r.name(), r.frame())), Some(("frame_gap", Some(20))));
+        assert_eq!(kinematic_problem(&straight(1, 55.0, 50), 10.0, &c, None).map(|r| r.name()), Some("speed"));
         // 20 m/s² braking, a stop no car can make
         let hard: Vec<_> = (0..40u32)
             .map(|f| {
@@ -430,11 +451,11 @@ mod tests {
                 row(1, f, x.min(30.0), 0.0)
             })
             .collect();
-        assert_eq!(kinematic_problem(&hard, 10.0, &c).map(|r| r.name()), Some("acceleration"));
-        assert_eq!(kinematic_problem(&straight(1, 1.0, 1), 10.0, &c), Some(Reason::TooShort { rows: 1 }));
+        assert_eq!(kinematic_problem(&hard, 10.0, &c, None).map(|r| r.name()), Some("acceleration"));
+        assert_eq!(kinematic_problem(&straight(1, 1.0, 1), 10.0, &c, None), Some(Reason::TooShort { rows: 1 }));
         let mut back = straight(1, 1.0, 5);
         back[3].timestamp_ms = back[2].timestamp_ms;
-        assert_eq!(kinematic_problem(&back, 10.0, &c), Some(Reason::BadTimestamp { frame: 3 }));
+        assert_eq!(kinematic_problem(&back, 10.0, &c, None), Some(Reason::BadTimestamp { frame: 3 }));
     }
 
     #[test]
@@ -447,7 +468,45 @@ mod tests {
                 p
             })
             .collect();
-        assert_eq!(kinematic_problem(&rows, 15.0, &KinematicChecks::default()), None);
+        assert_eq!(kinematic_problem(&rows, 15.0, &KinematicChecks::default(), None), None);
+    }
+
+    #[test]
+    fn a_far_track_with_its_sigma_is_judged_over_a_window_its_noise_allows() {
+        // a car at 8 m/s seen far from the camera: filtered position noise of 0.3 m (smoothed
+        // over 3 rows, as a tracker's filter smooths), the edge's σ 0.6 m
+        let mut rng = vibe_shared::rng::SplitMix64::new(11);
+        let noise: Vec<(f64, f64)> = (0..200).map(|_| (0.5 * rng.normal(), 0.5 * rng.normal())).collect();
+        let rows: Vec<_> = (0..198u32)
+            .map(|f| {
+                let i = f as usize;
+                let n = |k: fn(&(f64, f64)) -> f64| (k(&noise[i]) + k(&noise[i + 1]) + k(&noise[i + 2])) / 3.0;
+                let mut p = row(1, f, 8.0 / 15.0 * f as f64 + n(|v| v.0), n(|v| v.1));
+                p.timestamp_ms = i64::from(f) * 1000 / 15;
+                p
+            })
+            .collect();
+        let c = KinematicChecks::default();
+        let without = kinematic_problem(&rows, 15.0, &c, None).map(|r| r.name());
+        assert!(matches!(without, Some("acceleration" | "jerk")), "noise reads as hard braking: {without:?}");
+        assert_eq!(kinematic_problem(&rows, 15.0, &c, Some(0.6)), None);
+        // the wider window still sees a real stop no car can make, and a jump
+        let hard: Vec<_> = (0..60u32)
+            .map(|f| {
+                let t = f as f64 / 15.0;
+                let x = if t < 1.0 { 20.0 * t } else { 20.0 + 20.0 * (t - 1.0) - 10.0 * (t - 1.0).powi(2) };
+                let mut p = row(1, f, x.min(30.0), 0.0);
+                p.timestamp_ms = i64::from(f) * 1000 / 15;
+                p
+            })
+            .collect();
+        assert_eq!(kinematic_problem(&hard, 15.0, &c, Some(0.6)).map(|r| r.name()), Some("acceleration"));
+        let mut jump = rows.clone();
+        for p in &mut jump[100..] {
+            p.x += 12.0;
+        }
+        assert_eq!(kinematic_problem(&jump, 15.0, &c, Some(0.6)).map(|r| r.name()), Some("jump"));
+        assert!((noise_window_s(0.6, 10.0) - 0.47).abs() < 0.01 && noise_window_s(0.0, 10.0) == 0.0);
     }
 
     #[test]
