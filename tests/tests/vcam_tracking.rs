@@ -95,6 +95,11 @@ fn with_measurement_noise(std: f64) -> RunOptions {
     RunOptions { vibe: ViBeConfig { std_measurement: std, ..ViBeConfig::default() }, ..RunOptions::default() }
 }
 
+/// The shipped options without [`ViBeConfig::border`] (the baseline of that rule).
+fn without_border() -> RunOptions {
+    RunOptions { vibe: ViBeConfig { border: false, ..ViBeConfig::default() }, ..RunOptions::default() }
+}
+
 #[test]
 fn vibe_tracker_on_the_virtual_camera_tracks_in_metres() {
     let camera = builtin::camera();
@@ -123,11 +128,13 @@ fn vibe_tracker_on_the_virtual_camera_tracks_in_metres() {
     let clean_m = score(&gt, &track_on_ground(&clean, &shipped, camera_ground(&camera)));
     let centre_m = score(&gt, &track_on_ground(&faulty, &shipped, centre_anchor(&camera)));
     let tuned_m = score(&gt, &track_on_ground(&faulty, &tuned, centre_anchor(&camera)));
+    let borderless_m = score(&gt, &track_on_ground(&faulty, &without_border(), camera_ground(&camera)));
 
     println!("\n{MINUTES} min of built-in traffic (seed 1), ViBe tracker on the ground, matched within {MATCH_M} m:");
     println!("| run | MOTA | IDF1 | HOTA | MOTP (m) | recall | precision | FP | FN | IDsw | tracks / agents |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
     print_row("as shipped (per-class anchor, camera-propagated noise), default faults", &m);
+    print_row("as shipped without the border rule (boxes cut by the image edge taken as they are)", &borderless_m);
     print_row("as shipped, no faults", &clean_m);
     print_row("as shipped, default faults, scored in image space (IoU ≥ 0.5; MOTP = 1 − IoU)", &image_m);
     print_row("centre-at-half-height anchor, default faults", &centre_m);
@@ -209,10 +216,12 @@ fn dense_traffic_occludes_more_and_the_tracker_still_holds() {
     let gt = seen_truth(&out);
     let shipped = score(&gt, &track_on_ground(&out, &RunOptions::default(), camera_ground(&camera)));
     let tuned = score(&gt, &track_on_ground(&out, &with_measurement_noise(0.3), centre_anchor(&camera)));
+    let borderless = score(&gt, &track_on_ground(&out, &without_border(), camera_ground(&camera)));
     println!("\n{MINUTES} min of dense built-in traffic (600 cars/h/arm, seed 1), matched within {MATCH_M} m:");
     println!("| run | MOTA | IDF1 | HOTA | MOTP (m) | recall | precision | FP | FN | IDsw | tracks / agents |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
     print_row("as shipped, default faults", &shipped);
+    print_row("as shipped without the border rule", &borderless);
     print_row("centre anchor + std_measurement 0.3, default faults", &tuned);
     let occluded = out.stats.occluded as f64 / out.stats.seen as f64;
     assert!(occluded > 0.03, "occluded {occluded:.3}");
@@ -235,7 +244,13 @@ fn the_exported_sigma_is_calibrated_and_filled_rows_are_marked() {
     let out = vcam::run(&camera, &points, &VcamConfig { seed: 1, ..VcamConfig::default() }).unwrap();
     let plain = track(&out, &RunOptions::default(), camera_ground(&camera));
     let filled = track(&out, &RunOptions { interpolate_s: 0.67, ..RunOptions::default() }, camera_ground(&camera));
-    assert!(plain.iter().all(|t| t.observed && t.sigma_m.is_some_and(|s| s.is_finite() && s > 0.0)));
+    // every row is matched; every ground point has its σ (a box cut by the image border more
+    // than a second from its nearest whole one has neither: ViBeConfig::border)
+    assert!(plain
+        .iter()
+        .all(|t| t.observed && (t.ground.is_none() || t.sigma_m.is_some_and(|s| s.is_finite() && s > 0.0))));
+    let groundless = plain.iter().filter(|t| t.ground.is_none()).count();
+    assert!(groundless * 20 < plain.len(), "{groundless} of {} rows without a ground point", plain.len());
     let not_observed = filled.iter().filter(|t| !t.observed).count();
     assert!(not_observed > 0, "interpolation filled nothing");
     assert_eq!(filled.len() - not_observed, plain.len(), "the observed rows are the plain run's");
@@ -276,6 +291,8 @@ fn the_exported_sigma_is_calibrated_and_filled_rows_are_marked() {
     // the exported table carries both columns, as the exporter writes them
     let table = tracks_to_table(&filled, 15.0);
     assert_eq!(table.extra_columns, UNCERTAINTY_COLUMNS);
-    assert_eq!(table.rows.iter().filter(|r| r.extra[1] == "0").count(), not_observed);
+    // (the table holds the rows with a ground point)
+    let filled_on_ground = filled.iter().filter(|t| !t.observed && t.ground.is_some()).count();
+    assert_eq!(table.rows.iter().filter(|r| r.extra[1] == "0").count(), filled_on_ground);
     assert!(table.rows.iter().all(|r| r.extra[0].parse::<f64>().is_ok_and(|s| s > 0.0)));
 }

@@ -441,7 +441,10 @@ mod tests {
         assert_eq!(kinematic_problem(&jump, 10.0, &c, None).map(|r| (r.name(), r.frame())), Some(("jump", Some(20))));
         let mut gap = straight(1, 10.0, 50);
         gap.drain(10..20);
-        assert_eq!(kinematic_problem(&gap, 10.0, &c, None).map(|r| (r.name(), r.frame())), Some(("frame_gap", Some(20))));
+        assert_eq!(
+            kinematic_problem(&gap, 10.0, &c, None).map(|r| (r.name(), r.frame())),
+            Some(("frame_gap", Some(20)))
+        );
         assert_eq!(kinematic_problem(&straight(1, 55.0, 50), 10.0, &c, None).map(|r| r.name()), Some("speed"));
         // 20 m/s² braking, a stop no car can make
         let hard: Vec<_> = (0..40u32)

@@ -125,6 +125,11 @@ pub struct ViBeConfig {
     pub border: bool,
 }
 
+/// How far (metres, about a car's length and a half) a clipped box's position is carried along
+/// the track's line from its nearest whole box ([`ViBeConfig::border`]); farther, the row has no
+/// ground point. (A car standing cut by the border keeps its place however long it stands.)
+pub const CLIPPED_REACH_M: f64 = 6.0;
+
 /// How far back (frames) the momentum's direction is taken from (OC-SORT's `delta_t`).
 pub const MOMENTUM_FRAMES: u32 = 3;
 
@@ -627,8 +632,12 @@ impl<P: Projector> ViBeTracker<P> {
             // association, but its position is the visible part's
             let (f0, [x, y], [vx, vy]) = t.last_whole;
             let k = f64::from(frame.saturating_sub(f0));
-            row.ground = Some(GroundPoint::new(x + k * vx, y + k * vy));
-            row.velocity = Some((vx * c.frame_rate, vy * c.frame_rate));
+            if k * vx.hypot(vy) <= CLIPPED_REACH_M {
+                row.ground = Some(GroundPoint::new(x + k * vx, y + k * vy));
+                row.velocity = Some((vx * c.frame_rate, vy * c.frame_rate));
+            } else {
+                (row.ground, row.velocity, row.sigma_m) = (None, None, None);
+            }
         }
         // a track born cut by the border holds its rows until it has been whole for as long
         // as a confirmation takes, then gives the clipped ones their place on its path
@@ -672,8 +681,10 @@ impl<P: Projector> ViBeTracker<P> {
                 _ => t.kf.velocity(),
             };
             let sigma_m = row.and_then(|r| r.sigma_m);
-            self.out.extend(t.history.iter().map(|r| match (r.ground, first) {
-                (None, Some((f, [x, y]))) if on_ground => {
+            let speed = vx.hypot(vy);
+            self.out.extend(t.history.iter().map(|r| match first {
+                // rows from before the first whole box, within reach of it
+                Some((f, [x, y])) if on_ground && r.frame < f && f64::from(f - r.frame) * speed <= CLIPPED_REACH_M => {
                     let k = f64::from(r.frame) - f64::from(f);
                     Track {
                         id,
@@ -682,6 +693,9 @@ impl<P: Projector> ViBeTracker<P> {
                         sigma_m: sigma_m.or(r.sigma_m),
                         ..*r
                     }
+                }
+                Some((f, _)) if on_ground && r.frame < f => {
+                    Track { id, ground: None, velocity: None, sigma_m: None, ..*r }
                 }
                 _ => Track { id, ..*r },
             }));
@@ -695,7 +709,7 @@ impl<P: Projector> ViBeTracker<P> {
     /// The row of track `i` in `frame`, matched to `d`.
     fn row(&self, i: usize, frame: u32, d: &Detection) -> Track {
         let t = &self.tracks[i];
-        let (ground, velocity, sigma_m) = if self.projector.on_ground() && t.whole {
+        let (ground, velocity, sigma_m) = if self.projector.on_ground() {
             let [x, y] = t.kf.position();
             let [vx, vy] = t.kf.velocity();
             let [pxx, pyy] = t.kf.position_variance();
