@@ -72,6 +72,9 @@ max_lost_s = 4.0
 low_score = 0.6
 # Report a track's rows from before its confirmation when it is confirmed.
 backfill = true
+# On the ground plane, a box cut by the image border is not taken for the car: its clipped rows
+# are placed on the track's path from its nearest whole box (up to 6 m), as `vibe-edge track` does.
+border = true
 
 [appearance]
 # The appearance embedder (issue 10): a model file, or a folder of per-family models (one .onnx
@@ -239,6 +242,7 @@ pub struct TrackerSection {
     pub max_lost_s: f64,
     pub low_score: f64,
     pub backfill: bool,
+    pub border: bool,
 }
 
 impl Default for TrackerSection {
@@ -250,6 +254,7 @@ impl Default for TrackerSection {
             max_lost_s: d.max_lost_s,
             low_score: d.low_score,
             backfill: true,
+            border: d.border,
         }
     }
 }

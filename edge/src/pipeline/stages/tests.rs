@@ -136,3 +136,17 @@ fn a_file_keeps_its_stream_identity() {
     assert_ne!(id(&a), id(&b));
     assert!(Stage::parse("tracker") == Some(Stage::Tracker) && Stage::parse("x").is_none());
 }
+
+#[test]
+fn every_tracker_key_of_the_configuration_reaches_the_tracker() {
+    let t = crate::config::TrackerSection {
+        camera: String::new(),
+        confirm_s: 0.5,
+        max_lost_s: 2.0,
+        low_score: 0.3,
+        backfill: false,
+        border: false,
+    };
+    let v = super::tracker::vibe_config(&t);
+    assert_eq!((v.confirm_s, v.max_lost_s, v.low_score, v.backfill, v.border), (0.5, 2.0, 0.3, false, false));
+}

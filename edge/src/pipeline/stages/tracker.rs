@@ -7,11 +7,22 @@ use super::*;
 /// the video to ask it again (it would answer the same).
 const FALLBACK_RATE_HZ: f64 = crate::source::pace::DEFAULT_RATE_HZ;
 
+/// The ViBe tracker's settings from the configuration's `[tracker]` section (the rest default).
+pub(super) fn vibe_config(t: &crate::config::TrackerSection) -> ViBeConfig {
+    ViBeConfig {
+        confirm_s: t.confirm_s,
+        max_lost_s: t.max_lost_s,
+        low_score: t.low_score,
+        backfill: t.backfill,
+        border: t.border,
+        ..ViBeConfig::default()
+    }
+}
+
 pub(super) fn tracker(ctx: &StageContext) -> anyhow::Result<()> {
     let cfg = &ctx.config;
     let t = &cfg.config.tracker;
-    let mut vibe =
-        ViBeConfig { confirm_s: t.confirm_s, max_lost_s: t.max_lost_s, backfill: t.backfill, ..ViBeConfig::default() };
+    let mut vibe = vibe_config(t);
     if let Some(a) = crate::pipeline::appearance_setup(cfg)? {
         vibe.feature_dim = a.dim;
         vibe.max_cosine = a.max_cosine;
