@@ -326,12 +326,7 @@ pub fn check_recording(
     let mut dropped: Vec<(Track, Reason)> = Vec::new();
     let mut kept: Vec<Track> = Vec::new();
     for t in &rec.tracks {
-        // the track's median position 1-σ, where the edge recorded it
-        let sigma_m = rec.uncertainty.as_ref().and_then(|u| {
-            let mut s: Vec<f64> = t.rows.iter().filter_map(|p| u.get(p.track_id, p.frame_id)?.sigma_m).collect();
-            s.sort_by(f64::total_cmp);
-            s.get(s.len() / 2).copied()
-        });
+        let sigma_m = rec.uncertainty.as_ref().and_then(|u| u.median_sigma(&t.rows));
         let problem = checks::kinematic_problem(&t.rows, rec.fps, &cfg.kinematics, sigma_m).or_else(|| {
             road.as_ref().and_then(|r| checks::off_road(&t.rows, r, cfg.offroad_tolerance_m, cfg.off_road_s))
         });

@@ -75,6 +75,13 @@ impl Uncertainty {
         self.rows.get(&(id, frame)).copied()
     }
 
+    /// The median position 1-σ over `rows` (one track's), where recorded.
+    pub fn median_sigma(&self, rows: &[vibe_shared::TrajectoryPoint]) -> Option<f64> {
+        let mut s: Vec<f64> = rows.iter().filter_map(|p| self.get(p.track_id, p.frame_id)?.sigma_m).collect();
+        s.sort_by(f64::total_cmp);
+        s.get(s.len() / 2).copied()
+    }
+
     /// The two column values of a row, as written: σ to the millimetre (empty when unknown or
     /// not recorded) and `observed` (1 when not recorded: the row came without the columns).
     pub fn columns(&self, id: u32, frame: u32) -> [String; 2] {

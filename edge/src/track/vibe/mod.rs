@@ -121,7 +121,9 @@ pub struct ViBeConfig {
     /// filter at its first whole box and holds its rows until that box has settled (as long as
     /// a confirmation takes), then reports the clipped ones on the line through the first whole
     /// box and the latest; a clipped box after that reports the position dead-reckoned from the
-    /// last whole one. Image boxes and identities are as without it.
+    /// last whole one (a track never whole, from where it was born, at rest); both reach at
+    /// most [`CLIPPED_REACH_M`], farther rows have no ground point. Image boxes and identities
+    /// are as without it.
     pub border: bool,
 }
 
@@ -274,13 +276,11 @@ struct ViBeTrack {
     /// Its features in the gallery.
     ring: Ring,
     history: History,
-    /// Whether the track has been matched to a box the image border did not cut (see
-    /// [`ViBeConfig::border`]); until then it reports no ground point.
-    whole: bool,
     /// The frame, position and velocity (per frame) of its last whole box: a clipped box's row
     /// continues from there at that velocity.
     last_whole: (u32, [f64; 2], [f64; 2]),
-    /// The frame and position of its first whole box.
+    /// The frame and position of its first box the image border did not cut (see
+    /// [`ViBeConfig::border`]); `None` while it has had none.
     whole_from: Option<(u32, [f64; 2])>,
 }
 
@@ -589,13 +589,11 @@ impl<P: Projector> ViBeTracker<P> {
     fn apply_match(&mut self, i: usize, frame: u32, d: &Detection, index: usize, features: &[f32]) {
         let c = self.config;
         let Some(l) = self.located.get(index).copied().flatten() else { return };
-        if c.border && !l.clipped && !self.tracks[i].whole {
+        if c.border && !l.clipped && self.tracks[i].whole_from.is_none() {
             // the first whole box: the filter starts again from it, as at a birth
             let t = &mut self.tracks[i];
-            let (p, v) = (2.0 * c.std_position * l.unit, 10.0 * c.std_velocity * l.unit);
-            t.kf = ConstantVelocity::new(l.position, [(p * p, v * v); 2]);
+            t.kf = fresh_filter(&c, &l);
             t.direction = None;
-            t.whole = true;
             t.whole_from = Some((frame, l.position));
         }
         let q = noise(&c, l.unit);
@@ -629,7 +627,8 @@ impl<P: Projector> ViBeTracker<P> {
             t.last_whole = (frame, t.kf.position(), t.kf.velocity());
         } else if row.ground.is_some() {
             // dead reckoning from the last whole box: the filter follows the clipped box for the
-            // association, but its position is the visible part's
+            // association, but its position is the visible part's (a track never whole stays
+            // where it was born: measured better on dense traffic than the visible part)
             let (f0, [x, y], [vx, vy]) = t.last_whole;
             let k = f64::from(frame.saturating_sub(f0));
             if k * vx.hypot(vy) <= CLIPPED_REACH_M {
@@ -727,14 +726,13 @@ impl<P: Projector> ViBeTracker<P> {
         let Some(l) = self.located.get(index).copied().flatten() else { return };
         let c = self.config;
         let ring = self.gallery.open(self.tracks.len());
-        let (p, v) = (2.0 * c.std_position * l.unit, 10.0 * c.std_velocity * l.unit);
         let mut t = ViBeTrack {
             id: 0,
             class: d.class,
             phase: Phase::Tentative,
             deleted: false,
-            kf: ConstantVelocity::new(l.position, [(p * p, v * v); 2]),
-            at_last: ConstantVelocity::new(l.position, [(p * p, v * v); 2]),
+            kf: fresh_filter(&c, &l),
+            at_last: fresh_filter(&c, &l),
             trail: Trail::new(l.position),
             direction: None,
             unit: l.unit,
@@ -742,7 +740,6 @@ impl<P: Projector> ViBeTracker<P> {
             streak: 0,
             ring,
             history: History::new(),
-            whole: !(c.border && l.clipped),
             last_whole: (frame, l.position, [0.0, 0.0]),
             whole_from: (!(c.border && l.clipped)).then_some((frame, l.position)),
         };
@@ -752,6 +749,13 @@ impl<P: Projector> ViBeTracker<P> {
         let row = self.row(i, frame, d);
         remember(&mut self.tracks[i].history, row);
     }
+}
+
+/// A new track's filter at `l`: at rest, with a position and a (wide) velocity uncertainty in
+/// units of the object's height.
+fn fresh_filter(c: &ViBeConfig, l: &Located) -> ConstantVelocity<2> {
+    let (p, v) = (2.0 * c.std_position * l.unit, 10.0 * c.std_velocity * l.unit);
+    ConstantVelocity::new(l.position, [(p * p, v * v); 2])
 }
 
 /// The Kalman noise of a track whose object is `unit` high (tracking units).
