@@ -21,6 +21,7 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
         motion: Motion::Chord,
         pace: true,
         pace_default_mps: Some(4.2),
+        path: true,
     };
     let shape = Shape::of(&layout);
     let mut policy = seeded(21, || Policy::new(shape, &NetConfig::default(), Device::Cpu));
@@ -56,10 +57,12 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
     })
     .unwrap();
     let side = sidecar(&layout, &routes, "horizon-gail", 1, 10);
-    assert_eq!(side["layout_version"], 3);
+    assert_eq!(side["layout_version"], 4);
     assert_eq!(side["observation"]["length"], len);
-    assert_eq!(side["observation"]["route_waypoints"]["offset"], len - 1 - 2 * ROUTE_AHEAD_M.len());
-    assert_eq!(side["observation"]["pace"]["offset"], len - 1);
+    assert_eq!(side["observation"]["route_waypoints"]["offset"], len - 7 - 2 * ROUTE_AHEAD_M.len());
+    assert_eq!(side["observation"]["pace"]["offset"], len - 7);
+    assert_eq!(side["observation"]["path_ahead"]["offset"], len - 6);
+    assert_eq!(side["observation"]["path_ahead"]["fields"][0]["name"], "path_gap");
     assert_eq!(side["observation"]["pace"]["default_mps"], 4.2);
     assert_eq!(side["routes"]["routes"][0]["points"][1], serde_json::json!([10.0, 0.0]));
     assert_eq!(side["observation"]["lidar"]["shape"], serde_json::json!([4, 4, 64]));

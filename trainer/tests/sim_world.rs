@@ -119,8 +119,10 @@ fn observations_follow_the_sidecar_layout() {
     let layout = env.layout().clone();
     let sidecar = serde_json::to_value(layout.sidecar()).unwrap();
     assert_eq!(sidecar["observation"]["length"], layout.len());
-    assert_eq!(layout.len(), 4 * 4 * 64 + 6 + 4 + 2 * 8 + 1);
-    assert_eq!(sidecar["layout_version"], 3);
+    assert_eq!(layout.len(), 4 * 4 * 64 + 6 + 4 + 2 * 8 + 1 + 6);
+    assert_eq!(sidecar["layout_version"], 4);
+    assert_eq!(sidecar["observation"]["path_ahead"]["offset"], layout.len() - 6);
+    assert_eq!(layout.path_offset(), Some(layout.len() - 6));
     assert_eq!(sidecar["observation"]["route_waypoints"]["offset"], layout.route_offset());
     let scalars = sidecar["observation"]["scalars"]["offset"].as_u64().unwrap() as usize;
     let hot = sidecar["observation"]["goal_exit_one_hot"]["offset"].as_u64().unwrap() as usize;
@@ -163,10 +165,10 @@ fn observations_follow_the_sidecar_layout() {
 fn the_pace_ends_the_observation_and_stays_constant() {
     let (scene, rec) = setup(90.0);
     let car = rec.tracks.iter().find(|t| t.class.is_vehicle() && t.states.len() > 200).unwrap();
-    let plain = Env::new(scene.clone(), rec.clone(), SimConfig { pace: false, ..SimConfig::default() }, 1);
+    let plain = Env::new(scene.clone(), rec.clone(), SimConfig { pace: false, path: false, ..SimConfig::default() }, 1);
     assert_eq!(plain.layout().sidecar().layout_version, 2);
     let plain = plain.layout().len();
-    let mut env = Env::new(scene, rec.clone(), SimConfig { pace: true, ..SimConfig::default() }, 1);
+    let mut env = Env::new(scene, rec.clone(), SimConfig { pace: true, path: false, ..SimConfig::default() }, 1);
     let start = car.first_frame + 30;
     env.reset(start, &Control::Tracks(vec![car.id])).unwrap();
     let layout = env.layout().clone();
@@ -213,4 +215,60 @@ fn a_vehicle_starting_in_an_obstacle_is_counted_and_simulated_from_there() {
         .expect("where a vehicle is, is a fact of the data, not a refusal");
     assert_eq!(rec.starts_off_road, vec![victim]);
     assert!(index.off_road(vibe_shared::GroundPoint::new(1.0, 0.5)));
+}
+
+/// The path-ahead block (layout version 4): over an expert replay through traffic, whenever it
+/// names a road user on the route ahead, one stands within that gap of the car, and its
+/// relative speed is that of a road user present; with nothing near, it says none.
+#[test]
+fn the_path_ahead_names_a_road_user_that_is_there() {
+    let (scene, rec) = setup(90.0);
+    let mut env = Env::new(scene, rec.clone(), SimConfig::default(), 1);
+    let layout = env.layout().clone();
+    let at = layout.path_offset().expect("on by default");
+    let range = layout.lidar.range;
+    let (mut named, mut none) = (0, 0);
+    for car in rec.tracks.iter().filter(|t| t.class.is_vehicle() && t.states.len() > 150).take(6) {
+        env.reset(car.first_frame + 5, &Control::Tracks(vec![car.id])).unwrap();
+        let mut obs = vec![0.0f32; layout.len()];
+        let mut info = [StepInfo::default(); 1];
+        for _ in 0..120 {
+            env.observe(0, &mut obs);
+            let f = &obs[at..at + 6];
+            assert!(
+                f.iter().enumerate().all(|(i, v)| i == 1 || (0.0..=1.0).contains(v)) && (f[2] == 0.0 || f[2] == 1.0),
+                "{f:?}"
+            );
+            let me = env.slot_state(0).unwrap();
+            let frame = env.frame();
+            let nearest = (rec.active(frame).iter())
+                .map(|&i| &rec.tracks[i as usize])
+                .filter(|t| t.id != car.id)
+                .filter_map(|t| t.at(frame))
+                .map(|s| s.position().distance(me.position()))
+                .fold(f64::INFINITY, f64::min);
+            if f[0] < 1.0 {
+                named += 1;
+                // on the route within the gap: its centre within gap + our half length + its
+                // half diagonal (a bus's, at most 7 m) + the corridor's half width
+                assert!(
+                    nearest <= f[0] as f64 * range + 0.5 * car.length + 7.0 + 2.0,
+                    "gap {} but nearest {nearest}",
+                    f[0]
+                );
+            } else {
+                none += 1;
+                assert_eq!(f[1], 0.0);
+            }
+            if nearest > range + 10.0 {
+                assert_eq!(f, [1.0, 0.0, 0.0, 1.0, 1.0, 1.0], "nothing within {nearest} m");
+            }
+            let Some(a) = env.expert_action(0) else { break };
+            env.step(&[a], &mut info).unwrap();
+            if info[0].done {
+                break;
+            }
+        }
+    }
+    assert!(named > 20 && none > 20, "the replay should meet traffic and open road: {named} / {none}");
 }

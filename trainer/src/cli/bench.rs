@@ -35,7 +35,19 @@ pub enum BenchCommand {
         /// Seed of the expert traffic.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Observations with and/or without the path-ahead block (layout version 4 vs 3),
+        /// comma-separated `on`/`off`: its cost, measured in the same run.
+        #[arg(long, value_delimiter = ',', default_value = "on,off", value_parser = parse_on_off)]
+        path_ahead: Vec<bool>,
     },
+}
+
+fn parse_on_off(s: &str) -> Result<bool, String> {
+    match s {
+        "on" => Ok(true),
+        "off" => Ok(false),
+        _ => Err(format!("'{s}': expected on or off")),
+    }
 }
 
 /// Run `vibe-train bench …`: the benchmark's Markdown table on standard output.
@@ -45,8 +57,8 @@ pub fn run(c: BenchCommand) -> anyhow::Result<()> {
             let t = crate::calibrate::bench::run(scenes, seed, pets_gt.as_deref())?;
             Ok(vibe_shared::out!("{t}")?)
         }
-        BenchCommand::Sim { agents, threads, envs, steps, seed } => {
-            let rows = crate::sim::bench::run(&agents, &threads, envs, steps, seed)?;
+        BenchCommand::Sim { agents, threads, envs, steps, seed, path_ahead } => {
+            let rows = crate::sim::bench::run(&agents, &threads, envs, steps, seed, &path_ahead)?;
             Ok(vibe_shared::out!("{}", crate::sim::bench::markdown(&rows))?)
         }
     }

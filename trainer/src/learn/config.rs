@@ -92,6 +92,10 @@ pub struct SimSection {
     /// Observations end with the agent's pace, the mean speed of its recorded trip from the
     /// frame it took control (layout version 3).
     pub pace: bool,
+    /// Observations end with what stands on the route ahead: the gap to the first road user on
+    /// it, its relative speed, whether it is vulnerable, and the gap to where another road user
+    /// will be within 2 s (layout version 4).
+    pub path: bool,
 }
 
 impl Default for SimSection {
@@ -107,6 +111,7 @@ impl Default for SimSection {
             route: d.route,
             motion: d.motion,
             pace: d.pace,
+            path: d.path,
         }
     }
 }
@@ -124,6 +129,7 @@ impl SimSection {
             route: self.route,
             motion: self.motion,
             pace: self.pace,
+            path: self.path,
         }
     }
 
@@ -356,6 +362,7 @@ offroad_tolerance_m = 1.0     # a vehicle is off-road only this far beyond the d
 route = true                  # observations carry waypoints of the route to the goal (learnt from the data)
 motion = "chord"              # "chord": to the displaced point, heading along it; "arc": a curvature-limited arc
 pace = true                   # observations end with the agent's pace (its recorded trip's mean speed)
+path = true                   # observations end with what stands on the route ahead (gap, relative speed)
 
 [net]
 conv1 = 15                    # channels of the first 1x1 convolution (paper: 15)

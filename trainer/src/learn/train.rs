@@ -742,6 +742,7 @@ mod tests {
             motion: Default::default(),
             pace: false,
             pace_default_mps: None,
+            path: false,
         };
         assert!(EgoCues::of(&layout, 0.0).is_none());
         let cues = EgoCues::of(&layout, 1.0).unwrap();

@@ -30,6 +30,8 @@ pub struct SimBenchRow {
     pub mean_controlled: f64,
     /// Mean agents present per scene (controlled and played back).
     pub mean_present: f64,
+    /// Observations carry the path-ahead block.
+    pub path_ahead: bool,
     /// Rayon threads.
     pub threads: usize,
     /// Environments in the batch.
@@ -54,8 +56,16 @@ pub fn overlaid_traffic(copies: usize, seconds: f64, seed: u64) -> Result<Vec<Tr
     Ok(all)
 }
 
-/// Measure `agents × threads` conditions with `envs` environments stepped `steps` times each.
-pub fn run(agents: &[usize], threads: &[usize], envs: usize, steps: usize, seed: u64) -> Result<Vec<SimBenchRow>> {
+/// Measure `agents × path_ahead × threads` conditions with `envs` environments stepped `steps`
+/// times each.
+pub fn run(
+    agents: &[usize],
+    threads: &[usize],
+    envs: usize,
+    steps: usize,
+    seed: u64,
+    path_ahead: &[bool],
+) -> Result<Vec<SimBenchRow>> {
     let scene = Arc::new(SceneIndex::new(builtin::scene(), LidarConfig::default()).context("indexing the scene")?);
     let mut rows = Vec::new();
     for &n in agents {
@@ -63,8 +73,8 @@ pub fn run(agents: &[usize], threads: &[usize], envs: usize, steps: usize, seed:
         let copies = n.div_ceil(8).max(1);
         let seconds = 120.0 + steps as f64 / 15.0 + 30.0;
         let rec = Arc::new(Recording::new(&overlaid_traffic(copies, seconds, seed)?).context("recording")?);
-        let cfg = SimConfig { end_on_collision: false, ..SimConfig::default() };
-        for &t in threads {
+        for (&path, &t) in path_ahead.iter().flat_map(|p| threads.iter().map(move |t| (p, t))) {
+            let cfg = SimConfig { end_on_collision: false, path, ..SimConfig::default() };
             let pool = rayon::ThreadPoolBuilder::new().num_threads(t).build().context("thread pool")?;
             let mut batch = Batch::new(
                 (0..envs)
@@ -98,6 +108,7 @@ pub fn run(agents: &[usize], threads: &[usize], envs: usize, steps: usize, seed:
                 agents: n,
                 mean_controlled: agent_steps as f64 / per_env_steps,
                 mean_present: present as f64 / per_env_steps,
+                path_ahead: path,
                 threads: t,
                 envs,
                 agent_steps_per_s: agent_steps as f64 / wall,
@@ -111,15 +122,16 @@ pub fn run(agents: &[usize], threads: &[usize], envs: usize, steps: usize, seed:
 /// The rows as a Markdown table.
 pub fn markdown(rows: &[SimBenchRow]) -> String {
     let mut s = String::from(
-        "| agents per scene (slots) | mean controlled | mean present | threads | envs | agent-steps/s | µs per agent-step per thread |\n|---|---|---|---|---|---|---|\n",
+        "| agents per scene (slots) | mean controlled | mean present | path ahead | threads | envs | agent-steps/s | µs per agent-step per thread |\n|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {:.1} | {:.1} | {} | {} | {:.0} | {:.2} |",
+            "| {} | {:.1} | {:.1} | {} | {} | {} | {:.0} | {:.2} |",
             r.agents,
             r.mean_controlled,
             r.mean_present,
+            if r.path_ahead { "on" } else { "off" },
             r.threads,
             r.envs,
             r.agent_steps_per_s,

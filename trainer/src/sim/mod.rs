@@ -9,6 +9,7 @@
 //! - [`record`]: recorded trajectories indexed by frame (the playback source), with checks.
 //! - [`routes`]: route prototypes learnt from training trajectories (the route waypoints).
 //! - [`lidar`]: the exact pseudo-LiDAR scan (static layers and other agents).
+//! - [`ahead`]: what stands on the agent's route ahead, now and soon (gap, relative speed).
 //! - [`obs`]: the observation layout and its JSON sidecar.
 //! - [`world`]: the simulator core (reset to any frame, playback, policy agents, collisions, goals).
 //! - [`batch`]: many environments stepped and observed in one call, in parallel.
@@ -16,6 +17,7 @@
 
 #![warn(missing_docs)]
 
+pub mod ahead;
 pub mod batch;
 pub mod bench;
 pub mod collision;

@@ -17,6 +17,10 @@
 //! 5. (layout version 3, when [`ObsLayout::pace`] is set) the agent's pace: the mean speed of its
 //!    recorded trip from the frame it took control to its recorded end, m/s (a driver's own
 //!    tempo, as an IDM's desired speed is; see [`super::record::TrackRecord::pace`]).
+//! 6. (layout version 4, when [`ObsLayout::path`] is set) what stands on the route ahead: the
+//!    [`super::ahead::FIELDS`] (gap to the first road user on the route now and its relative
+//!    speed, whether it is a pedestrian or cyclist, and the gaps to the first points of the route
+//!    other road users will cover in 1, 2 and 3 s).
 //!
 //! The action is a displacement over one step in the agent's own frame: `(forward, left)` metres
 //! along and across its heading at the start of the step.
@@ -85,8 +89,8 @@ pub const SCALARS: [(&str, &str); 6] = [
 ];
 
 /// Version of the layout written to sidecars; bump on any change of meaning or order.
-/// Version 2 added the route waypoints, version 3 the pace.
-pub const LAYOUT_VERSION: u32 = 3;
+/// Version 2 added the route waypoints, version 3 the pace, version 4 the path ahead.
+pub const LAYOUT_VERSION: u32 = 4;
 
 /// The distances ahead along the route of the waypoints in an observation, metres.
 pub const ROUTE_AHEAD_M: [f64; 8] = [1.0, 2.5, 4.5, 7.0, 10.0, 14.0, 19.0, 25.0];
@@ -115,6 +119,10 @@ pub struct ObsLayout {
     /// for a simulator that drives an agent without a recording (in the sidecar).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pace_default_mps: Option<f64>,
+    /// Whether the observation ends with what stands on the route ahead ([`super::ahead`],
+    /// layout version 4).
+    #[serde(default)]
+    pub path: bool,
 }
 
 impl ObsLayout {
@@ -135,7 +143,21 @@ impl ObsLayout {
 
     /// Values after the stack (scalars, the exit one-hot and the route waypoints).
     pub fn tail_len(&self) -> usize {
-        SCALARS.len() + self.exit_ids.len() + self.route_len() + usize::from(self.pace)
+        SCALARS.len() + self.exit_ids.len() + self.route_len() + usize::from(self.pace) + self.path_len()
+    }
+
+    /// Values of the path-ahead block.
+    pub fn path_len(&self) -> usize {
+        if self.path {
+            super::ahead::LEN
+        } else {
+            0
+        }
+    }
+
+    /// Offset of the path-ahead block (the last values) in an observation, when the layout has it.
+    pub fn path_offset(&self) -> Option<usize> {
+        self.path.then(|| self.route_offset() + self.route_len() + usize::from(self.pace))
     }
 
     /// Values of the route waypoints (two per waypoint).
@@ -166,10 +188,11 @@ impl ObsLayout {
     /// The JSON sidecar describing this layout (and the action) for simulators loading a policy.
     pub fn sidecar(&self) -> Sidecar {
         Sidecar {
-            layout_version: match (self.route_ahead_m.is_empty(), self.pace) {
-                (_, true) => LAYOUT_VERSION,
-                (false, false) => 2,
-                (true, false) => 1,
+            layout_version: match (self.route_ahead_m.is_empty(), self.pace, self.path) {
+                (_, _, true) => LAYOUT_VERSION,
+                (_, true, false) => 3,
+                (false, false, false) => 2,
+                (true, false, false) => 1,
             },
             dt_s: self.dt,
             observation: SidecarObservation {
@@ -231,6 +254,25 @@ impl ObsLayout {
                             .into(),
                     }],
                 }),
+                path_ahead: self.path_offset().map(|offset| SidecarSpan {
+                    offset,
+                    fields: super::ahead::FIELDS
+                        .iter()
+                        .map(|(n, m)| SidecarField { name: (*n).into(), meaning: (*m).into() })
+                        .collect(),
+                }),
+                path_ahead_rule: self.path.then(|| {
+                    format!(
+                        "the route ahead is the route waypoints' path (the same rule as route_waypoints) sampled at {} \
+                         evenly spaced points from the agent's progress (0 m) out to range_m; a road user's box is on it at a sample when its nearest \
+                         point is within the agent's half width + {} m of the sample; the gaps are measured to that nearest \
+                         point and from the agent's front (half its length ahead of its centre); 'soon' moves every other \
+                         road user's box by its velocity times each of {:?} s",
+                        super::ahead::SAMPLES,
+                        super::ahead::MARGIN_M,
+                        super::ahead::HORIZONS_S
+                    )
+                }),
             },
             action: SidecarAction {
                 length: 2,
@@ -278,6 +320,10 @@ pub struct SidecarObservation {
     pub route_waypoints: Option<SidecarRoute>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub pace: Option<SidecarPace>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub path_ahead: Option<SidecarSpan>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub path_ahead_rule: Option<String>,
 }
 
 /// The pace block of the sidecar.

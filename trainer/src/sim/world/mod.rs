@@ -35,12 +35,14 @@
 use super::collision::OrientedBox;
 use super::grid::EdgeGrid;
 use super::lidar::{AgentShape, Lidar, LidarConfig, ScanBuffer};
-use super::obs::{arc_step, max_curvature, Motion, ObsLayout, SCALARS};
+use super::obs::{arc_step, max_curvature, Motion, ObsLayout};
 use super::record::{Recording, State};
 use super::routes::{RouteProgress, Routes};
 use std::sync::Arc;
 use vibe_shared::formats::scene::{ExitGeometry, Scene};
 use vibe_shared::GroundPoint;
+
+mod observe;
 
 /// Displacement below which the heading is kept rather than taken from the step, metres.
 pub const MOVE_EPS: f64 = 0.05;
@@ -69,6 +71,8 @@ pub struct SimConfig {
     pub motion: Motion,
     /// Whether observations end with the agent's pace ([`super::record::TrackRecord::pace`]).
     pub pace: bool,
+    /// Whether observations end with what stands on the route ahead ([`super::ahead`]).
+    pub path: bool,
 }
 
 impl Default for SimConfig {
@@ -83,6 +87,7 @@ impl Default for SimConfig {
             route: true,
             motion: Motion::Chord,
             pace: true,
+            path: true,
         }
     }
 }
@@ -341,6 +346,7 @@ impl Env {
             motion: cfg.motion,
             pace: cfg.pace,
             pace_default_mps: cfg.pace.then(|| median_pace(&rec)).flatten(),
+            path: cfg.path,
         };
         let most = (rec.first_frame..=rec.last_frame()).map(|f| rec.active(f).len()).max().unwrap_or(0);
         let slot = Slot {
@@ -718,56 +724,6 @@ impl Env {
             }
         }
         self.fill_fresh(Some(info));
-    }
-
-    /// Write the observation of slot `k` into `out` (`layout().len()` values). An empty slot
-    /// gives zeros.
-    pub fn observe(&self, k: usize, out: &mut [f32]) {
-        let layout = &self.layout;
-        debug_assert_eq!(out.len(), layout.len());
-        let Some(s) = self.slots.get(k).filter(|s| s.active) else {
-            out.iter_mut().for_each(|v| *v = 0.0);
-            return;
-        };
-        let scan_len = layout.scan_len();
-        let stack = self.cfg.stack;
-        for h in 0..stack {
-            let src = (s.head + h) % stack;
-            out[h * scan_len..(h + 1) * scan_len].copy_from_slice(&s.history[src * scan_len..(src + 1) * scan_len]);
-        }
-        let tail = &mut out[layout.lidar_len()..];
-        let st = &s.state;
-        let p = st.position();
-        let g = self.scene.goal_nearest(s.goal, p);
-        let (gx, gy) = (g.x - p.x, g.y - p.y);
-        let dist = gx.hypot(gy);
-        let (sn, cs) = st.psi.sin_cos();
-        let (bx, by) = (cs * gx + sn * gy, -sn * gx + cs * gy);
-        let (bc, bs) = if dist > 1e-9 { (bx / dist, by / dist) } else { (1.0, 0.0) };
-        let scalars = [cs, sn, st.speed(), dist, bc, bs];
-        for (o, v) in tail.iter_mut().zip(scalars) {
-            *o = v as f32;
-        }
-        let hot = &mut tail[SCALARS.len()..SCALARS.len() + layout.exit_ids.len()];
-        hot.iter_mut().for_each(|v| *v = 0.0);
-        if let Goal::Exit(e) = s.goal {
-            hot[e] = 1.0;
-        }
-        let route = &mut out[layout.route_offset()..];
-        for (i, &d) in layout.route_ahead_m.iter().enumerate() {
-            let w = match s.route {
-                Some(r) => self.routes.ahead(r, d),
-                // no route: along the straight line to the goal region
-                None if dist > 1e-9 => GroundPoint::new(p.x + gx / dist * d, p.y + gy / dist * d),
-                None => GroundPoint::new(p.x + cs * d, p.y + sn * d),
-            };
-            let (wx, wy) = (w.x - p.x, w.y - p.y);
-            route[2 * i] = (cs * wx + sn * wy) as f32;
-            route[2 * i + 1] = (-sn * wx + cs * wy) as f32;
-        }
-        if let Some(i) = layout.pace_offset() {
-            out[i] = s.pace as f32;
-        }
     }
 }
 

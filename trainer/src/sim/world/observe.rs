@@ -1,0 +1,92 @@
+//! Observations: what a controlled agent sees, written in the layout of [`super::super::obs`].
+
+use super::{Env, Goal, Slot};
+use crate::sim::ahead;
+use crate::sim::obs::SCALARS;
+use vibe_shared::{GroundPoint, RoadUserClass};
+
+impl Env {
+    /// Write the observation of slot `k` into `out` (`layout().len()` values). An empty slot
+    /// gives zeros.
+    pub fn observe(&self, k: usize, out: &mut [f32]) {
+        let layout = &self.layout;
+        debug_assert_eq!(out.len(), layout.len());
+        let Some(s) = self.slots.get(k).filter(|s| s.active) else {
+            out.iter_mut().for_each(|v| *v = 0.0);
+            return;
+        };
+        let scan_len = layout.scan_len();
+        let stack = self.cfg.stack;
+        for h in 0..stack {
+            let src = (s.head + h) % stack;
+            out[h * scan_len..(h + 1) * scan_len].copy_from_slice(&s.history[src * scan_len..(src + 1) * scan_len]);
+        }
+        let tail = &mut out[layout.lidar_len()..];
+        let st = &s.state;
+        let p = st.position();
+        let g = self.scene.goal_nearest(s.goal, p);
+        let (gx, gy) = (g.x - p.x, g.y - p.y);
+        let dist = gx.hypot(gy);
+        let (sn, cs) = st.psi.sin_cos();
+        let (bx, by) = (cs * gx + sn * gy, -sn * gx + cs * gy);
+        let (bc, bs) = if dist > 1e-9 { (bx / dist, by / dist) } else { (1.0, 0.0) };
+        let scalars = [cs, sn, st.speed(), dist, bc, bs];
+        for (o, v) in tail.iter_mut().zip(scalars) {
+            *o = v as f32;
+        }
+        let hot = &mut tail[SCALARS.len()..SCALARS.len() + layout.exit_ids.len()];
+        hot.iter_mut().for_each(|v| *v = 0.0);
+        if let Goal::Exit(e) = s.goal {
+            hot[e] = 1.0;
+        }
+        let route = &mut out[layout.route_offset()..];
+        for (i, &d) in layout.route_ahead_m.iter().enumerate() {
+            let w = self.ahead_point(s, d);
+            let (wx, wy) = (w.x - p.x, w.y - p.y);
+            route[2 * i] = (cs * wx + sn * wy) as f32;
+            route[2 * i + 1] = (-sn * wx + cs * wy) as f32;
+        }
+        if let Some(i) = layout.pace_offset() {
+            out[i] = s.pace as f32;
+        }
+        if let Some(i) = layout.path_offset() {
+            out[i..i + ahead::LEN].copy_from_slice(&self.path_ahead(s));
+        }
+    }
+
+    /// The point `d` metres ahead of slot `s` along its route to the goal; without a route,
+    /// along the straight line to its goal region (straight on when it is there).
+    fn ahead_point(&self, s: &Slot, d: f64) -> GroundPoint {
+        let p = s.state.position();
+        if let Some(r) = s.route {
+            return self.routes.ahead(r, d);
+        }
+        let g = self.scene.goal_nearest(s.goal, p);
+        let (gx, gy) = (g.x - p.x, g.y - p.y);
+        let dist = gx.hypot(gy);
+        if dist > 1e-9 {
+            GroundPoint::new(p.x + gx / dist * d, p.y + gy / dist * d)
+        } else {
+            let (sn, cs) = s.state.psi.sin_cos();
+            GroundPoint::new(p.x + cs * d, p.y + sn * d)
+        }
+    }
+
+    /// The path-ahead block of slot `s` ([`crate::sim::ahead`]); allocates nothing.
+    fn path_ahead(&self, s: &Slot) -> [f32; ahead::LEN] {
+        let range = self.layout.lidar.range;
+        let mut path = [GroundPoint::new(0.0, 0.0); ahead::SAMPLES];
+        for (j, q) in path.iter_mut().enumerate() {
+            *q = self.ahead_point(s, range * j as f64 / (ahead::SAMPLES - 1) as f64);
+        }
+        let others = (self.present.iter().enumerate()).filter(|&(j, _)| j != s.at).map(|(j, &(t, _))| ahead::Other {
+            footprint: self.boxes[j],
+            vx: self.shapes[j].vx,
+            vy: self.shapes[j].vy,
+            vulnerable: matches!(self.rec.tracks[t].class, RoadUserClass::Pedestrian | RoadUserClass::Bicycle),
+        });
+        let t = &self.rec.tracks[s.track];
+        let me = ahead::Me { half_length: 0.5 * t.length, half_width: 0.5 * t.width, vx: s.state.vx, vy: s.state.vy };
+        ahead::features(&me, &path, others, range)
+    }
+}
