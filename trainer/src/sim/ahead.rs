@@ -70,13 +70,67 @@ pub struct Me {
     pub vy: f64,
 }
 
-/// The point of box `b` nearest to `p` (`p` itself inside).
-fn closest(b: &OrientedBox, p: GroundPoint) -> GroundPoint {
-    let (sn, cs) = b.heading.sin_cos();
-    let (dx, dy) = (p.x - b.centre.x, p.y - b.centre.y);
-    let u = (cs * dx + sn * dy).clamp(-0.5 * b.length, 0.5 * b.length);
-    let v = (-sn * dx + cs * dy).clamp(-0.5 * b.width, 0.5 * b.width);
-    GroundPoint::new(b.centre.x + cs * u - sn * v, b.centre.y + sn * u + cs * v)
+/// A box prepared for the path test (its frame computed once).
+struct Probe {
+    centre: GroundPoint,
+    sn: f64,
+    cs: f64,
+    half_length: f64,
+    half_width: f64,
+    /// Squared distance from the centre within which a sample can be on the box's corridor.
+    near2: f64,
+}
+
+impl Probe {
+    fn new(b: &OrientedBox, reach: f64) -> Self {
+        let (sn, cs) = b.heading.sin_cos();
+        let near = b.radius() + reach;
+        Self { centre: b.centre, sn, cs, half_length: 0.5 * b.length, half_width: 0.5 * b.width, near2: near * near }
+    }
+
+    /// The same box moved by (`dx`, `dy`).
+    fn moved(&self, dx: f64, dy: f64) -> Self {
+        Self { centre: GroundPoint::new(self.centre.x + dx, self.centre.y + dy), ..*self }
+    }
+
+    /// The point of the box nearest to `p` (`p` itself inside), if `p` is near enough to matter.
+    fn closest(&self, p: GroundPoint) -> Option<GroundPoint> {
+        let (dx, dy) = (p.x - self.centre.x, p.y - self.centre.y);
+        if dx * dx + dy * dy > self.near2 {
+            return None;
+        }
+        let (sn, cs) = (self.sn, self.cs);
+        let u = (cs * dx + sn * dy).clamp(-self.half_length, self.half_length);
+        let v = (-sn * dx + cs * dy).clamp(-self.half_width, self.half_width);
+        Some(GroundPoint::new(self.centre.x + cs * u - sn * v, self.centre.y + sn * u + cs * v))
+    }
+}
+
+/// The path's bounding box.
+struct Bounds {
+    min: GroundPoint,
+    max: GroundPoint,
+}
+
+impl Bounds {
+    fn of(path: &[GroundPoint]) -> Self {
+        let mut b = Self {
+            min: GroundPoint::new(f64::INFINITY, f64::INFINITY),
+            max: GroundPoint::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+        };
+        for p in path {
+            b.min = GroundPoint::new(b.min.x.min(p.x), b.min.y.min(p.y));
+            b.max = GroundPoint::new(b.max.x.max(p.x), b.max.y.max(p.y));
+        }
+        b
+    }
+
+    /// Whether any sample can be near enough to the probe's box to matter.
+    fn near(&self, b: &Probe) -> bool {
+        let dx = (self.min.x - b.centre.x).max(b.centre.x - self.max.x).max(0.0);
+        let dy = (self.min.y - b.centre.y).max(b.centre.y - self.max.y).max(0.0);
+        dx * dx + dy * dy <= b.near2
+    }
 }
 
 /// The unit direction of `path` at sample `i` (from its neighbours; `None` for a path that
@@ -89,17 +143,27 @@ fn tangent(path: &[GroundPoint], i: usize) -> Option<(f64, f64)> {
     (n > 1e-9).then(|| (tx / n, ty / n))
 }
 
-/// Where box `b` first comes onto `path` (`reach` = the corridor's half width): the sample
-/// index and the distance along the path to the box's nearest point, metres.
-fn first_on(path: &[GroundPoint], step: f64, b: &OrientedBox, reach: f64) -> Option<(usize, f64)> {
-    let r = b.radius() + reach;
-    path.iter().enumerate().find_map(|(i, &p)| {
-        if p.distance(b.centre) > r {
-            return None;
-        }
-        let q = closest(b, p);
-        (q.distance(p) <= reach).then(|| {
-            let ahead = tangent(path, i).map_or(0.0, |(tx, ty)| ((q.x - p.x) * tx + (q.y - p.y) * ty).max(0.0));
+/// Where box `b` first comes onto `path` (`reach` = the corridor's half width) nearer than
+/// `before` metres along it: the sample index and the distance along the path to the box's
+/// nearest point, metres. Samples at or beyond `before` are not looked at.
+fn first_on(
+    path: &[GroundPoint],
+    bounds: &Bounds,
+    step: f64,
+    b: &Probe,
+    reach: f64,
+    before: f64,
+) -> Option<(usize, f64)> {
+    if !bounds.near(b) {
+        return None;
+    }
+    let n = if before.is_finite() { ((before / step).ceil().max(0.0) as usize).min(path.len()) } else { path.len() };
+    let reach2 = reach * reach;
+    path[..n].iter().enumerate().find_map(|(i, &p)| {
+        let q = b.closest(p)?;
+        let (ex, ey) = (q.x - p.x, q.y - p.y);
+        (ex * ex + ey * ey <= reach2).then(|| {
+            let ahead = tangent(path, i).map_or(0.0, |(tx, ty)| (ex * tx + ey * ty).max(0.0));
             (i, i as f64 * step + ahead)
         })
     })
@@ -118,6 +182,7 @@ pub fn features(me: &Me, path: &[GroundPoint], others: impl IntoIterator<Item = 
     let reach = me.half_width + MARGIN_M;
     let span = range + reach;
     let gap = |along: f64| ((along - me.half_length).max(0.0) / range).min(1.0) as f32;
+    let bounds = Bounds::of(path);
     let mut now: Option<(usize, f64, Other)> = None;
     let mut soon: [Option<f64>; HORIZONS_S.len()] = [None; HORIZONS_S.len()];
     for o in others {
@@ -126,14 +191,16 @@ pub fn features(me: &Me, path: &[GroundPoint], others: impl IntoIterator<Item = 
         if fp.centre.distance(start) > span + fp.radius() + moves {
             continue;
         }
-        if let Some((i, along)) = first_on(path, step, fp, reach) {
-            if now.is_none_or(|(_, a, _)| along < a) {
+        let probe = Probe::new(fp, reach);
+        let best = now.map_or(f64::INFINITY, |(_, a, _)| a);
+        if let Some((i, along)) = first_on(path, &bounds, step, &probe, reach, best) {
+            if along < best {
                 now = Some((i, along, o));
             }
         }
         for (t, best) in HORIZONS_S.iter().zip(soon.iter_mut()) {
-            let later = OrientedBox { centre: GroundPoint::new(fp.centre.x + o.vx * t, fp.centre.y + o.vy * t), ..*fp };
-            if let Some((_, along)) = first_on(path, step, &later, reach) {
+            let later = probe.moved(o.vx * t, o.vy * t);
+            if let Some((_, along)) = first_on(path, &bounds, step, &later, reach, best.unwrap_or(f64::INFINITY)) {
                 *best = Some(best.map_or(along, |a: f64| a.min(along)));
             }
         }
