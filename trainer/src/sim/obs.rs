@@ -264,10 +264,13 @@ impl ObsLayout {
                 path_ahead_rule: self.path.then(|| {
                     format!(
                         "the route ahead is the route waypoints' path (the same rule as route_waypoints) sampled at {} \
-                         evenly spaced points from the agent's progress (0 m) out to range_m; a road user's box is on it at a sample when its nearest \
-                         point is within the agent's half width + {} m of the sample; the gaps are measured to that nearest \
-                         point and from the agent's front (half its length ahead of its centre); 'soon' moves every other \
-                         road user's box by its velocity times each of {:?} s",
+                         evenly spaced points P_i from the agent's progress (i = 0, 0 m) out to range_m; every other road \
+                         user present counts (replayed or driven; velocity: a driven agent's last displacement / dt); its \
+                         box is on the route at the first sample P_i whose distance to the box's nearest point Q is at \
+                         most the agent's half width + {} m; its gap = distance of P_i along the route + max(0, (Q - P_i) \
+                         along the route's direction at P_i) - half the agent's length, clamped to [0, range_m], / range_m; \
+                         path_gap is the smallest gap; the path_gap_Ns move every other box by its velocity times each of \
+                         {:?} s first",
                         super::ahead::SAMPLES,
                         super::ahead::MARGIN_M,
                         super::ahead::HORIZONS_S
