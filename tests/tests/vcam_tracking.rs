@@ -245,7 +245,7 @@ fn the_exported_sigma_is_calibrated_and_filled_rows_are_marked() {
     let plain = track(&out, &RunOptions::default(), camera_ground(&camera));
     let filled = track(&out, &RunOptions { interpolate_s: 0.67, ..RunOptions::default() }, camera_ground(&camera));
     // every row is matched; every ground point has its σ (a box cut by the image border more
-    // than a second from its nearest whole one has neither: ViBeConfig::border)
+    // than CLIPPED_REACH_M along its path from its nearest whole one has neither: ViBeConfig::border)
     assert!(plain
         .iter()
         .all(|t| t.observed && (t.ground.is_none() || t.sigma_m.is_some_and(|s| s.is_finite() && s > 0.0))));

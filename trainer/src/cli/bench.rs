@@ -37,17 +37,9 @@ pub enum BenchCommand {
         seed: u64,
         /// Observations with and/or without the path-ahead block (layout version 4 vs 3),
         /// comma-separated `on`/`off`: its cost, measured in the same run.
-        #[arg(long, value_delimiter = ',', default_value = "on,off", value_parser = parse_on_off)]
+        #[arg(long, value_delimiter = ',', default_value = "on,off", value_parser = clap::builder::BoolishValueParser::new())]
         path_ahead: Vec<bool>,
     },
-}
-
-fn parse_on_off(s: &str) -> Result<bool, String> {
-    match s {
-        "on" => Ok(true),
-        "off" => Ok(false),
-        _ => Err(format!("'{s}': expected on or off")),
-    }
 }
 
 /// Run `vibe-train bench …`: the benchmark's Markdown table on standard output.

@@ -77,7 +77,9 @@ struct Probe {
     cs: f64,
     half_length: f64,
     half_width: f64,
-    /// Squared distance from the centre within which a sample can be on the box's corridor.
+    /// Distance from the centre within which a sample can be on the box's corridor, and its
+    /// square.
+    near: f64,
     near2: f64,
 }
 
@@ -85,7 +87,15 @@ impl Probe {
     fn new(b: &OrientedBox, reach: f64) -> Self {
         let (sn, cs) = b.heading.sin_cos();
         let near = b.radius() + reach;
-        Self { centre: b.centre, sn, cs, half_length: 0.5 * b.length, half_width: 0.5 * b.width, near2: near * near }
+        Self {
+            centre: b.centre,
+            sn,
+            cs,
+            half_length: 0.5 * b.length,
+            half_width: 0.5 * b.width,
+            near,
+            near2: near * near,
+        }
     }
 
     /// The same box moved by (`dx`, `dy`).
@@ -125,11 +135,11 @@ impl Bounds {
         b
     }
 
-    /// Whether any sample can be near enough to the probe's box to matter.
-    fn near(&self, b: &Probe) -> bool {
-        let dx = (self.min.x - b.centre.x).max(b.centre.x - self.max.x).max(0.0);
-        let dy = (self.min.y - b.centre.y).max(b.centre.y - self.max.y).max(0.0);
-        dx * dx + dy * dy <= b.near2
+    /// Whether a sample can lie within `r` of `centre`.
+    fn near(&self, centre: GroundPoint, r: f64) -> bool {
+        let dx = (self.min.x - centre.x).max(centre.x - self.max.x).max(0.0);
+        let dy = (self.min.y - centre.y).max(centre.y - self.max.y).max(0.0);
+        dx * dx + dy * dy <= r * r
     }
 }
 
@@ -154,7 +164,7 @@ fn first_on(
     reach: f64,
     before: f64,
 ) -> Option<(usize, f64)> {
-    if !bounds.near(b) {
+    if !bounds.near(b.centre, b.near) {
         return None;
     }
     let n = if before.is_finite() { ((before / step).ceil().max(0.0) as usize).min(path.len()) } else { path.len() };
@@ -175,12 +185,11 @@ fn first_on(
 /// path reaches are skipped cheaply). Allocates nothing.
 pub fn features(me: &Me, path: &[GroundPoint], others: impl IntoIterator<Item = Other>, range: f64) -> [f32; LEN] {
     let mut out = [1.0, 0.0, 0.0, 1.0, 1.0, 1.0];
-    let (Some(&start), true) = (path.first(), path.len() >= 2 && range > 0.0) else {
+    if path.len() < 2 || !(range.is_finite() && range > 0.0) {
         return out;
-    };
+    }
     let step = range / (path.len() - 1) as f64;
     let reach = me.half_width + MARGIN_M;
-    let span = range + reach;
     let gap = |along: f64| ((along - me.half_length).max(0.0) / range).min(1.0) as f32;
     let bounds = Bounds::of(path);
     let mut now: Option<(usize, f64, Other)> = None;
@@ -188,7 +197,7 @@ pub fn features(me: &Me, path: &[GroundPoint], others: impl IntoIterator<Item = 
     for o in others {
         let fp = &o.footprint;
         let moves = HORIZONS_S.iter().map(|t| t * o.vx.hypot(o.vy)).fold(0.0, f64::max);
-        if fp.centre.distance(start) > span + fp.radius() + moves {
+        if !bounds.near(fp.centre, fp.radius() + reach + moves) {
             continue;
         }
         let probe = Probe::new(fp, reach);

@@ -148,11 +148,7 @@ impl ObsLayout {
 
     /// Values of the path-ahead block.
     pub fn path_len(&self) -> usize {
-        if self.path {
-            super::ahead::LEN
-        } else {
-            0
-        }
+        usize::from(self.path) * super::ahead::LEN
     }
 
     /// Offset of the path-ahead block (the last values) in an observation, when the layout has it.

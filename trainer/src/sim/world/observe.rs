@@ -1,9 +1,9 @@
-//! Observations: what a controlled agent sees, written in the layout of [`super::super::obs`].
+//! Observations: what a controlled agent sees, written in the layout of [`crate::sim::obs`].
 
 use super::{Env, Goal, Slot};
 use crate::sim::ahead;
 use crate::sim::obs::SCALARS;
-use vibe_shared::{GroundPoint, RoadUserClass};
+use vibe_shared::GroundPoint;
 
 impl Env {
     /// Write the observation of slot `k` into `out` (`layout().len()` values). An empty slot
@@ -39,9 +39,10 @@ impl Env {
         if let Goal::Exit(e) = s.goal {
             hot[e] = 1.0;
         }
+        let along = self.ahead_of(s);
         let route = &mut out[layout.route_offset()..];
         for (i, &d) in layout.route_ahead_m.iter().enumerate() {
-            let w = self.ahead_point(s, d);
+            let w = along(d);
             let (wx, wy) = (w.x - p.x, w.y - p.y);
             route[2 * i] = (cs * wx + sn * wy) as f32;
             route[2 * i + 1] = (-sn * wx + cs * wy) as f32;
@@ -50,40 +51,47 @@ impl Env {
             out[i] = s.pace as f32;
         }
         if let Some(i) = layout.path_offset() {
-            out[i..i + ahead::LEN].copy_from_slice(&self.path_ahead(s));
+            out[i..i + ahead::LEN].copy_from_slice(&self.path_ahead(s, &along));
         }
     }
 
-    /// The point `d` metres ahead of slot `s` along its route to the goal; without a route,
-    /// along the straight line to its goal region (straight on when it is there).
-    fn ahead_point(&self, s: &Slot, d: f64) -> GroundPoint {
-        let p = s.state.position();
-        if let Some(r) = s.route {
-            return self.routes.ahead(r, d);
-        }
-        let g = self.scene.goal_nearest(s.goal, p);
-        let (gx, gy) = (g.x - p.x, g.y - p.y);
-        let dist = gx.hypot(gy);
-        if dist > 1e-9 {
-            GroundPoint::new(p.x + gx / dist * d, p.y + gy / dist * d)
-        } else {
-            let (sn, cs) = s.state.psi.sin_cos();
-            GroundPoint::new(p.x + cs * d, p.y + sn * d)
+    /// Where slot `s`'s path goes: the point `d` metres ahead along its route to the goal;
+    /// without a route, along the straight line to its goal region (straight on when it is there).
+    fn ahead_of(&self, s: &Slot) -> impl Fn(f64) -> GroundPoint + '_ {
+        let (p, route) = (s.state.position(), s.route);
+        let (ux, uy) = match route {
+            Some(_) => (0.0, 0.0),
+            None => {
+                let g = self.scene.goal_nearest(s.goal, p);
+                let (gx, gy) = (g.x - p.x, g.y - p.y);
+                let dist = gx.hypot(gy);
+                if dist > 1e-9 {
+                    (gx / dist, gy / dist)
+                } else {
+                    let (sn, cs) = s.state.psi.sin_cos();
+                    (cs, sn)
+                }
+            }
+        };
+        move |d| match route {
+            Some(r) => self.routes.ahead(r, d),
+            None => GroundPoint::new(p.x + ux * d, p.y + uy * d),
         }
     }
 
-    /// The path-ahead block of slot `s` ([`crate::sim::ahead`]); allocates nothing.
-    fn path_ahead(&self, s: &Slot) -> [f32; ahead::LEN] {
+    /// The path-ahead block of slot `s` ([`crate::sim::ahead`]) along `along` (its
+    /// [`Self::ahead_of`]); allocates nothing.
+    fn path_ahead(&self, s: &Slot, along: impl Fn(f64) -> GroundPoint) -> [f32; ahead::LEN] {
         let range = self.layout.lidar.range;
         let mut path = [GroundPoint::new(0.0, 0.0); ahead::SAMPLES];
         for (j, q) in path.iter_mut().enumerate() {
-            *q = self.ahead_point(s, range * j as f64 / (ahead::SAMPLES - 1) as f64);
+            *q = along(range * j as f64 / (ahead::SAMPLES - 1) as f64);
         }
         let others = (self.present.iter().enumerate()).filter(|&(j, _)| j != s.at).map(|(j, &(t, _))| ahead::Other {
             footprint: self.boxes[j],
             vx: self.shapes[j].vx,
             vy: self.shapes[j].vy,
-            vulnerable: matches!(self.rec.tracks[t].class, RoadUserClass::Pedestrian | RoadUserClass::Bicycle),
+            vulnerable: !self.rec.tracks[t].class.is_vehicle(),
         });
         let t = &self.rec.tracks[s.track];
         let me = ahead::Me { half_length: 0.5 * t.length, half_width: 0.5 * t.width, vx: s.state.vx, vy: s.state.vy };
