@@ -103,14 +103,14 @@ fn iceoryx2_round_trip() -> Result<String> {
         let start = Instant::now();
         let mut sample = publisher.loan_uninit()?.write_payload(DetectionBatch::default());
         let batch = sample.payload_mut();
-        batch.clear(i as u64, 0);
+        batch.clear(crate::wire::BatchHeader { frame: i as u64, ..Default::default() });
         batch.push(DetectionMsg::new(BBox::new(i as f64, 0.0, 10.0, 20.0), 0.9, Some(RoadUserClass::Car)));
         sample.send()?;
         let deadline = Instant::now() + Duration::from_secs(1);
         loop {
             if let Some(s) = subscriber.receive()? {
                 ensure!(
-                    s.payload().frame == i as u64 && s.payload().as_slice()[0].bbox[0] == i as f32,
+                    s.payload().header.frame == i as u64 && s.payload().as_slice()[0].bbox[0] == i as f32,
                     "message {i} arrived changed"
                 );
                 break;

@@ -71,34 +71,73 @@ pub const FLAG_END: u32 = 1;
 /// for a file they are the presentation time from the start of the file).
 pub const FLAG_LIVE: u32 = 2;
 
-/// All detections of one frame.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+/// What every batch says about itself, ahead of its items: one `#[repr(C)]` layout for the
+/// detection and the track batches, copied from stage to stage by [`BatchHeader::relay`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-pub struct DetectionBatch {
+pub struct BatchHeader {
     /// Frame sequence number from the source (0-based).
     pub frame: u64,
     /// Capture time in nanoseconds: since the Unix epoch for a live source, from the start of
     /// the file for a file ([`FLAG_LIVE`]).
     pub timestamp_ns: u64,
-    /// How many entries of `items` are valid.
-    pub len: u32,
-    /// Detections the detector had to leave out because the batch was full.
-    pub overflow: u32,
+    /// Identity of the source stream (a hash of the file, or the start time of a live run).
+    pub stream: u64,
+    /// Wall-clock time (ns since the Unix epoch) at which the source published the frame: the
+    /// start of the end-to-end latency.
+    pub sent_ns: u64,
     /// [`FLAG_END`], [`FLAG_LIVE`].
     pub flags: u32,
     /// Batches this publisher sent before this one (a gap in `seq` is a dropped batch).
     pub seq: u32,
+}
+
+impl BatchHeader {
+    /// The header of the batch made from a frame, as publisher's batch number `seq`.
+    pub fn of_frame(frame: &FrameHeader, seq: u32) -> Self {
+        Self {
+            frame: frame.frame,
+            timestamp_ns: frame.timestamp_ns,
+            stream: frame.stream,
+            sent_ns: frame.sent_ns,
+            flags: frame.flags,
+            seq,
+        }
+    }
+
+    /// The same frame passed on by the next stage, as its batch number `seq`.
+    pub fn relay(&self, seq: u32) -> Self {
+        Self { seq, ..*self }
+    }
+
+    /// The end marker after frame `frame` of `stream` (flags kept, [`FLAG_END`] added), as batch
+    /// number `seq`: no capture or publish time.
+    pub fn end(frame: u64, stream: u64, flags: u32, seq: u32) -> Self {
+        Self { frame, stream, flags: flags | FLAG_END, seq, ..Self::default() }
+    }
+
+    /// Whether this batch ends the stream.
+    pub fn is_end(&self) -> bool {
+        self.flags & FLAG_END != 0
+    }
+}
+
+/// All detections of one frame.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct DetectionBatch {
+    /// Frame, times, stream, flags and sequence number.
+    pub header: BatchHeader,
+    /// How many entries of `items` are valid.
+    pub len: u32,
+    /// Detections the detector had to leave out because the batch was full.
+    pub overflow: u32,
     /// The source's frame rate in mHz (0: unknown), as [`FrameHeader::frame_rate_mhz`]: frame
     /// numbers count the source's frames, so a gap in `frame` is frames that never arrived
     /// (dropped, or skipped by pacing) and lasted `gap / rate`.
     pub frame_rate_mhz: u32,
     /// Floats per embedding in `embeddings` (0: this batch carries none).
     pub embedding_dim: u32,
-    /// Identity of the source stream (a hash of the file, or the start time of a live run).
-    pub stream: u64,
-    /// Wall-clock time (ns since the Unix epoch) at which the source published the frame: the
-    /// start of the end-to-end latency.
-    pub sent_ns: u64,
     pub items: [DetectionMsg; MAX_DETECTIONS],
     /// The appearance embeddings: embedding `k` is `embeddings[k × dim .. (k + 1) × dim]`
     /// (`dim` = `embedding_dim`), and a detection names its own in [`DetectionMsg::embedding`].
@@ -108,16 +147,11 @@ pub struct DetectionBatch {
 impl Default for DetectionBatch {
     fn default() -> Self {
         Self {
-            frame: 0,
-            timestamp_ns: 0,
+            header: BatchHeader::default(),
             len: 0,
             overflow: 0,
-            flags: 0,
-            seq: 0,
             frame_rate_mhz: 0,
             embedding_dim: 0,
-            stream: 0,
-            sent_ns: 0,
             items: [DetectionMsg::default(); MAX_DETECTIONS],
             embeddings: [0.0; EMBEDDING_BLOCK],
         }
@@ -130,10 +164,9 @@ impl DetectionBatch {
         &self.items[..(self.len as usize).min(MAX_DETECTIONS)]
     }
 
-    /// Empties the batch for a new frame (keeps the memory).
-    pub fn clear(&mut self, frame: u64, timestamp_ns: u64) {
-        self.frame = frame;
-        self.timestamp_ns = timestamp_ns;
+    /// Empties the batch for a new frame (keeps the memory): `header` and no detections.
+    pub fn clear(&mut self, header: BatchHeader) {
+        self.header = header;
         self.len = 0;
         self.overflow = 0;
         self.embedding_dim = 0;
@@ -226,7 +259,7 @@ pub struct TrackMsg {
     /// The frame (0-based source index) this row describes: earlier than the batch's frame for
     /// the rows a track had before its confirmation.
     pub frame: u64,
-    /// Capture time of that frame (as [`DetectionBatch::timestamp_ns`]).
+    /// Capture time of that frame (as [`BatchHeader::timestamp_ns`]).
     pub timestamp_ns: u64,
 }
 
@@ -252,34 +285,16 @@ impl Default for TrackMsg {
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
 pub struct TrackBatch {
-    pub frame: u64,
-    pub timestamp_ns: u64,
+    /// As [`DetectionBatch::header`], for this publisher.
+    pub header: BatchHeader,
     pub len: u32,
     pub overflow: u32,
-    /// As [`DetectionBatch::flags`].
-    pub flags: u32,
-    /// As [`DetectionBatch::seq`], for this publisher.
-    pub seq: u32,
-    /// As [`DetectionBatch::stream`].
-    pub stream: u64,
-    /// As [`DetectionBatch::sent_ns`].
-    pub sent_ns: u64,
     pub items: [TrackMsg; MAX_TRACKS],
 }
 
 impl Default for TrackBatch {
     fn default() -> Self {
-        Self {
-            frame: 0,
-            timestamp_ns: 0,
-            len: 0,
-            overflow: 0,
-            flags: 0,
-            seq: 0,
-            stream: 0,
-            sent_ns: 0,
-            items: [TrackMsg::default(); MAX_TRACKS],
-        }
+        Self { header: BatchHeader::default(), len: 0, overflow: 0, items: [TrackMsg::default(); MAX_TRACKS] }
     }
 }
 
@@ -312,7 +327,7 @@ impl TrackBatch {
 pub struct FrameHeader {
     /// 0-based index of the frame in its source.
     pub frame: u64,
-    /// Capture time in ns (as [`DetectionBatch::timestamp_ns`]).
+    /// Capture time in ns (as [`BatchHeader::timestamp_ns`]).
     pub timestamp_ns: u64,
     /// Wall-clock publish time, ns since the Unix epoch.
     pub sent_ns: u64,
@@ -371,7 +386,7 @@ mod tests {
     #[test]
     fn batch_counts_overflow() {
         let mut b = DetectionBatch::default();
-        b.clear(7, 1);
+        b.clear(BatchHeader { frame: 7, timestamp_ns: 1, ..BatchHeader::default() });
         for i in 0..MAX_DETECTIONS + 3 {
             b.push(DetectionMsg::new(BBox::new(i as f64, 0.0, 1.0, 1.0), 0.5, Some(RoadUserClass::Car)));
         }
@@ -388,7 +403,7 @@ mod tests {
         assert_eq!(b.len, 0);
         assert_eq!(b.items[3], DetectionMsg::default());
         assert!(b.features().is_none(), "an empty batch has none");
-        b.clear(3, 0);
+        b.clear(BatchHeader { frame: 3, ..BatchHeader::default() });
         for i in 0..3 {
             b.push(DetectionMsg::new(BBox::new(f64::from(i), 0.0, 1.0, 1.0), 0.5, Some(RoadUserClass::Pedestrian)));
         }
@@ -405,8 +420,33 @@ mod tests {
         b.items[1].embedding = u32::MAX;
         assert!(b.features().is_none() && b.embedding(1).is_none());
         // a new frame forgets them
-        b.clear(4, 0);
+        b.clear(BatchHeader { frame: 4, ..BatchHeader::default() });
         assert_eq!(b.embedding_dim, 0);
+    }
+
+    #[test]
+    fn one_header_travels_from_frame_to_tracks() {
+        let frame = FrameHeader {
+            frame: 41,
+            timestamp_ns: 7,
+            sent_ns: 9,
+            stream: 3,
+            flags: FLAG_LIVE,
+            seq: 100,
+            frame_rate_mhz: 25_000,
+            ..FrameHeader::default()
+        };
+        let det = BatchHeader::of_frame(&frame, 5);
+        assert_eq!(det, BatchHeader { frame: 41, timestamp_ns: 7, stream: 3, sent_ns: 9, flags: FLAG_LIVE, seq: 5 });
+        let tracks = det.relay(8);
+        assert_eq!(tracks, BatchHeader { seq: 8, ..det });
+        assert!(!tracks.is_end());
+        let end = BatchHeader::end(41, 3, tracks.flags, 9);
+        assert!(end.is_end() && end.flags & FLAG_LIVE != 0, "the end keeps the live flag");
+        assert_eq!((end.frame, end.stream, end.seq, end.timestamp_ns, end.sent_ns), (41, 3, 9, 0, 0));
+        // both batches carry the same header first, at the same place
+        assert_eq!(std::mem::offset_of!(DetectionBatch, header), 0);
+        assert_eq!(std::mem::offset_of!(TrackBatch, header), 0);
     }
 
     #[test]

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use vibe_edge::export::budget::{marker, Budget};
 use vibe_edge::export::{read_watermark, ExportOptions, Exporter};
-use vibe_edge::wire::{TrackBatch, TrackMsg, FLAG_END};
+use vibe_edge::wire::{BatchHeader, TrackBatch, TrackMsg};
 use vibe_shared::formats::trajectory::read_trajectories;
 
 const STREAM: u64 = 0xb0d6e7;
@@ -29,7 +29,10 @@ impl Drop for Mount {
 fn batch(hour: u64, b: u64) -> TrackBatch {
     let frame = hour * BATCHES + b;
     let ts = hour * 3_600_000_000_000 + b * 1_000_000_000;
-    let mut t = TrackBatch { frame, timestamp_ns: ts, stream: STREAM, ..Default::default() };
+    let mut t = TrackBatch {
+        header: BatchHeader { frame, timestamp_ns: ts, stream: STREAM, ..Default::default() },
+        ..Default::default()
+    };
     for k in 0..ROWS {
         t.push(TrackMsg {
             id: 1 + k,
@@ -86,7 +89,7 @@ fn a_full_disk_loses_shipped_files_first_and_never_a_kept_row() {
             hour_bytes = std::fs::metadata(hour_path(&dir, 0)).unwrap().len();
         }
     }
-    e.push(&TrackBatch { flags: FLAG_END, stream: STREAM, frame: HOURS * BATCHES, ..Default::default() }, 7).unwrap();
+    e.push(&TrackBatch { header: BatchHeader::end(HOURS * BATCHES, STREAM, 0, 0), ..Default::default() }, 7).unwrap();
     let s = e.stats();
     assert!(hour_bytes > 100_000, "an hour is {hour_bytes} bytes");
     assert_eq!(s.deleted[0], 0, "no max_disk_gb: nothing deleted for the budget");

@@ -11,7 +11,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use vibe_edge::export::{read_watermark, ExportOptions, Exporter, JOURNAL, PARTIAL};
-use vibe_edge::wire::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg, FLAG_END};
+use vibe_edge::wire::{BatchHeader, DetectionBatch, DetectionMsg, TrackBatch, TrackMsg};
 use vibe_shared::formats::mot::{read_mot, MotKind};
 use vibe_shared::formats::trajectory::read_trajectories;
 
@@ -33,7 +33,10 @@ fn options() -> ExportOptions {
 /// Batch `frame`: three tracks (ids 1..3, a new set every 100 frames), 20 s apart, so 400
 /// frames span 2.2 hours.
 fn batch(frame: u64) -> TrackBatch {
-    let mut b = TrackBatch { frame, timestamp_ns: frame * 20_000_000_000, stream: STREAM, ..Default::default() };
+    let mut b = TrackBatch {
+        header: BatchHeader { frame, timestamp_ns: frame * 20_000_000_000, stream: STREAM, ..Default::default() },
+        ..Default::default()
+    };
     for k in 0..3u32 {
         let id = 1 + k + 3 * (frame / 100) as u32;
         b.push(TrackMsg {
@@ -43,7 +46,7 @@ fn batch(frame: u64) -> TrackBatch {
             ground: [frame as f32 * 0.1, k as f32],
             velocity: [1.0, 0.0],
             frame,
-            timestamp_ns: b.timestamp_ns,
+            timestamp_ns: b.header.timestamp_ns,
             ..Default::default()
         });
     }
@@ -51,13 +54,13 @@ fn batch(frame: u64) -> TrackBatch {
 }
 
 fn end() -> TrackBatch {
-    TrackBatch { flags: FLAG_END, stream: STREAM, frame: FRAMES, ..Default::default() }
+    TrackBatch { header: BatchHeader::end(FRAMES, STREAM, 0, 0), ..Default::default() }
 }
 
 /// The detections of batch `frame`: two boxes.
 fn detections(frame: u64) -> DetectionBatch {
-    let mut d = DetectionBatch { stream: STREAM, ..Default::default() };
-    d.clear(frame, frame * 20_000_000_000);
+    let mut d = DetectionBatch::default();
+    d.clear(BatchHeader { frame, timestamp_ns: frame * 20_000_000_000, stream: STREAM, ..Default::default() });
     for k in 0..2 {
         let b = vibe_shared::BBox::new(frame as f64, 30.0 * k as f64, 20.0, 50.0);
         d.push(DetectionMsg::new(b, 0.25 + 0.5 * k as f32, Some(vibe_shared::RoadUserClass::Pedestrian)));
@@ -251,10 +254,10 @@ fn live_hours_are_named_by_utc_date_and_the_journal_stays_small() {
     let start_ns: u64 = (20_799 * 86_400 + 9 * 3600 + 59 * 60) * 1_000_000_000;
     for f in 0..180u64 {
         let mut b = batch(f);
-        b.flags = FLAG_LIVE;
-        b.timestamp_ns = start_ns + f * 60_000_000_000;
+        b.header.flags = FLAG_LIVE;
+        b.header.timestamp_ns = start_ns + f * 60_000_000_000;
         for i in 0..b.len as usize {
-            b.items[i].timestamp_ns = b.timestamp_ns;
+            b.items[i].timestamp_ns = b.header.timestamp_ns;
         }
         e.push(&b, 7).unwrap();
     }
@@ -268,7 +271,7 @@ fn live_hours_are_named_by_utc_date_and_the_journal_stays_small() {
     );
     let journal = std::fs::read_to_string(dir.path().join(JOURNAL)).unwrap();
     assert_eq!(journal.lines().count(), 1, "rewritten to one record when an hour completes: {journal}");
-    e.push(&TrackBatch { flags: FLAG_END | FLAG_LIVE, ..Default::default() }, 7).unwrap();
+    e.push(&TrackBatch { header: BatchHeader::end(0, 0, FLAG_LIVE, 0), ..Default::default() }, 7).unwrap();
     let names: Vec<String> = outputs(dir.path()).into_iter().map(|(n, _)| n).collect();
     assert_eq!(names.len(), 4);
     assert_eq!(names[3], "trajectories-20261212T12.csv");
@@ -298,7 +301,10 @@ fn detections_file_and_held_headings() {
         _ => [-1.0, 0.0],
     };
     for f in 0..12u64 {
-        let mut b = TrackBatch { frame: f, timestamp_ns: f * 100_000_000, stream: STREAM, ..Default::default() };
+        let mut b = TrackBatch {
+            header: BatchHeader { frame: f, timestamp_ns: f * 100_000_000, stream: STREAM, ..Default::default() },
+            ..Default::default()
+        };
         b.push(TrackMsg {
             id: 1,
             class: 3,
@@ -306,11 +312,11 @@ fn detections_file_and_held_headings() {
             ground: [f as f32 * 0.1, 0.0],
             velocity: velocity(f),
             frame: f,
-            timestamp_ns: b.timestamp_ns,
+            timestamp_ns: b.header.timestamp_ns,
             ..Default::default()
         });
-        let mut d = DetectionBatch { stream: STREAM, ..Default::default() };
-        d.clear(f, b.timestamp_ns);
+        let mut d = DetectionBatch::default();
+        d.clear(BatchHeader { frame: f, timestamp_ns: b.header.timestamp_ns, stream: STREAM, ..Default::default() });
         for k in 0..2 {
             d.push(DetectionMsg::new(
                 BBox::new(f as f64, 60.0 * k as f64, 20.0, 50.0),
@@ -321,7 +327,7 @@ fn detections_file_and_held_headings() {
         // frame 3's detections were lost on the way; frame 4's belong to another frame
         let dets = match f {
             3 => None,
-            4 => Some(DetectionBatch { frame: 40, ..d }),
+            4 => Some(DetectionBatch { header: BatchHeader { frame: 40, ..d.header }, ..d }),
             _ => Some(d),
         };
         e.push_with_detections(&b, dets.as_ref(), ORIGIN).unwrap();

@@ -7,7 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
-use vibe_edge::wire::{DetectionBatch, DetectionMsg, MAX_DETECTIONS};
+use vibe_edge::wire::{BatchHeader, DetectionBatch, DetectionMsg, MAX_DETECTIONS};
 use vibe_shared::{BBox, RoadUserClass};
 
 const CHILD_ENV: &str = "VIBE_IPC_TEST_SERVICE";
@@ -48,7 +48,7 @@ fn ipc_child_publisher() {
     for frame in 0..BATCHES {
         let mut sample = publisher.loan_uninit().expect("loan").write_payload(DetectionBatch::default());
         let batch = sample.payload_mut();
-        batch.clear(frame, 1_000 + frame);
+        batch.clear(BatchHeader { frame, timestamp_ns: 1_000 + frame, ..Default::default() });
         let n = 3 + frame as usize * 31 % MAX_DETECTIONS;
         for i in 0..n {
             batch.push(expected(frame, i));
@@ -85,14 +85,14 @@ fn detection_batches_cross_processes_zero_copy() {
             Some(sample) => {
                 // The sample is a view of the publisher's shared memory; check it in place.
                 let batch: &DetectionBatch = sample.payload();
-                let n = 3 + batch.frame as usize * 31 % MAX_DETECTIONS;
-                assert_eq!(batch.len as usize, n, "batch {} length", batch.frame);
+                let n = 3 + batch.header.frame as usize * 31 % MAX_DETECTIONS;
+                assert_eq!(batch.len as usize, n, "batch {} length", batch.header.frame);
                 assert_eq!(batch.overflow, 0);
-                assert_eq!(batch.timestamp_ns, 1_000 + batch.frame);
+                assert_eq!(batch.header.timestamp_ns, 1_000 + batch.header.frame);
                 for (i, det) in batch.as_slice().iter().enumerate() {
-                    assert_eq!(*det, expected(batch.frame, i), "batch {} item {i}", batch.frame);
+                    assert_eq!(*det, expected(batch.header.frame, i), "batch {} item {i}", batch.header.frame);
                 }
-                received.push(batch.frame);
+                received.push(batch.header.frame);
             }
             None => std::thread::sleep(Duration::from_millis(2)),
         }

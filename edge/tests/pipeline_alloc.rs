@@ -32,7 +32,7 @@ use vibe_edge::export::{ExportOptions, Exporter};
 use vibe_edge::pipeline::stages::{ground_point, step_over_gap};
 use vibe_edge::telemetry::{Metrics, StageState};
 use vibe_edge::track::{FrameTracker, ImageSpace, ViBeConfig, ViBeTracker};
-use vibe_edge::wire::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg};
+use vibe_edge::wire::{BatchHeader, DetectionBatch, DetectionMsg, TrackBatch, TrackMsg};
 use vibe_shared::{BBox, Detection, RoadUserClass};
 
 use std::sync::atomic::AtomicBool;
@@ -63,9 +63,12 @@ const STREAM: u64 = 0xa110c;
 /// Frame `f`: 40 tracks walking, and their 40 detections.
 fn frame(f: u64) -> (TrackBatch, DetectionBatch) {
     let ts = f * 66_000_000;
-    let mut tracks = TrackBatch { frame: f, timestamp_ns: ts, stream: STREAM, ..Default::default() };
-    let mut dets = DetectionBatch { stream: STREAM, ..Default::default() };
-    dets.clear(f, ts);
+    let mut tracks = TrackBatch {
+        header: BatchHeader { frame: f, timestamp_ns: ts, stream: STREAM, ..Default::default() },
+        ..Default::default()
+    };
+    let mut dets = DetectionBatch::default();
+    dets.clear(BatchHeader { frame: f, timestamp_ns: ts, stream: STREAM, ..Default::default() });
     for k in 0..40u32 {
         let bbox = [f as f32 + 30.0 * k as f32, 100.0, 20.0, 50.0];
         let slow = f % 20 < 10; // half the time standing: the held heading is used

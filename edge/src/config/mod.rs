@@ -631,8 +631,14 @@ impl Loaded {
 
     /// The iceoryx2 service name of `suffix` (`frames`, `detections`, `tracks`).
     pub fn service(&self, suffix: &str) -> String {
-        format!("{}/{suffix}", self.config.pipeline.service_prefix.trim_end_matches('/'))
+        service_name(&self.config.pipeline.service_prefix, suffix)
     }
+}
+
+/// The iceoryx2 service name of `suffix` under `pipeline.service_prefix` (a trailing `/` of the
+/// prefix is dropped).
+pub fn service_name(prefix: &str, suffix: &str) -> String {
+    format!("{}/{suffix}", prefix.trim_end_matches('/'))
 }
 
 /// Parses configuration text; `path` names it in errors and gives the folder of relative paths.

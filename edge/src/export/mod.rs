@@ -34,7 +34,7 @@ use vibe_shared::formats::trajectory::{SigmaField, COLUMNS, UNCERTAINTY_COLUMNS}
 use vibe_shared::motion::HeadingHold;
 use vibe_shared::RoadUserClass;
 
-use crate::wire::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE};
+use crate::wire::{DetectionBatch, DetectionMsg, TrackBatch, TrackMsg, FLAG_LIVE};
 
 pub mod budget;
 mod journal;
@@ -201,13 +201,14 @@ pub struct FrameMeta {
 impl FrameMeta {
     /// The meta of a tracker batch.
     pub fn of(batch: &TrackBatch) -> Self {
+        let h = &batch.header;
         Self {
-            stream: batch.stream,
-            frame: batch.frame,
-            timestamp_ns: batch.timestamp_ns,
-            sent_ns: batch.sent_ns,
-            live: batch.flags & FLAG_LIVE != 0,
-            end: batch.flags & FLAG_END != 0,
+            stream: h.stream,
+            frame: h.frame,
+            timestamp_ns: h.timestamp_ns,
+            sent_ns: h.sent_ns,
+            live: h.flags & FLAG_LIVE != 0,
+            end: h.is_end(),
         }
     }
 }
@@ -416,7 +417,8 @@ impl Exporter {
         detections: Option<&DetectionBatch>,
         origin: u128,
     ) -> anyhow::Result<()> {
-        let dets = detections.filter(|d| d.frame == batch.frame && d.stream == batch.stream).map(|d| d.as_slice());
+        let (frame, stream) = (batch.header.frame, batch.header.stream);
+        let dets = detections.filter(|d| d.header.frame == frame && d.header.stream == stream).map(|d| d.as_slice());
         self.write(FrameMeta::of(batch), batch.as_slice(), Some(dets), origin)
     }
 
@@ -662,6 +664,7 @@ impl Exporter {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::wire::BatchHeader;
 
     #[test]
     fn records_round_trip_and_reject_damage() {
@@ -727,12 +730,15 @@ mod tests {
             budget: Default::default(),
         };
         let mut e = Exporter::open(dir.path(), options).unwrap();
-        let mut b = TrackBatch { frame: 0, timestamp_ns: 1_000_000_000, stream: 9, ..Default::default() };
+        let mut b = TrackBatch {
+            header: BatchHeader { frame: 0, timestamp_ns: 1_000_000_000, stream: 9, ..Default::default() },
+            ..Default::default()
+        };
         let row = TrackMsg { id: 1, class: 0, ground: [1.0, 2.0], velocity: [3.0, 0.0], ..Default::default() };
         b.push(TrackMsg { sigma_m: 0.25, ..row });
         b.push(TrackMsg { id: 2, filled: 1, ..row });
         e.push(&b, 1).unwrap();
-        e.push(&TrackBatch { flags: crate::wire::FLAG_END, stream: 9, frame: 1, ..Default::default() }, 1).unwrap();
+        e.push(&TrackBatch { header: BatchHeader::end(1, 9, 0, 0), ..Default::default() }, 1).unwrap();
         drop(e);
         let csv = std::fs::read_dir(dir.path())
             .unwrap()

@@ -16,28 +16,27 @@ pub fn ground_point(camera: &vibe_calib::Camera, bbox: &vibe_shared::BBox, class
     }
 }
 
-/// The camera of the configuration, if one is configured.
-pub(super) fn load_camera(cfg: &Loaded) -> anyhow::Result<Option<vibe_calib::Camera>> {
-    match cfg.camera_path() {
-        Some(path) => Ok(Some(vibe_calib::Camera::from_file(&vibe_shared::formats::camera::read_camera(&path)?))),
+/// The camera of a camera file, if one is configured.
+pub(super) fn load_camera(path: Option<&std::path::Path>) -> anyhow::Result<Option<vibe_calib::Camera>> {
+    match path {
+        Some(path) => Ok(Some(vibe_calib::Camera::from_file(&vibe_shared::formats::camera::read_camera(path)?))),
         None => Ok(None),
     }
 }
 
-pub(super) fn detector(ctx: &StageContext) -> anyhow::Result<()> {
-    let cfg = &ctx.config;
-    let mut det = crate::detect::Detector::new(&cfg.detector())?;
-    let camera = load_camera(cfg)?;
+pub(super) fn detector(ctx: &StageContext, ports: &Ports, s: &DetectorSettings) -> anyhow::Result<()> {
+    let mut det = crate::detect::Detector::new(&s.detector)?;
+    let camera = load_camera(s.camera.as_deref())?;
     // the appearance embedder: crops of the frame in shared memory, one batch per family
-    let mut embedder = match cfg.appearance_model() {
-        Some(path) => {
-            let threads = cfg.config.appearance.threads.max(1);
-            let e = crate::appearance::Embedder::load(&path, threads, crate::wire::MAX_DETECTIONS)
-                .map_err(|e| vibe_shared::FormatError::key(&cfg.path, "appearance.model", format!("{e:#}")))?;
+    let mut embedder = match &s.embedder {
+        Some(EmbedderSettings { model: path, threads }) => {
+            let threads = *threads;
+            let e = crate::appearance::Embedder::load(path, threads, crate::wire::MAX_DETECTIONS)
+                .map_err(|e| vibe_shared::FormatError::key(&s.config_path, "appearance.model", format!("{e:#}")))?;
             if e.dim() > crate::wire::MAX_EMBEDDING_DIM {
                 anyhow::bail!(
                     "{}: appearance.model gives {}-float embeddings, a batch carries at most {}",
-                    cfg.path.display(),
+                    s.config_path.display(),
                     e.dim(),
                     crate::wire::MAX_EMBEDDING_DIM
                 );
@@ -52,22 +51,18 @@ pub(super) fn detector(ctx: &StageContext) -> anyhow::Result<()> {
     let mut embed_times = crate::appearance::EmbedTimes::default();
     let mut embed_failed = false;
     let node = node("detector")?;
-    let frames = frames_service(&node, cfg)?;
-    let dets = batch_service::<DetectionBatch>(&node, cfg, "detections")?;
-    let progress_service = batch_service::<u64>(&node, cfg, "progress")?;
+    let frames = frames_service(&node, ports)?;
+    let dets = batch_service::<DetectionBatch>(&node, ports, "detections")?;
+    let progress_service = batch_service::<u64>(&node, ports, "progress")?;
     let progress = progress_service.publisher_builder().create().map_err(ice("progress publisher"))?;
     let publisher = dets.publisher_builder().create().map_err(ice("detections publisher"))?;
-    // the tracker, and the exporter when it writes the detections too
-    let consumers = 1 + usize::from(cfg.config.export.mot_detections);
+    let consumers = s.consumers;
     if !wait_until(ctx, &node, "the tracker to connect", || dets.dynamic_config().number_of_subscribers() >= consumers)
     {
         return Ok(());
     }
-    let subscriber: Subscriber<Svc, [u8], FrameHeader> = frames
-        .subscriber_builder()
-        .buffer_size(cfg.config.pipeline.frame_buffer)
-        .create()
-        .map_err(ice("frames subscriber"))?;
+    let subscriber: Subscriber<Svc, [u8], FrameHeader> =
+        frames.subscriber_builder().buffer_size(ports.frame_buffer).create().map_err(ice("frames subscriber"))?;
     let m = &ctx.metrics;
     let dropped = Metrics::counter(&m.frames_dropped, "reason", "queue_full");
     let stage_time = Metrics::histogram(&m.stage_latency, "detector");
@@ -113,12 +108,8 @@ pub(super) fn detector(ctx: &StageContext) -> anyhow::Result<()> {
             // SAFETY: initialised (to the default batch) just above.
             let mut out = unsafe { out.assume_init() };
             let batch = out.payload_mut();
-            batch.clear(header.frame, header.timestamp_ns);
-            batch.flags = header.flags;
-            batch.seq = seq;
+            batch.clear(BatchHeader::of_frame(&header, seq));
             batch.frame_rate_mhz = header.frame_rate_mhz;
-            batch.stream = header.stream;
-            batch.sent_ns = header.sent_ns;
             for b in boxes {
                 let mut msg = DetectionMsg::new(b.bbox, b.score, Some(b.class));
                 if let Some(camera) = camera.as_ref() {
@@ -179,11 +170,7 @@ pub(super) fn detector(ctx: &StageContext) -> anyhow::Result<()> {
     DetectionBatch::init_zeroed(out.payload_mut());
     // SAFETY: initialised just above.
     let mut out = unsafe { out.assume_init() };
-    let end = out.payload_mut();
-    end.flags = last.flags | FLAG_END;
-    end.stream = last.stream;
-    end.seq = seq;
-    end.frame = last.frame;
+    out.payload_mut().header = BatchHeader::end(last.frame, last.stream, last.flags, seq);
     out.send().map_err(ice("send the end marker"))?;
     linger(ctx, &node, || dets.dynamic_config().number_of_subscribers());
     Ok(())

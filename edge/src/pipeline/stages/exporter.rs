@@ -4,37 +4,27 @@ use super::*;
 use crate::export::budget::Reason;
 use prometheus_client::metrics::counter::Counter;
 
-pub(super) fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
-    let cfg = &ctx.config;
-    let options = crate::export::ExportOptions::from_section(&cfg.config.export);
-    let dir = cfg.export_dir();
-    let mut exporter = crate::export::Exporter::open(&dir, options)?;
+pub(super) fn exporter(ctx: &StageContext, ports: &Ports, s: &ExporterSettings) -> anyhow::Result<()> {
+    let (options, dir) = (s.options, &s.dir);
+    let mut exporter = crate::export::Exporter::open(dir, options)?;
     if let Some(c) = exporter.committed() {
         tracing::info!(dir = %dir.display(), frame = c.frame, rows = c.rows, "exporter recovered its journal");
     }
     let node = node("exporter")?;
-    let tracks = batch_service::<TrackBatch>(&node, cfg, "tracks")?;
-    let exported_service = batch_service::<u64>(&node, cfg, "exported")?;
+    let tracks = batch_service::<TrackBatch>(&node, ports, "tracks")?;
+    let exported_service = batch_service::<u64>(&node, ports, "exported")?;
     let exported = exported_service.publisher_builder().create().map_err(ice("exported publisher"))?;
     // the detections of each frame, for the optional detections file: subscribed before the
     // tracks (the detector waits for this subscriber too), kept until their frame's tracks come
     let det_subscriber = if options.mot_detections {
-        let dets = batch_service::<DetectionBatch>(&node, cfg, "detections")?;
-        Some(
-            dets.subscriber_builder()
-                .buffer_size(cfg.config.pipeline.batch_buffer)
-                .create()
-                .map_err(ice("detections subscriber"))?,
-        )
+        let dets = batch_service::<DetectionBatch>(&node, ports, "detections")?;
+        Some(dets.subscriber_builder().buffer_size(ports.batch_buffer).create().map_err(ice("detections subscriber"))?)
     } else {
         None
     };
-    let mut pending = DetectionRing::new(if options.mot_detections { cfg.config.pipeline.batch_buffer } else { 0 });
-    let subscriber = tracks
-        .subscriber_builder()
-        .buffer_size(cfg.config.pipeline.batch_buffer)
-        .create()
-        .map_err(ice("tracks subscriber"))?;
+    let mut pending = DetectionRing::new(if options.mot_detections { ports.batch_buffer } else { 0 });
+    let subscriber =
+        tracks.subscriber_builder().buffer_size(ports.batch_buffer).create().map_err(ice("tracks subscriber"))?;
     let m = &ctx.metrics;
     let dropped = Metrics::counter(&m.batches_dropped, "stage", "exporter");
     let stage_time = Metrics::histogram(&m.stage_latency, "exporter");
@@ -71,14 +61,15 @@ pub(super) fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
             m.begin(Stage::Exporter as usize);
             let origin = sample.header().publisher_id().value();
             let batch: &TrackBatch = sample.payload();
-            dropped.inc_by(gaps.lost(origin, batch.seq));
+            let head = batch.header;
+            dropped.inc_by(gaps.lost(origin, head.seq));
             if let Some(d) = det_subscriber.as_ref() {
                 while let Some(s) = d.receive().map_err(ice("receive detections"))? {
                     pending.insert(s.payload());
                 }
             }
-            exporter.push_with_detections(batch, pending.take(batch.stream, batch.frame), origin)?;
-            let _ = exported.send_copy(batch.frame);
+            exporter.push_with_detections(batch, pending.take(head.stream, head.frame), origin)?;
+            let _ = exported.send_copy(head.frame);
             m.handed_on(Stage::Exporter as usize);
             let s = exporter.stats();
             m.rows_acked.inc_by(s.acked_rows - acked);
@@ -86,7 +77,7 @@ pub(super) fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
             count_deleted(s.deleted);
             m.rows_pending.set(s.pending_rows as i64);
             m.exporter_lag.set(exporter.lag_seconds());
-            if batch.flags & FLAG_END != 0 {
+            if head.is_end() {
                 let s = exporter.stats();
                 tracing::info!(
                     rows = s.acked_rows,
@@ -100,7 +91,7 @@ pub(super) fn exporter(ctx: &StageContext) -> anyhow::Result<()> {
             let dt = t0.elapsed().as_secs_f64();
             stage_time.observe(dt);
             m.latency_log[Stage::Exporter as usize].record(dt);
-            let e2e = wall_ns().saturating_sub(batch.sent_ns) as f64 * 1e-9;
+            let e2e = wall_ns().saturating_sub(head.sent_ns) as f64 * 1e-9;
             since_source.observe(e2e);
             m.e2e_log.record(e2e);
 
@@ -120,15 +111,16 @@ pub(super) struct DetectionRing {
 
 impl DetectionRing {
     pub(super) fn new(capacity: usize) -> Self {
-        Self { slots: vec![DetectionBatch { stream: 0, frame: u64::MAX, ..DetectionBatch::default() }; capacity] }
+        let empty = BatchHeader { frame: u64::MAX, ..BatchHeader::default() };
+        Self { slots: vec![DetectionBatch { header: empty, ..DetectionBatch::default() }; capacity] }
     }
 
     pub(super) fn insert(&mut self, batch: &DetectionBatch) {
-        if batch.flags & FLAG_END != 0 || self.slots.is_empty() {
+        if batch.header.is_end() || self.slots.is_empty() {
             return;
         }
         let n = self.slots.len() as u64;
-        self.slots[(batch.frame % n) as usize] = *batch;
+        self.slots[(batch.header.frame % n) as usize] = *batch;
     }
 
     /// The batch of `frame` of `stream`, if it is here.
@@ -137,6 +129,6 @@ impl DetectionRing {
             return None;
         }
         let n = self.slots.len() as u64;
-        Some(&self.slots[(frame % n) as usize]).filter(|b| b.frame == frame && b.stream == stream)
+        Some(&self.slots[(frame % n) as usize]).filter(|b| b.header.frame == frame && b.header.stream == stream)
     }
 }

@@ -37,25 +37,29 @@ use crate::source::pace::RatePacer;
 use crate::source::{SourceError, SourceSpec, VideoSource};
 use crate::telemetry::{Metrics, StageState, STAGES};
 use crate::track::{FrameTracker, ImageSpace, Projector, ViBeConfig, ViBeTracker};
-use crate::wire::{DetectionBatch, DetectionMsg, FrameHeader, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE, MAX_TRACKS};
+use crate::wire::{
+    BatchHeader, DetectionBatch, DetectionMsg, FrameHeader, TrackBatch, TrackMsg, FLAG_END, FLAG_LIVE, MAX_TRACKS,
+};
 use vibe_shared::RoadUserClass;
 
 mod detector;
 mod exporter;
 mod ports;
+mod settings;
 mod source;
 #[cfg(test)]
 mod tests;
 mod tracker;
 
 pub use detector::ground_point;
-pub use ports::{frames_service, node, stream_id};
+pub use ports::{node, stream_id};
 pub use tracker::{step_over_gap, tracker_clock};
 
 use detector::detector;
 use detector::load_camera;
 use exporter::exporter;
-use ports::{batch_service, ice, linger, wait_until, Gaps, Svc};
+use ports::{batch_service, frames_service, ice, linger, wait_until, Gaps, Svc};
+use settings::{DetectorSettings, EmbedderSettings, ExporterSettings, Ports, SourceSettings, TrackerSettings};
 use source::source;
 use tracker::tracker;
 
@@ -98,7 +102,8 @@ impl Stage {
     }
 }
 
-/// What every stage gets.
+/// What every stage gets. Each stage resolves its own typed settings from `config` once, when
+/// it starts ([`run_stage`]); the loops never read the file's sections.
 #[derive(Clone)]
 pub struct StageContext {
     /// The configuration.
@@ -126,10 +131,6 @@ impl StageContext {
     fn stopped(&self) -> bool {
         self.stop.load(Ordering::Relaxed)
     }
-
-    fn realtime(&self) -> bool {
-        self.realtime || self.config.config.source.realtime || self.config.source_spec().is_live()
-    }
 }
 
 fn wall_ns() -> u64 {
@@ -148,14 +149,15 @@ unsafe fn mat_over(rows: i32, cols: i32, data: *mut c_void) -> anyhow::Result<Ma
 pub fn run_stage(stage: Stage, ctx: &StageContext) -> anyhow::Result<()> {
     ctx.metrics.set_stall_timeout(Duration::from_secs_f64(ctx.config.config.metrics.healthz_stall_s));
     ctx.metrics.set_state(stage as usize, StageState::Running);
+    let (cfg, ports) = (&ctx.config, Ports::of(&ctx.config));
     let result = if ctx.upstream_done && stage != Stage::Source {
-        finish_without_input(stage, ctx)
+        finish_without_input(stage, ctx, &ports)
     } else {
         match stage {
-            Stage::Source => source(ctx),
-            Stage::Detector => detector(ctx),
-            Stage::Tracker => tracker(ctx),
-            Stage::Exporter => exporter(ctx),
+            Stage::Source => source(ctx, &ports, &SourceSettings::of(cfg)),
+            Stage::Detector => detector(ctx, &ports, &DetectorSettings::of(cfg)),
+            Stage::Tracker => TrackerSettings::of(cfg).and_then(|s| tracker(ctx, &ports, &s)),
+            Stage::Exporter => exporter(ctx, &ports, &ExporterSettings::of(cfg)),
         }
     };
     let state = if result.is_ok() { StageState::Finished } else { StageState::Failed };
@@ -167,13 +169,14 @@ pub fn run_stage(stage: Stage, ctx: &StageContext) -> anyhow::Result<()> {
 /// subscribed, and linger until it has read it.
 fn send_end<T: std::fmt::Debug + ZeroCopySend + 'static>(
     ctx: &StageContext,
+    ports: &Ports,
     node_name: &str,
     service: &str,
     downstream: &str,
     end: T,
 ) -> anyhow::Result<()> {
     let node = node(node_name)?;
-    let svc = batch_service::<T>(&node, &ctx.config, service)?;
+    let svc = batch_service::<T>(&node, ports, service)?;
     let publisher = svc.publisher_builder().create().map_err(ice(format!("{service} publisher")))?;
     if !wait_until(ctx, &node, downstream, || svc.dynamic_config().number_of_subscribers() > 0) {
         return Ok(());
@@ -184,24 +187,25 @@ fn send_end<T: std::fmt::Debug + ZeroCopySend + 'static>(
 }
 
 /// A stage restarted after its upstream finished: complete the stream downstream.
-fn finish_without_input(stage: Stage, ctx: &StageContext) -> anyhow::Result<()> {
-    let cfg = &ctx.config;
+fn finish_without_input(stage: Stage, ctx: &StageContext, ports: &Ports) -> anyhow::Result<()> {
     tracing::info!(stage = stage.name(), "upstream finished before this start; passing the end on");
     match stage {
         Stage::Source => Ok(()),
         Stage::Detector => send_end(
             ctx,
+            ports,
             "detector",
             "detections",
             "the tracker",
-            DetectionBatch { flags: FLAG_END, ..DetectionBatch::default() },
+            DetectionBatch { header: BatchHeader::end(0, 0, 0, 0), ..DetectionBatch::default() },
         ),
         Stage::Tracker => {
-            send_end(ctx, "tracker", "tracks", "the exporter", TrackBatch { flags: FLAG_END, ..TrackBatch::default() })
+            let end = TrackBatch { header: BatchHeader::end(0, 0, 0, 0), ..TrackBatch::default() };
+            send_end(ctx, ports, "tracker", "tracks", "the exporter", end)
         }
         Stage::Exporter => {
-            let options = crate::export::ExportOptions::from_section(&cfg.config.export);
-            crate::export::Exporter::open(&cfg.export_dir(), options)?.finish()
+            let s = ExporterSettings::of(&ctx.config);
+            crate::export::Exporter::open(&s.dir, s.options)?.finish()
         }
     }
 }

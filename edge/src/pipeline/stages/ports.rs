@@ -33,13 +33,13 @@ pub(super) fn service_name(name: &str) -> anyhow::Result<ServiceName> {
 }
 
 /// The frames service: `[u8]` pixels with a [`FrameHeader`].
-pub fn frames_service(node: &Node<Svc>, cfg: &Loaded) -> anyhow::Result<PubSub<Svc, [u8], FrameHeader>> {
-    let name = cfg.service("frames");
+pub(super) fn frames_service(node: &Node<Svc>, ports: &Ports) -> anyhow::Result<PubSub<Svc, [u8], FrameHeader>> {
+    let name = ports.service("frames");
     node.service_builder(&service_name(&name)?)
         .publish_subscribe::<[u8]>()
         .user_header::<FrameHeader>()
         .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(cfg.config.pipeline.frame_buffer)
+        .subscriber_max_buffer_size(ports.frame_buffer)
         // two: the detector swaps to a newer frame while it still holds the older one
         .subscriber_max_borrowed_samples(2)
         .history_size(0)
@@ -51,14 +51,14 @@ pub fn frames_service(node: &Node<Svc>, cfg: &Loaded) -> anyhow::Result<PubSub<S
 
 pub(super) fn batch_service<T: std::fmt::Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
-    cfg: &Loaded,
+    ports: &Ports,
     suffix: &str,
 ) -> anyhow::Result<PubSub<Svc, T, ()>> {
-    let name = cfg.service(suffix);
+    let name = ports.service(suffix);
     node.service_builder(&service_name(&name)?)
         .publish_subscribe::<T>()
         .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(cfg.config.pipeline.batch_buffer)
+        .subscriber_max_buffer_size(ports.batch_buffer)
         .subscriber_max_borrowed_samples(1)
         .history_size(0)
         .max_publishers(2)

@@ -2,40 +2,38 @@
 
 use super::*;
 
-pub(super) fn source(ctx: &StageContext) -> anyhow::Result<()> {
-    let cfg = &ctx.config;
-    let sc = &cfg.config.source;
-    let spec = cfg.source_spec();
+pub(super) fn source(ctx: &StageContext, ports: &Ports, s: &SourceSettings) -> anyhow::Result<()> {
+    let spec = &s.spec;
     let live = spec.is_live();
-    let realtime = ctx.realtime();
-    let mut video = VideoSource::open_spec(&spec)?;
+    let realtime = ctx.realtime || s.realtime || live;
+    let mut video = VideoSource::open_spec(spec)?;
     let (sw, sh) = video.size();
-    let (w, h) = if sc.width > 0 { (sc.width as i32, sc.height as i32) } else { (sw, sh) };
+    let (w, h) = s.size.unwrap_or((sw, sh));
     let bytes = w as usize * h as usize * 3;
-    let stream = stream_id(&spec);
+    let stream = stream_id(spec);
     let fps = video.fps();
     let declared = video.declared_frames();
     let node = node("source")?;
-    let frames = frames_service(&node, cfg)?;
+    let frames = frames_service(&node, ports)?;
     let publisher = frames
         .publisher_builder()
         .initial_max_slice_len(bytes)
         .allocation_strategy(AllocationStrategy::Static)
         .create()
         .map_err(ice("frames publisher"))?;
-    let progress_service = batch_service::<u64>(&node, cfg, "progress")?;
+    let progress_service = batch_service::<u64>(&node, ports, "progress")?;
     let progress = progress_service.subscriber_builder().create().map_err(ice("progress subscriber"))?;
-    let exported_service = batch_service::<u64>(&node, cfg, "exported")?;
+    let exported_service = batch_service::<u64>(&node, ports, "exported")?;
     let exported = exported_service.subscriber_builder().create().map_err(ice("exported subscriber"))?;
     // Resume an interrupted run of the same file after the exporter's watermark.
-    let resume_after = match (live, crate::export::read_watermark(&cfg.export_dir())) {
+    let resume_after = match (live, crate::export::read_watermark(&s.export_dir)) {
         (false, Some(c)) if c.stream == stream => Some(c.frame),
         _ => None,
     };
     if let Some(f) = resume_after {
         tracing::info!(frame = f, "resuming after the exporter's last durable frame");
     }
-    let mut pacer = if sc.rate_hz > 0.0 { RatePacer::new(sc.rate_hz) } else { None };
+    let mut pacer = if s.rate_hz > 0.0 { RatePacer::new(s.rate_hz) } else { None };
     let m = &ctx.metrics;
     let dropped_rate = Metrics::counter(&m.frames_dropped, "reason", "rate");
     let no_consumer = Metrics::counter(&m.frames_dropped, "reason", "no_consumer");
@@ -46,11 +44,7 @@ pub(super) fn source(ctx: &StageContext) -> anyhow::Result<()> {
     if !wait_until(ctx, &node, "the detector to connect", || frames.dynamic_config().number_of_subscribers() > 0) {
         return Ok(());
     }
-    let window = cfg.config.pipeline.frame_buffer.saturating_sub(1).max(1) as u64;
-    let stall = Duration::from_millis(cfg.config.pipeline.stall_timeout_ms);
-    // the exporter may fall this far behind before the source waits (an fsync stall must not
-    // overflow the tracks queue in batch mode)
-    let export_window = (cfg.config.pipeline.batch_buffer / 2).max(2) as u64;
+    let (window, export_window, stall) = (s.window, s.export_window, s.stall);
     let mut done: Option<u64> = None; // newest frame the detector finished
     let mut written: Option<u64> = None; // newest frame the exporter wrote
     let mut last_progress = Instant::now();
@@ -65,7 +59,7 @@ pub(super) fn source(ctx: &StageContext) -> anyhow::Result<()> {
     let flags = if live { FLAG_LIVE } else { 0 };
     let base_ns = if live { wall_ns() } else { 0 };
     loop {
-        if ctx.stopped() || (sc.max_frames > 0 && last_read.is_some_and(|l| l + 1 >= sc.max_frames)) {
+        if ctx.stopped() || (s.max_frames > 0 && last_read.is_some_and(|l| l + 1 >= s.max_frames)) {
             break;
         }
         // batch mode: stay at most `window` frames ahead of the detector
@@ -110,12 +104,12 @@ pub(super) fn source(ctx: &StageContext) -> anyhow::Result<()> {
         m.idle(Stage::Source as usize);
         let mut info = match read {
             Ok(Some(info)) => info,
-            Ok(None) if sc.loop_file && !live && last_read.is_some() => {
+            Ok(None) if s.loop_file && !live && last_read.is_some() => {
                 // play the file again, continuing its frame numbers and clock
                 let period = if fps > 0.0 { 1000.0 / fps } else { 0.0 };
                 index_offset = last_read.map_or(0, |l| l + 1);
                 ts_offset_ms = last_ts_ms + period;
-                video = VideoSource::open_spec(&spec)?;
+                video = VideoSource::open_spec(spec)?;
                 continue;
             }
             Ok(None) => break,

@@ -150,3 +150,32 @@ fn every_tracker_key_of_the_configuration_reaches_the_tracker() {
     let v = super::tracker::vibe_config(&t);
     assert_eq!((v.confirm_s, v.max_lost_s, v.low_score, v.backfill, v.border), (0.5, 2.0, 0.3, false, false));
 }
+
+#[test]
+fn each_stage_reads_its_settings_from_its_own_keys() {
+    let text = "[source]\nvideo = \"in/cam.mp4\"\nwidth = 640\nheight = 360\nrate_hz = 12.5\nmax_frames = 99\n\
+                loop_file = true\nrealtime = true\n[pipeline]\nservice_prefix = \"box7/\"\nframe_buffer = 5\n\
+                batch_buffer = 10\nstall_timeout_ms = 1500\n[export]\ndir = \"out\"\nmot_detections = true\n\
+                [tracker]\ncamera = \"cam.toml\"\nconfirm_s = 0.5\n";
+    let cfg = crate::config::parse(text, std::path::Path::new("/box/edge.toml")).unwrap();
+    let ports = Ports::of(&cfg);
+    assert_eq!((ports.service("frames"), ports.frame_buffer, ports.batch_buffer), (cfg.service("frames"), 5, 10));
+    assert_eq!(ports.service("tracks"), "box7/tracks");
+    let s = SourceSettings::of(&cfg);
+    assert_eq!(s.spec, SourceSpec::File("/box/in/cam.mp4".into()));
+    assert_eq!((s.size, s.rate_hz, s.max_frames, s.loop_file, s.realtime), (Some((640, 360)), 12.5, 99, true, true));
+    assert_eq!((s.window, s.export_window, s.stall), (4, 5, Duration::from_millis(1500)));
+    assert_eq!(s.export_dir, std::path::PathBuf::from("/box/out"));
+    let d = DetectorSettings::of(&cfg);
+    assert_eq!((d.consumers, d.camera.as_deref()), (2, Some(std::path::Path::new("/box/cam.toml"))));
+    assert!(d.embedder.is_none());
+    let t = TrackerSettings::of(&cfg).unwrap();
+    assert_eq!((t.vibe.confirm_s, t.rate_hz, t.camera), (0.5, 12.5, d.camera));
+    let e = ExporterSettings::of(&cfg);
+    assert!(e.options.mot_detections && e.dir == s.export_dir);
+    // the smallest queues the file allows: frames as decoded, one frame ahead and two behind
+    let text = "[source]\nvideo = \"a.mp4\"\n[export]\ntrajectories = false\nmot = true\n[pipeline]\nframe_buffer = 2\nbatch_buffer = 2\n";
+    let bare = crate::config::parse(text, std::path::Path::new("/b/e.toml"));
+    let s = SourceSettings::of(&bare.unwrap());
+    assert_eq!((s.size, s.window, s.export_window), (None, 1, 2));
+}

@@ -19,26 +19,14 @@ pub(super) fn vibe_config(t: &crate::config::TrackerSection) -> ViBeConfig {
     }
 }
 
-pub(super) fn tracker(ctx: &StageContext) -> anyhow::Result<()> {
-    let cfg = &ctx.config;
-    let t = &cfg.config.tracker;
-    let mut vibe = vibe_config(t);
-    if let Some(a) = crate::pipeline::appearance_setup(cfg)? {
-        vibe.feature_dim = a.dim;
-        vibe.max_cosine = a.max_cosine;
-        tracing::info!(
-            model = %a.model.display(),
-            feature_dim = a.dim,
-            max_cosine = a.max_cosine,
-            from = %a.max_cosine_from,
-            "tracker uses appearance"
-        );
-    }
+pub(super) fn tracker(ctx: &StageContext, ports: &Ports, s: &TrackerSettings) -> anyhow::Result<()> {
     // one tracker per stream, at the stream's tracker rate
-    let at = |rate: f64| ViBeConfig { frame_rate: rate, ..vibe };
-    match load_camera(cfg)? {
-        Some(camera) => track_loop(ctx, |rate| ViBeTracker::new(at(rate), crate::track::run::camera_ground(&camera))),
-        None => track_loop(ctx, |rate| ViBeTracker::new(at(rate), ImageSpace)),
+    let at = |rate: f64| ViBeConfig { frame_rate: rate, ..s.vibe };
+    match load_camera(s.camera.as_deref())? {
+        Some(camera) => track_loop(ctx, ports, s.rate_hz, |rate| {
+            ViBeTracker::new(at(rate), crate::track::run::camera_ground(&camera))
+        }),
+        None => track_loop(ctx, ports, s.rate_hz, |rate| ViBeTracker::new(at(rate), ImageSpace)),
     }
 }
 
@@ -56,26 +44,27 @@ pub fn tracker_clock(source_fps: f64, rate_hz: f64) -> (f64, f64) {
 }
 
 /// The tracker stage's loop; `make(rate)` makes the tracker of a stream at `rate` updates a
-/// second.
-pub(super) fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) -> ViBeTracker<P>) -> anyhow::Result<()> {
-    let cfg = &ctx.config;
+/// second, for a source paced to `rate_hz` (0: not paced).
+pub(super) fn track_loop<P: Projector>(
+    ctx: &StageContext,
+    ports: &Ports,
+    rate_hz: f64,
+    make: impl Fn(f64) -> ViBeTracker<P>,
+) -> anyhow::Result<()> {
     let node = node("tracker")?;
-    let dets = batch_service::<DetectionBatch>(&node, cfg, "detections")?;
-    let tracks = batch_service::<TrackBatch>(&node, cfg, "tracks")?;
+    let dets = batch_service::<DetectionBatch>(&node, ports, "detections")?;
+    let tracks = batch_service::<TrackBatch>(&node, ports, "tracks")?;
     let publisher = tracks.publisher_builder().create().map_err(ice("tracks publisher"))?;
     if !wait_until(ctx, &node, "the exporter to connect", || tracks.dynamic_config().number_of_subscribers() > 0) {
         return Ok(());
     }
-    let subscriber = dets
-        .subscriber_builder()
-        .buffer_size(cfg.config.pipeline.batch_buffer)
-        .create()
-        .map_err(ice("detections subscriber"))?;
+    let subscriber =
+        dets.subscriber_builder().buffer_size(ports.batch_buffer).create().map_err(ice("detections subscriber"))?;
     let m = &ctx.metrics;
     let dropped = Metrics::counter(&m.batches_dropped, "stage", "tracker");
     let stage_time = Metrics::histogram(&m.stage_latency, "tracker");
     let since_source = Metrics::histogram(&m.pipeline_latency, "tracker");
-    let (rate, mut tick) = tracker_clock(FALLBACK_RATE_HZ, cfg.config.source.rate_hz);
+    let (rate, mut tick) = tracker_clock(FALLBACK_RATE_HZ, rate_hz);
     let mut tracker = make(rate);
     // past this many empty frames every track is deleted: more steps change nothing
     let mut max_gap_steps = u64::from(tracker.config().max_missed()) + 1;
@@ -89,14 +78,14 @@ pub(super) fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) ->
     let mut stream = 0u64;
     let mut last_frame: Option<u64> = None;
     let mut seq: u32 = 0;
-    let mut end = TrackBatch::default();
+    // the header of the end marker: the upstream's, or one made here when it never came
+    let mut end = BatchHeader::default();
     loop {
         let Some(sample) = subscriber.receive().map_err(ice("receive detections"))? else {
             match idle(ctx, &node) {
                 Idle::Again => continue,
                 Idle::UpstreamDone => {
-                    end.stream = stream;
-                    end.frame = last_frame.unwrap_or(0);
+                    end = BatchHeader::end(last_frame.unwrap_or(0), stream, 0, 0);
                     break;
                 }
                 Idle::Stop => return Ok(()),
@@ -106,36 +95,35 @@ pub(super) fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) ->
             let t0 = Instant::now();
             m.begin(Stage::Tracker as usize);
             let batch: &DetectionBatch = sample.payload();
-            let sent_ns = batch.sent_ns;
-            dropped.inc_by(gaps.lost(sample.header().publisher_id().value(), batch.seq));
-            if batch.flags & FLAG_END != 0 {
-                end.flags = batch.flags;
-                end.stream = batch.stream;
-                end.frame = batch.frame;
+            let head = batch.header;
+            let sent_ns = head.sent_ns;
+            dropped.inc_by(gaps.lost(sample.header().publisher_id().value(), head.seq));
+            if head.is_end() {
+                end = head;
                 return Ok(Flow::End);
             }
-            if batch.stream != stream {
+            if head.stream != stream {
                 // a new stream (the first, or a new source): a fresh tracker on its clock
                 let fps = FrameHeader::rate_hz(batch.frame_rate_mhz).unwrap_or(FALLBACK_RATE_HZ);
-                let (rate, t) = tracker_clock(fps, cfg.config.source.rate_hz);
+                let (rate, t) = tracker_clock(fps, rate_hz);
                 tick = t;
                 tracker = make(rate);
                 max_gap_steps = u64::from(tracker.config().max_missed()) + 1;
                 counted = [0; 3];
-                stream = batch.stream;
+                stream = head.stream;
                 last_frame = None;
             }
-            if last_frame.is_some_and(|l| batch.frame <= l) {
+            if last_frame.is_some_and(|l| head.frame <= l) {
                 // a restarted source re-sends frames this tracker has seen
                 m.idle(Stage::Tracker as usize);
                 return Ok(Flow::Next);
             }
             if let Some(l) = last_frame {
-                m.tracker_gap_frames.inc_by(step_over_gap(&mut tracker, l, batch.frame, tick, max_gap_steps));
+                m.tracker_gap_frames.inc_by(step_over_gap(&mut tracker, l, head.frame, tick, max_gap_steps));
             }
-            last_frame = Some(batch.frame);
-            times[(batch.frame % times.len() as u64) as usize] = (batch.frame, batch.timestamp_ns);
-            let mot_frame = u32::try_from(batch.frame + 1).unwrap_or(u32::MAX);
+            last_frame = Some(head.frame);
+            times[(head.frame % times.len() as u64) as usize] = (head.frame, head.timestamp_ns);
+            let mot_frame = u32::try_from(head.frame + 1).unwrap_or(u32::MAX);
             detections.clear();
             detections.extend(batch.as_slice().iter().map(|d| d.detection(mot_frame)));
             let dim = tracker.config().feature_dim;
@@ -155,17 +143,12 @@ pub(super) fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) ->
             let mut out =
                 publisher.loan_uninit().map_err(ice("loan a track batch"))?.write_payload(TrackBatch::default());
             let tb = out.payload_mut();
-            tb.frame = batch.frame;
-            tb.timestamp_ns = batch.timestamp_ns;
-            tb.flags = batch.flags;
-            tb.seq = seq;
-            tb.stream = batch.stream;
-            tb.sent_ns = batch.sent_ns;
+            tb.header = head.relay(seq);
             let mut confirmed = 0i64;
             for r in rows.iter().take(MAX_TRACKS + 1) {
                 let frame = u64::from(r.frame.saturating_sub(1));
                 let (f, ts) = times[(frame % times.len() as u64) as usize];
-                confirmed += i64::from(frame == batch.frame);
+                confirmed += i64::from(frame == head.frame);
                 let g = r.ground.map_or([f32::NAN; 2], |g| [g.x as f32, g.y as f32]);
                 let v = r.velocity.map_or([f32::NAN; 2], |(x, y)| [x as f32, y as f32]);
                 tb.push(TrackMsg {
@@ -177,7 +160,7 @@ pub(super) fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) ->
                     velocity: v,
                     sigma_m: r.sigma_m.map_or(f32::NAN, |s| s as f32),
                     frame,
-                    timestamp_ns: if f == frame { ts } else { batch.timestamp_ns },
+                    timestamp_ns: if f == frame { ts } else { head.timestamp_ns },
                     ..TrackMsg::default()
                 });
             }
@@ -204,8 +187,7 @@ pub(super) fn track_loop<P: Projector>(ctx: &StageContext, make: impl Fn(f64) ->
         }
     }
     drop(subscriber);
-    end.flags |= FLAG_END;
-    end.seq = seq;
+    let end = TrackBatch { header: BatchHeader::end(end.frame, end.stream, end.flags, seq), ..TrackBatch::default() };
     publisher.send_copy(end).map_err(ice("send the end marker"))?;
     linger(ctx, &node, || tracks.dynamic_config().number_of_subscribers());
     Ok(())
