@@ -13,8 +13,12 @@
 //! - [`rng`]: the seeded generator (SplitMix64) every random choice uses.
 //! - [`motion`]: the heading of a track from its velocity (one rule for edge and trainer).
 //!
+//! - `alloc_count` (feature `test-support`, for tests only): a counting allocator that proves a
+//!   hot loop allocates nothing.
+//!
 //! Nothing here knows of ort, opencv, tch or iceoryx2.
 
+#[cfg(feature = "test-support")]
 pub mod alloc_count;
 pub mod class;
 pub mod doctor;

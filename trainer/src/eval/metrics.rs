@@ -1,50 +1,8 @@
 //! The metrics between data and simulation, computed from trajectory points alone (so a rollout
 //! CSV written by [`super::protocol`] can be re-scored by any tool that reads the same columns).
-//!
-//! **Subjects.** Every feature is taken over the *vehicle* rows of a window (car, bus, truck:
-//! the agents a policy drives); pedestrians and other road users count only as the others that
-//! a vehicle can be near or collide with.
-//!
-//! **Velocities** are derived from positions, identically for data and simulation: a row's
-//! velocity is its displacement since the track's previous frame over dt; a track's first row
-//! keeps its recorded velocity. **Headings** are the points' own: recorded for the data, the
-//! motion model's for a driven agent (turning a queued car's box to its jittering displacement
-//! would make boxes overlap that the recording shows apart). The expert replays recorded states,
-//! so a replay of the data scores exactly as the data, whatever the source's velocity columns hold.
-//!
-//! **The paper's three** (binned Gaussian KDEs on fixed grids, see [`super::kde`]; JSD base 2):
-//! - `jsd_speed`: speed `hypot(vx, vy)` on 0–40 m/s, cells 0.1 m/s, bandwidth 0.5 m/s;
-//! - `jsd_occupancy`: centre `(x, y)` on the scene's bounds padded by [`PAD_M`], cells 1 m,
-//!   bandwidth 1.5 m;
-//! - `jsd_joint`: joint velocity–occupancy `(x, y, speed)` (speed rather than `(vx, vy)`: three
-//!   axes keep the grid small and the direction of travel is mostly given by the lane at `(x,
-//!   y)`), cells 2 m × 2 m × 0.5 m/s, bandwidths 3 m, 3 m, 1 m/s.
-//!
-//! **WOSAC-style terms** (same KDE and JSD):
-//! - `jsd_accel`: longitudinal acceleration, the change of speed between consecutive frames of a
-//!   track over dt, on −10–10 m/s², cells 0.1, bandwidth 0.3 m/s²;
-//! - `jsd_yaw_rate`: the wrapped change of heading between consecutive frames over dt, on −3–3
-//!   rad/s, cells 0.02, bandwidth 0.05 rad/s;
-//! - `jsd_nearest`: centre distance to the nearest other agent present in the frame (any class;
-//!   [`NEAREST_CAP_M`] when none is nearer), on 0–50 m, cells 0.25 m, bandwidth 0.5 m;
-//! - `jsd_ttc`: time to collision with the nearest agent ahead (centre within half the two widths
-//!   of the vehicle's heading line, in front of it), at constant velocities: the bumper gap
-//!   (centre gap minus half the two lengths) over the closing speed; [`TTC_CAP_S`] when nothing
-//!   closes in; on 0–5 s, cells 0.05 s, bandwidth 0.2 s;
-//! - `jsd_collision`: Bernoulli JSD of the per-vehicle-step rate of box overlap with any other
-//!   agent (oriented boxes, as the simulator tests them);
-//! - `jsd_offroad`: Bernoulli JSD of the per-vehicle-step rate of the centre being off the
-//!   drivable surface (outside the road or inside an obstacle).
-//!
-//! **Realism** combines the WOSAC-style terms and the speed term as `Σ wₖ (1 − JSDₖ)` with the
-//! weights of the 2023 Waymo Open Sim Agents Challenge for the terms we have (linear speed 0.05,
-//! linear acceleration 0.05, angular speed 0.05, distance to nearest object 0.1, collision 0.25,
-//! time to collision 0.1, off-road 0.25; WOSAC's angular acceleration and distance to road edge
-//! are left out) renormalised to sum 1 ([`REALISM_WEIGHTS`]). 1 is identical to the data.
-//!
-//! **Rates** (per vehicle track of the window, not per step): `collision_rate` — the fraction of
-//! vehicles that overlap another agent at least once; `offroad_rate` — off-road ([`SceneIndex::off_road`]: beyond the drivable surface by more than the tolerance)
-//! at least once; `goal_failure_rate` comes from the simulation ([`super::protocol`]).
+//! The definitions (subjects, velocities, the paper's three JSDs, the WOSAC-style terms,
+//! realism, rates) are `docs/behaviour-metrics.md`, included below.
+#![doc = include_str!("../../../docs/behaviour-metrics.md")]
 
 use super::kde::{jsd, jsd_bernoulli, Axis, Kde};
 use crate::sim::collision::OrientedBox;
