@@ -80,6 +80,17 @@ impl BBox {
     }
 }
 
+/// Parses an image size written `WxH` (`1280x720`; `X` also separates, spaces around the
+/// numbers are allowed), each side a whole number in `sides`. The error is one line that quotes
+/// the text.
+pub fn parse_wxh(text: &str, sides: std::ops::RangeInclusive<u32>) -> Result<(u32, u32), String> {
+    let (w, h) = text.split_once(['x', 'X']).ok_or_else(|| format!("`{text}`: expected WxH, e.g. 1280x720"))?;
+    match (w.trim().parse::<u32>(), h.trim().parse::<u32>()) {
+        (Ok(w), Ok(h)) if sides.contains(&w) && sides.contains(&h) => Ok((w, h)),
+        _ => Err(format!("`{text}`: width and height must be whole numbers from {} to {}", sides.start(), sides.end())),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -92,5 +103,31 @@ mod tests {
         assert!((a.iou(&b) - 50.0 / 150.0).abs() < 1e-12);
         assert_eq!(a.iou(&BBox::new(20.0, 20.0, 1.0, 1.0)), 0.0);
         assert_eq!(BBox::new(0.0, 0.0, 0.0, 0.0).iou(&BBox::new(0.0, 0.0, 0.0, 0.0)), 0.0);
+    }
+
+    #[test]
+    fn sizes_parse_as_wxh() {
+        assert_eq!(parse_wxh("1280x720", 1..=16384), Ok((1280, 720)));
+        assert_eq!(parse_wxh(" 64 X 48 ", 16..=100), Ok((64, 48)));
+        for bad in ["1280", "x720", "1280x", "-1x5", "1.5x2", "0x10", "20000x10", "axb"] {
+            let e = parse_wxh(bad, 1..=16384).unwrap_err();
+            assert!(e.starts_with(&format!("`{bad}`")), "{e}");
+        }
+        assert!(parse_wxh("8x8", 16..=100).unwrap_err().contains("from 16 to 100"));
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn any_text_is_a_size_or_a_one_line_error(text in "\\PC{0,24}") {
+            match parse_wxh(&text, 1..=4096) {
+                Ok((w, h)) => proptest::prop_assert!((1..=4096).contains(&w) && (1..=4096).contains(&h)),
+                Err(e) => proptest::prop_assert!(!e.contains('\n')),
+            }
+        }
+
+        #[test]
+        fn written_sizes_read_back(w in 1u32..=4096, h in 1u32..=4096) {
+            proptest::prop_assert_eq!(parse_wxh(&format!("{w}x{h}"), 1..=4096), Ok((w, h)));
+        }
     }
 }

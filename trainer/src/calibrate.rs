@@ -62,12 +62,8 @@ pub const LANDMARK_MARGIN: f64 = 0.02;
 
 /// Parses `WxH` (e.g. `1920x1080`), each side 16 to [`MAX_IMAGE_SIDE`] pixels.
 pub fn parse_image_size(s: &str) -> Result<ImageSize> {
-    let (w, h) = s.split_once(['x', 'X']).with_context(|| format!("image size {s:?}: expected WxH, e.g. 1920x1080"))?;
-    let width: u32 = w.trim().parse().with_context(|| format!("image size {s:?}: bad width"))?;
-    let height: u32 = h.trim().parse().with_context(|| format!("image size {s:?}: bad height"))?;
-    if !(16..=MAX_IMAGE_SIDE).contains(&width) || !(16..=MAX_IMAGE_SIDE).contains(&height) {
-        bail!("image size {s:?}: width and height must be between 16 and {MAX_IMAGE_SIDE} pixels");
-    }
+    let (width, height) =
+        vibe_shared::geom::parse_wxh(s, 16..=MAX_IMAGE_SIDE).map_err(|e| anyhow::anyhow!("image size {e}"))?;
     Ok(ImageSize { width, height })
 }
 

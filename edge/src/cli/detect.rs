@@ -82,11 +82,8 @@ enum KindArg {
 }
 
 fn parse_size(s: &str) -> Result<(i32, i32), String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("`{s}`: expected WxH, e.g. 1280x720"))?;
-    match (w.trim().parse::<i32>(), h.trim().parse::<i32>()) {
-        (Ok(w), Ok(h)) if (1..=16384).contains(&w) && (1..=16384).contains(&h) => Ok((w, h)),
-        _ => Err(format!("`{s}`: width and height must be whole numbers from 1 to 16384")),
-    }
+    // 16384 fits an i32
+    vibe_shared::geom::parse_wxh(s, 1..=16384).map(|(w, h)| (w as i32, h as i32))
 }
 
 fn parse_class_score(s: &str) -> Result<(vibe_shared::RoadUserClass, f32), String> {

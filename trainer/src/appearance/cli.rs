@@ -145,7 +145,7 @@ pub fn run(a: &AppearanceArgs) -> Result<()> {
         }
         let (train_parts, held_out): (Vec<_>, Vec<_>) = train_full.iter().map(|c| c.split(a.holdout)).unzip();
         let refs: Vec<&FamilyCrops> = train_parts.iter().filter(|c| !c.is_empty()).collect();
-        let bar = progress_bar(a.quiet, a.steps, family.name());
+        let bar = crate::cli::progress_bar(!a.quiet, a.steps as u64, "steps", family.name());
         let trained = train(&refs, &cfg, |step, line| {
             bar.set_position(step as u64);
             if let Some(l) = line {
@@ -251,21 +251,6 @@ pub fn run(a: &AppearanceArgs) -> Result<()> {
 
 fn write(path: &Path, text: &str) -> Result<()> {
     Ok(vibe_shared::output::write_atomic(path, text.as_bytes())?)
-}
-
-fn progress_bar(quiet: bool, steps: usize, prefix: &str) -> indicatif::ProgressBar {
-    if quiet {
-        return indicatif::ProgressBar::hidden();
-    }
-    let b = indicatif::ProgressBar::new(steps as u64);
-    b.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} steps {elapsed_precise} ETA {eta} {msg}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    b.set_prefix(prefix.to_owned());
-    b
 }
 
 fn curve(label: &str, s: &Scored, colour: usize) -> Band {

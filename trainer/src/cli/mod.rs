@@ -9,6 +9,21 @@ pub mod scene;
 
 use std::process::ExitCode;
 
+/// The trainer's one progress bar: `{prefix} [bar] pos/len {unit} elapsed ETA {msg}` on the
+/// terminal, hidden when `shown` is false.
+pub fn progress_bar(shown: bool, len: u64, unit: &str, prefix: &str) -> indicatif::ProgressBar {
+    if !shown {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(len);
+    let template = format!("{{prefix}} [{{bar:30}}] {{pos}}/{{len}} {unit} {{elapsed_precise}} ETA {{eta}} {{msg}}");
+    b.set_style(
+        indicatif::ProgressStyle::with_template(&template).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    b.set_prefix(prefix.to_owned());
+    b
+}
+
 use clap::{Parser, Subcommand};
 
 /// vibe trainer: learns, from trajectories recorded by the edge, driving policies that behave like

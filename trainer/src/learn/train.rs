@@ -615,20 +615,8 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
 
     let end = cfg.run.epochs;
     let stop = req.stop_after.map_or(end, |n| (state.epoch + n).min(end));
-    let bar = if req.progress {
-        let b = indicatif::ProgressBar::new(end as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{prefix} [{bar:30}] {pos}/{len} epochs {elapsed_precise} ETA {eta} {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b.set_prefix(alg.name());
-        b.set_position(state.epoch as u64);
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let bar = crate::cli::progress_bar(req.progress, end as u64, "epochs", alg.name());
+    bar.set_position(state.epoch as u64);
     let started = Instant::now();
     let mut out_metrics = Vec::new();
     while state.epoch < stop {
