@@ -12,7 +12,7 @@
 //! without a header or without rows is an error. Fewer than the four landmarks a calibration
 //! needs is *not* an error here: the solver decides what it can do with them.
 
-use super::trajectory::{check_header, push_csv_field, push_display, read_text, write_text, CsvInput, FirstSeen};
+use super::csv_text::{check_header, push_csv_field, push_display, read_text, write_text, CsvInput, FirstSeen};
 use crate::error::{parse_finite, FormatError, Result};
 use crate::{GroundPoint, ImagePoint};
 use std::path::Path;
@@ -201,7 +201,7 @@ pub fn format_landmarks(landmarks: &[Landmark]) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::super::trajectory::test_support::{finite, mutated};
+    use super::super::csv_text::test_support::{finite, mutated};
     use super::*;
     use proptest::prelude::*;
     use std::f64::consts::FRAC_PI_2;

@@ -6,6 +6,7 @@
 pub mod camera;
 pub mod config;
 pub mod crops;
+mod csv_text;
 pub mod landmarks;
 pub mod lanelet2;
 pub mod mot;

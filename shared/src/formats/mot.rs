@@ -15,7 +15,7 @@
 //! [`read_mot`] and valid for [`read_mot_or_empty`] (what a tracker writes for a quiet street, and
 //! what [`write_mot`] writes for no rows).
 
-use super::trajectory::{parse_size, parse_u32, push_display, read_text, write_text, FirstSeen};
+use super::csv_text::{parse_size, parse_u32, push_display, read_text, write_text, FirstSeen};
 use crate::error::{parse_finite, parse_int, FormatError, Result};
 use crate::{BBox, Detection, RoadUserClass, Track};
 use std::path::Path;
@@ -205,7 +205,7 @@ pub fn format_mot(rows: &[MotRow]) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::super::trajectory::test_support::{finite, mutated, positive};
+    use super::super::csv_text::test_support::{finite, mutated, positive};
     use super::*;
     use crate::testdata::require;
     use proptest::prelude::*;

@@ -25,7 +25,7 @@
 //! manifest does not list, a family whose row count differs from its `count`; a pixel file whose
 //! size is not `count·H·W·3`.
 
-use super::trajectory::{check_header, parse_size, parse_u32, push_display, read_text, CsvInput, FirstSeen};
+use super::csv_text::{check_header, parse_size, parse_u32, push_display, read_text, CsvInput, FirstSeen};
 use crate::error::{parse_finite, parse_int, FormatError, Result};
 use crate::{BBox, RoadUserClass};
 use serde::{Deserialize, Serialize};

@@ -1,4 +1,4 @@
-use super::super::trajectory::test_support::{finite, mutated, positive};
+use super::super::csv_text::test_support::{finite, mutated, positive};
 use super::*;
 use proptest::prelude::*;
 
