@@ -49,7 +49,7 @@ fn sources() -> Vec<(String, String)> {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut out = Vec::new();
     let mut stack: Vec<std::path::PathBuf> =
-        ["shared/src", "calib/src", "edge/src", "trainer/src"].iter().map(|d| root.join(d)).collect();
+        ["shared/src", "calib/src", "sim/src", "edge/src", "trainer/src"].iter().map(|d| root.join(d)).collect();
     while let Some(dir) = stack.pop() {
         for entry in std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
             let path = entry.expect("directory entry").path();
@@ -102,21 +102,30 @@ fn edge_modules_import_nothing_above_them() {
     check("edge/src/export/", &["pipeline", "supervisor"]);
 }
 
-/// The trainer's simulator core (`sim/`) knows nothing of the synthetic world built on it
-/// (`synth/`: the built-in roundabout, its expert, the virtual camera) outside its tests and
-/// its benchmark, which drives the core with the expert's traffic.
+/// The simulator core is its own crate (`vibe-sim`), shared by the trainer and the policy
+/// runtime: it links no native stack and knows nothing of the trainer (the synthetic world built
+/// on it, the learners), so a simulator can take it without libtorch.
 #[test]
-fn the_simulator_core_does_not_import_the_synthetic_world() {
+fn the_simulator_core_stands_alone() {
+    assert_free_of(
+        "vibe-sim",
+        &["vibe-trainer", "tch", "torch-sys", "opencv", "ort", "iceoryx2", "vibe-edge", "vibe-calib"],
+    );
     let src = sources();
-    let core: Vec<&(String, String)> = src.iter().filter(|(p, _)| p.starts_with("trainer/src/sim/")).collect();
-    assert!(core.len() >= 8, "{} files in trainer/src/sim/", core.len());
+    let core: Vec<&(String, String)> = src.iter().filter(|(p, _)| p.starts_with("sim/src/")).collect();
+    assert!(core.len() >= 10, "{} files in sim/src/", core.len());
     for (p, t) in core {
-        if p.ends_with("/bench.rs") {
-            continue;
-        }
-        let body = t.split("#[cfg(test)]").next().unwrap_or(t);
-        assert!(!body.contains("crate::synth::"), "{p} imports crate::synth outside its tests");
+        let code: String = t.lines().filter(|l| !l.trim_start().starts_with("//")).collect();
+        assert!(!code.contains("vibe_trainer") && !code.contains("synth::"), "{p} reaches into the trainer");
     }
+    let mut trainer_sim: Vec<&str> =
+        src.iter().filter(|(p, _)| p.starts_with("trainer/src/sim/")).map(|(p, _)| p.as_str()).collect();
+    trainer_sim.sort_unstable();
+    assert_eq!(
+        trainer_sim,
+        ["trainer/src/sim/bench.rs", "trainer/src/sim/mod.rs"],
+        "simulator code grew back in the trainer"
+    );
 }
 
 /// A newcomer can read any file in one sitting: no source file is longer than 800 lines.

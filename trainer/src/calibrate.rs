@@ -302,7 +302,7 @@ mod tests {
     fn image_sizes_no_camera_has_are_refused() {
         for bad in ["1x1", "4294967295x4294967295", "16385x720", "1280x15"] {
             let e = parse_image_size(bad).unwrap_err().to_string();
-            assert!(e.contains("between 16 and 16384 pixels"), "{bad}: {e}");
+            assert!(e.contains("from 16 to 16384"), "{bad}: {e}");
         }
         assert!(parse_image_size("16384x16").is_ok());
     }

@@ -113,3 +113,17 @@ fn ray_casts_and_inside_tests_match_brute_force() {
     // from the centre eastwards the island's edge is 8 m away
     assert!((grid.cast(GroundPoint::new(0.0, 0.0), 0.0, 100.0, EdgeKind::Road).unwrap() - 8.0).abs() < 1e-9);
 }
+
+/// `vibe-sim` tests its LiDAR on a copy of the built-in roundabout (it cannot build it: the
+/// synthetic world lives here); the copy must be the scene the trainer builds, to the byte.
+#[test]
+fn the_simulator_crates_copy_of_the_roundabout_is_the_builtin_scene() {
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../sim/tests/fixtures/roundabout.geojson");
+    let copy = std::fs::read_to_string(&fixture).unwrap();
+    let built = vibe_shared::formats::scene::format_scene(&builtin::scene()).unwrap();
+    assert!(
+        copy == built,
+        "{} differs from builtin::scene(): rewrite it with `vibe-train scene builtin`",
+        fixture.display()
+    );
+}

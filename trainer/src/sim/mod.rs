@@ -1,32 +1,6 @@
-//! The simulator core: lane centre lines, the spatial index over scene edges, collisions,
-//! recordings, routes, the pseudo-LiDAR, observations and the stepped world. The synthetic world
-//! it is tested and demonstrated on (the built-in roundabout, its expert traffic, the virtual
-//! camera) is [`crate::synth`].
-//!
-//! - [`path`]: arc-length parameterised polylines (lane centre lines).
-//! - [`grid`]: a uniform grid over scene edges for ray casting and point-in-road tests.
-//! - [`collision`]: oriented boxes and their overlap test.
-//! - [`record`]: recorded trajectories indexed by frame (the playback source), with checks.
-//! - [`routes`]: route prototypes learnt from training trajectories (the route waypoints).
-//! - [`lidar`]: the exact pseudo-LiDAR scan (static layers and other agents).
-//! - [`ahead`]: what stands on the agent's route ahead, now and soon (gap, relative speed).
-//! - [`obs`]: the observation layout and its JSON sidecar.
-//! - [`world`]: the simulator core (reset to any frame, playback, policy agents, collisions, goals).
-//! - [`batch`]: many environments stepped and observed in one call, in parallel.
-//! - [`bench`]: `vibe-train bench sim`, agent-steps per second.
+//! The simulator core is the `vibe-sim` crate (shared with the policy runtime), re-exported here
+//! so that the trainer's code names it `crate::sim`; [`bench`] is `vibe-train bench sim`.
 
-#![warn(missing_docs)]
+pub use vibe_sim::*;
 
-pub mod ahead;
-pub mod batch;
 pub mod bench;
-pub mod collision;
-pub mod grid;
-pub mod lidar;
-pub mod obs;
-pub mod path;
-pub mod record;
-pub mod routes;
-pub mod world;
-
-pub use batch::Batch;

@@ -317,9 +317,15 @@ impl Lidar {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::collision::OrientedBox;
-    use crate::synth::builtin;
+    use crate::collision::OrientedBox;
     use vibe_shared::rng::SplitMix64;
+
+    /// The trainer's built-in roundabout, as `vibe-train scene builtin` writes it (the trainer's
+    /// tests check that this copy equals the scene it builds).
+    fn roundabout() -> Scene {
+        let text = include_str!("../tests/fixtures/roundabout.geojson");
+        vibe_shared::formats::scene::parse_scene(text, std::path::Path::new("roundabout.geojson")).expect("fixture")
+    }
 
     fn shape(b: &OrientedBox, vx: f64, vy: f64) -> AgentShape {
         AgentShape { centre: b.centre, radius: b.radius(), corners: b.corners(), vx, vy }
@@ -327,7 +333,7 @@ mod tests {
 
     #[test]
     fn static_channels_match_brute_force_casts() {
-        let scene = builtin::scene();
+        let scene = roundabout();
         let cfg = LidarConfig::default();
         let lidar = Lidar::new(&scene, cfg).unwrap();
         let grid = EdgeGrid::new(&scene, 1.0).unwrap();
@@ -386,7 +392,7 @@ mod tests {
 
     #[test]
     fn agent_channels_match_brute_force_and_skip_self() {
-        let scene = builtin::scene();
+        let scene = roundabout();
         let cfg = LidarConfig::default();
         let lidar = Lidar::new(&scene, cfg).unwrap();
         let mut rng = SplitMix64::new(11);

@@ -1,8 +1,8 @@
-//! Observations: what a controlled agent sees, written in the layout of [`crate::sim::obs`].
+//! Observations: what a controlled agent sees, written in the layout of [`crate::obs`].
 
 use super::{Env, Goal, Slot};
-use crate::sim::ahead;
-use crate::sim::obs::SCALARS;
+use crate::ahead;
+use crate::obs::SCALARS;
 use vibe_shared::GroundPoint;
 
 impl Env {
@@ -79,7 +79,7 @@ impl Env {
         }
     }
 
-    /// The path-ahead block of slot `s` ([`crate::sim::ahead`]) along `along` (its
+    /// The path-ahead block of slot `s` ([`crate::ahead`]) along `along` (its
     /// [`Self::ahead_of`]); allocates nothing.
     fn path_ahead(&self, s: &Slot, along: impl Fn(f64) -> GroundPoint) -> [f32; ahead::LEN] {
         let range = self.layout.lidar.range;
