@@ -32,17 +32,19 @@
 //!
 //! After [`Env::new`] and the first reset nothing in `step` or `observe` allocates.
 
-use super::collision::OrientedBox;
 use super::grid::EdgeGrid;
-use super::lidar::{AgentShape, Lidar, LidarConfig, ScanBuffer};
-use super::obs::{arc_step, max_curvature, Motion, ObsLayout};
+use super::lidar::{Lidar, LidarConfig, ScanBuffer};
+use super::obs::{Motion, ObsLayout};
 use super::record::{Recording, State};
 use super::routes::{RouteProgress, Routes};
 use std::sync::Arc;
 use vibe_shared::formats::scene::{ExitGeometry, Scene};
 use vibe_shared::GroundPoint;
 
-mod observe;
+mod agent;
+pub mod open;
+
+pub use agent::{Crowd, Driver, Sensed};
 
 /// Displacement below which the heading is kept rather than taken from the step, metres.
 pub const MOVE_EPS: f64 = 0.05;
@@ -285,24 +287,13 @@ pub enum SimError {
 struct Slot {
     /// Track index in the recording.
     track: usize,
-    state: State,
-    goal: Goal,
-    /// The goal is reached within this distance of its region, metres.
-    reach_m: f64,
-    /// `stack` scans, ring-ordered; `head` is the oldest.
-    history: Vec<f32>,
-    head: usize,
+    /// The agent: state, goal, route, pace, scans.
+    driver: Driver,
     active: bool,
     /// Took control in this step; its history is filled once the present agents are known.
     fresh: bool,
     /// Released in this step (not reusable until the next).
     released: bool,
-    /// Its index in `present` this frame.
-    at: usize,
-    /// Its route to the goal and its progress on it.
-    route: Option<RouteProgress>,
-    /// Its recorded pace from the frame it took control, m/s.
-    pace: f64,
 }
 
 /// One simulated environment.
@@ -315,12 +306,11 @@ pub struct Env {
     frame: u32,
     control_vehicles: bool,
     slots: Vec<Slot>,
-    /// The agents present now: shapes, boxes, (track index, controlling slot or `FREE`).
-    shapes: Vec<AgentShape>,
-    boxes: Vec<OrientedBox>,
+    /// The agents present now, and for each (track index, controlling slot or `FREE`).
+    crowd: Crowd,
     present: Vec<(usize, usize)>,
     /// Scratch for scans of past frames (history fill).
-    past: Vec<AgentShape>,
+    past: Crowd,
     /// `left[track] == epoch`: the track was controlled in this episode and has left.
     left: Vec<u32>,
     epoch: u32,
@@ -349,26 +339,12 @@ impl Env {
             path: cfg.path,
         };
         let most = (rec.first_frame..=rec.last_frame()).map(|f| rec.active(f).len()).max().unwrap_or(0);
-        let slot = Slot {
-            track: 0,
-            state: State { x: 0.0, y: 0.0, vx: 0.0, vy: 0.0, psi: 0.0 },
-            goal: Goal::Point(GroundPoint::new(0.0, 0.0)),
-            reach_m: 0.0,
-            history: vec![0.0; layout.lidar_len()],
-            head: 0,
-            active: false,
-            fresh: false,
-            released: false,
-            at: 0,
-            route: None,
-            pace: 0.0,
-        };
+        let slot = Slot { track: 0, driver: Driver::new(&layout), active: false, fresh: false, released: false };
         Self {
             scan_buf: ScanBuffer::new(&cfg.lidar),
-            shapes: Vec::with_capacity(most),
-            boxes: Vec::with_capacity(most),
+            crowd: Crowd::with_capacity(most),
             present: Vec::with_capacity(most),
-            past: Vec::with_capacity(most),
+            past: Crowd::with_capacity(most),
             left: vec![0; rec.tracks.len()],
             epoch: 0,
             slots: vec![slot; slots],
@@ -388,10 +364,8 @@ impl Env {
     /// lie on the straight line to its goal.
     pub fn set_routes(&mut self, routes: Arc<Routes>) {
         self.routes = routes;
-        for k in 0..self.slots.len() {
-            if self.slots[k].active {
-                self.slots[k].route = self.pick_route(k);
-            }
+        for s in self.slots.iter_mut().filter(|s| s.active) {
+            s.driver.route = s.driver.pick_route(&self.scene, &self.routes);
         }
     }
 
@@ -402,16 +376,7 @@ impl Env {
 
     /// The route progress of an occupied slot (`None` also when it has no route).
     pub fn slot_route(&self, slot: usize) -> Option<RouteProgress> {
-        self.slots.get(slot).filter(|s| s.active).and_then(|s| s.route)
-    }
-
-    fn pick_route(&self, k: usize) -> Option<RouteProgress> {
-        let s = &self.slots[k];
-        let (exit, point) = match s.goal {
-            Goal::Exit(e) => (Some(self.scene.exit_id(e)), s.state.position()),
-            Goal::Point(q) => (None, q),
-        };
-        self.routes.pick(exit, point, s.state.position(), s.state.psi)
+        self.slots.get(slot).filter(|s| s.active).and_then(|s| s.driver.route)
     }
 
     /// The observation layout.
@@ -451,20 +416,30 @@ impl Env {
 
     /// The simulated state of an occupied slot.
     pub fn slot_state(&self, slot: usize) -> Option<State> {
-        self.slots.get(slot).filter(|s| s.active).map(|s| s.state)
+        self.slots.get(slot).filter(|s| s.active).map(|s| s.driver.state)
     }
 
     /// The goal of an occupied slot.
     pub fn slot_goal(&self, slot: usize) -> Option<Goal> {
-        self.slots.get(slot).filter(|s| s.active).map(|s| s.goal)
+        self.slots.get(slot).filter(|s| s.active).map(|s| s.driver.goal)
+    }
+
+    /// The goal of an occupied slot and the distance of its region within which it is reached.
+    pub fn slot_goal_reach(&self, slot: usize) -> Option<(Goal, f64)> {
+        self.slots.get(slot).filter(|s| s.active).map(|s| (s.driver.goal, s.driver.reach_m))
+    }
+
+    /// The pace an occupied slot's observation carries, m/s.
+    pub fn slot_pace(&self, slot: usize) -> Option<f64> {
+        self.slots.get(slot).filter(|s| s.active).map(|s| s.driver.pace)
     }
 
     /// Whether the agent in slot `k` is within reach of its goal now.
     pub fn slot_at_goal(&self, k: usize) -> bool {
-        self.slots
-            .get(k)
-            .filter(|s| s.active)
-            .is_some_and(|s| self.scene.within_reach(s.goal, s.state.position(), s.reach_m))
+        self.slots.get(k).filter(|s| s.active).is_some_and(|s| {
+            let d = &s.driver;
+            self.scene.within_reach(d.goal, d.state.position(), d.reach_m)
+        })
     }
 
     /// Number of occupied slots.
@@ -479,9 +454,18 @@ impl Env {
             if slot == FREE {
                 (track, *self.rec.tracks[track].at(self.frame).expect("present"), None)
             } else {
-                (track, self.slots[slot].state, Some(slot))
+                (track, self.slots[slot].driver.state, Some(slot))
             }
         })
+    }
+
+    /// Write the observation of slot `k` into `out` (`layout().len()` values). An empty slot
+    /// gives zeros.
+    pub fn observe(&self, k: usize, out: &mut [f32]) {
+        match self.slots.get(k).filter(|s| s.active) {
+            Some(s) => s.driver.observe(&self.crowd, &self.scene, &self.routes, &self.layout, out),
+            None => out.iter_mut().for_each(|v| *v = 0.0),
+        }
     }
 
     /// Reset to `frame` with every agent at its recorded state and `control` under control.
@@ -523,14 +507,15 @@ impl Env {
         let (goal, reach_m) = self.scene.goal_and_reach(last.position(), &self.cfg);
         let s = &mut self.slots[k];
         s.track = track;
-        s.state = *t.at(self.frame).expect("present");
-        s.goal = goal;
-        s.reach_m = reach_m;
-        s.pace = t.pace(self.frame, self.rec.dt);
-        s.head = 0;
+        let d = &mut s.driver;
+        d.state = *t.at(self.frame).expect("present");
+        (d.class, d.length, d.width) = (t.class, t.length, t.width);
+        d.goal = goal;
+        d.reach_m = reach_m;
+        d.pace = t.pace(self.frame, self.rec.dt);
         s.active = true;
         s.fresh = true;
-        self.slots[k].route = self.pick_route(k);
+        s.driver.route = s.driver.pick_route(&self.scene, &self.routes);
     }
 
     fn release(&mut self, k: usize) {
@@ -544,8 +529,7 @@ impl Env {
     /// With [`Control::Vehicles`], vehicles entering now (or present at a reset) take free slots.
     fn rebuild_present(&mut self, at_reset: bool) {
         self.present.clear();
-        self.shapes.clear();
-        self.boxes.clear();
+        self.crowd.clear();
         let rec = Arc::clone(&self.rec);
         for &i in rec.active(self.frame) {
             let i = i as usize;
@@ -567,13 +551,12 @@ impl Env {
                     None => self.overflow += 1,
                 }
             }
-            let s = if slot == FREE { *t.at(self.frame).expect("active") } else { self.slots[slot].state };
+            let s = if slot == FREE { *t.at(self.frame).expect("active") } else { self.slots[slot].driver.state };
+            let at = self.crowd.push(&s, t.length, t.width, t.class);
             if slot != FREE {
-                self.slots[slot].at = self.present.len();
+                self.slots[slot].driver.at = at;
             }
             self.present.push((i, slot));
-            self.shapes.push(shape_of(&s, t.length, t.width));
-            self.boxes.push(OrientedBox { centre: s.position(), heading: s.psi, length: t.length, width: t.width });
         }
     }
 
@@ -581,40 +564,37 @@ impl Env {
     /// last `stack` frames (repeating the agent's first frame before it entered).
     fn fill_fresh(&mut self, mut info: Option<&mut [StepInfo]>) {
         let stack = self.cfg.stack;
-        let scan_len = self.layout.scan_len();
         for k in 0..self.slots.len() {
             if !(self.slots[k].active && self.slots[k].fresh) {
                 continue;
             }
             self.slots[k].fresh = false;
-            self.slots[k].head = 0;
             if let Some(info) = info.as_deref_mut() {
                 info[k] = StepInfo { occupied: true, entered: true, ..StepInfo::default() };
             }
             let track = self.slots[k].track;
-            let (state, at) = (self.slots[k].state, self.slots[k].at);
             let frame = self.frame;
-            let Self { slots, scene, scan_buf, past, shapes, rec, .. } = self;
+            let Self { slots, scene, scan_buf, past, crowd, rec, .. } = self;
+            let d = &mut slots[k].driver;
+            let (state, at) = (d.state, d.at);
             let t = &rec.tracks[track];
             for h in 0..stack {
                 let f = frame.saturating_sub((stack - 1 - h) as u32).max(t.first_frame);
-                let out = &mut slots[k].history[h * scan_len..(h + 1) * scan_len];
                 if f == frame {
-                    let s = state;
-                    scene.lidar.scan(s.position(), s.psi, s.vx, s.vy, shapes, Some(at), scan_buf, out);
+                    d.scan_into(h, stack, scene, &state, crowd.shapes(), Some(at), scan_buf);
                 } else {
                     // a frame in the past: everyone at the recorded state of that frame
                     past.clear();
                     let mut me = None;
                     for &i in rec.active(f) {
                         let tr = &rec.tracks[i as usize];
+                        let j = past.push(tr.at(f).expect("active"), tr.length, tr.width, tr.class);
                         if i as usize == track {
-                            me = Some(past.len());
+                            me = Some(j);
                         }
-                        past.push(shape_of(tr.at(f).expect("active"), tr.length, tr.width));
                     }
                     let s = *t.at(f).expect("present");
-                    scene.lidar.scan(s.position(), s.psi, s.vx, s.vy, past, me, scan_buf, out);
+                    d.scan_into(h, stack, scene, &s, past.shapes(), me, scan_buf);
                 }
             }
         }
@@ -626,8 +606,9 @@ impl Env {
     pub fn expert_action(&self, k: usize) -> Option<[f64; 2]> {
         let s = self.slots.get(k).filter(|s| s.active)?;
         let next = self.rec.tracks[s.track].at(self.frame + 1)?;
-        let (dx, dy) = (next.x - s.state.x, next.y - s.state.y);
-        let (sn, cs) = s.state.psi.sin_cos();
+        let st = &s.driver.state;
+        let (dx, dy) = (next.x - st.x, next.y - st.y);
+        let (sn, cs) = st.psi.sin_cos();
         Some([cs * dx + sn * dy, -sn * dx + cs * dy])
     }
 
@@ -664,33 +645,13 @@ impl Env {
             if !s.active {
                 continue;
             }
-            let Some(actions) = actions else {
-                if let Some(next) = self.rec.tracks[s.track].at(self.frame + 1) {
-                    s.state = *next;
+            match actions {
+                Some(actions) => s.driver.drive(actions[k], self.cfg.motion, dt, &self.routes),
+                None => {
+                    let next = self.rec.tracks[s.track].at(self.frame + 1).copied().unwrap_or(s.driver.state);
+                    s.driver.follow(next, &self.routes);
                 }
-                s.route = s.route.map(|r| self.routes.advance(r, s.state.position()));
-                continue;
-            };
-            let [f, l] = actions[k];
-            let (f, l, turn) = match self.cfg.motion {
-                Motion::Chord => (f, l, None),
-                Motion::Arc => {
-                    let (f, l, dpsi) = arc_step(f, l, max_curvature(self.rec.tracks[s.track].class));
-                    (f, l, Some(dpsi))
-                }
-            };
-            let (sn, cs) = s.state.psi.sin_cos();
-            let (dx, dy) = (cs * f - sn * l, sn * f + cs * l);
-            s.state.x += dx;
-            s.state.y += dy;
-            s.state.vx = dx / dt;
-            s.state.vy = dy / dt;
-            match turn {
-                Some(dpsi) => s.state.psi = super::path::wrap_angle(s.state.psi + dpsi),
-                None if dx.hypot(dy) > MOVE_EPS => s.state.psi = dy.atan2(dx),
-                None => {}
             }
-            s.route = s.route.map(|r| self.routes.advance(r, s.state.position()));
         }
         self.frame += 1;
         for (k, i) in info.iter_mut().enumerate().take(n) {
@@ -701,24 +662,24 @@ impl Env {
             }
         }
         self.rebuild_present(false);
-        let scan_len = self.layout.scan_len();
         let stack = self.cfg.stack;
         for k in 0..n {
-            let Self { slots, scene, scan_buf, shapes, boxes, rec, cfg, .. } = self;
+            let Self { slots, scene, scan_buf, crowd, cfg, .. } = self;
             let s = &mut slots[k];
             if !s.active || s.fresh {
                 continue;
             }
-            let me = s.at;
-            let collided_agent = boxes.iter().enumerate().any(|(j, b)| j != me && b.overlaps(&boxes[me], 0.0));
-            let p = s.state.position();
-            let offroad = rec.tracks[s.track].class.is_vehicle() && scene.off_road(p);
-            let goal = scene.within_reach(s.goal, p, s.reach_m);
-            let out = &mut s.history[s.head * scan_len..(s.head + 1) * scan_len];
-            scene.lidar.scan(p, s.state.psi, s.state.vx, s.state.vy, shapes, Some(me), scan_buf, out);
-            s.head = (s.head + 1) % stack;
-            let done = (goal && cfg.release_at_goal) || (cfg.end_on_collision && (collided_agent || offroad));
-            info[k] = StepInfo { occupied: true, entered: false, collided_agent, offroad, goal, timeout: false, done };
+            let Sensed { collided, offroad, goal } = s.driver.sense(crowd, scene, stack, scan_buf);
+            let done = (goal && cfg.release_at_goal) || (cfg.end_on_collision && (collided || offroad));
+            info[k] = StepInfo {
+                occupied: true,
+                entered: false,
+                collided_agent: collided,
+                offroad,
+                goal,
+                timeout: false,
+                done,
+            };
             if done {
                 self.release(k);
             }
@@ -741,9 +702,4 @@ fn median_pace(rec: &Recording) -> Option<f64> {
     }
     v.sort_by(f64::total_cmp);
     Some(v[v.len() / 2])
-}
-
-fn shape_of(s: &State, length: f64, width: f64) -> AgentShape {
-    let b = OrientedBox { centre: s.position(), heading: s.psi, length, width };
-    AgentShape { centre: b.centre, radius: b.radius(), corners: b.corners(), vx: s.vx, vy: s.vy }
 }
