@@ -26,7 +26,7 @@
 //! along and across its heading at the start of the step.
 
 use super::lidar::{LidarConfig, CHANNELS, CHANNEL_NAMES};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// How a controlled agent moves by its `(forward, left)` action.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, Default)]
@@ -295,6 +295,18 @@ impl ObsLayout {
             },
         }
     }
+}
+
+/// The simulator's rules a runtime needs beside the layout, as the sidecar's `simulator` key
+/// carries them: when a goal counts as reached and a vehicle as off-road.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SimRules {
+    /// A recorded end this near an exit makes that exit the goal, metres.
+    pub exit_match_m: f64,
+    /// The goal is reached within this distance of its region, metres.
+    pub goal_radius_m: f64,
+    /// A vehicle's centre this far beyond the drivable surface is off-road, metres.
+    pub offroad_tolerance_m: f64,
 }
 
 /// The sidecar document (serialised as JSON).

@@ -37,6 +37,18 @@ fn trainer_never_links_opencv_or_onnxruntime() {
     assert!(dependencies("vibe-trainer").iter().any(|d| d == "tch"), "the trainer uses tch");
 }
 
+/// What a simulator embeds stays light: the policy runtime links ONNX Runtime (through
+/// `vibe-ort`) and the simulator core, never libtorch, OpenCV, iceoryx2 or the trainer.
+#[test]
+fn the_policy_runtime_links_no_trainer_and_no_heavy_stack() {
+    assert_free_of(
+        "vibe-policy",
+        &["tch", "torch-sys", "opencv", "iceoryx2", "vibe-trainer", "vibe-edge", "vibe-calib"],
+    );
+    assert!(dependencies("vibe-policy").iter().any(|d| d == "ort"), "the runtime uses ort");
+    assert_free_of("vibe-ort", &["tch", "torch-sys", "opencv", "iceoryx2"]);
+}
+
 #[test]
 fn shared_and_calib_know_no_native_stack() {
     for p in ["vibe-shared", "vibe-calib"] {
@@ -49,7 +61,10 @@ fn sources() -> Vec<(String, String)> {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut out = Vec::new();
     let mut stack: Vec<std::path::PathBuf> =
-        ["shared/src", "calib/src", "sim/src", "edge/src", "trainer/src"].iter().map(|d| root.join(d)).collect();
+        ["shared/src", "calib/src", "sim/src", "ort/src", "policy-runtime/src", "edge/src", "trainer/src"]
+            .iter()
+            .map(|d| root.join(d))
+            .collect();
     while let Some(dir) = stack.pop() {
         for entry in std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
             let path = entry.expect("directory entry").path();

@@ -4,10 +4,10 @@
 
 use tch::{Device, Kind, Tensor};
 use vibe_edge::runtime::{run_single_f32, session_from_bytes};
-use vibe_trainer::learn::export::{policy_onnx, sidecar};
+use vibe_trainer::learn::export::{policy_onnx, sidecar, Provenance};
 use vibe_trainer::learn::net::{matrix, seeded, values, NetConfig, Policy, Shape};
 use vibe_trainer::sim::lidar::LidarConfig;
-use vibe_trainer::sim::obs::{Motion, ObsLayout, ROUTE_AHEAD_M};
+use vibe_trainer::sim::obs::{Motion, ObsLayout, SimRules, ROUTE_AHEAD_M};
 use vibe_trainer::sim::routes::{Route, Routes, RoutesFile, ROUTES_VERSION};
 
 #[test]
@@ -56,7 +56,8 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
         routes: vec![Route { entry: Some(1), exit: Some(2), tracks: 5, points: vec![[0.0, 0.0], [10.0, 0.0]] }],
     })
     .unwrap();
-    let side = sidecar(&layout, &routes, "horizon-gail", 1, 10);
+    let rules = SimRules { exit_match_m: 8.0, goal_radius_m: 3.0, offroad_tolerance_m: 1.0 };
+    let side = sidecar(&layout, &routes, rules, Provenance { algorithm: "horizon-gail", seed: 1, epochs: 10 });
     assert_eq!(side["layout_version"], 4);
     assert_eq!(side["observation"]["length"], len);
     assert_eq!(side["observation"]["route_waypoints"]["offset"], len - 7 - 2 * ROUTE_AHEAD_M.len());
@@ -68,4 +69,10 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
     assert_eq!(side["observation"]["lidar"]["shape"], serde_json::json!([4, 4, 64]));
     assert_eq!(side["onnx"]["input"], "observation");
     assert_eq!(side["action"]["length"], 2);
+    assert_eq!(side["training"]["algorithm"], "horizon-gail");
+    // the machine-readable parts the policy runtime reads
+    let back: ObsLayout = serde_json::from_value(side["layout"].clone()).unwrap();
+    assert_eq!(back, layout);
+    let back: SimRules = serde_json::from_value(side["simulator"].clone()).unwrap();
+    assert_eq!(back, rules);
 }

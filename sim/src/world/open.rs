@@ -98,6 +98,9 @@ pub enum OpenError {
         /// The scene's exit ids.
         exits: Vec<u32>,
     },
+    /// An agent that is not under control.
+    #[error("agent {0} is not driven by the policy")]
+    NotDriven(u64),
     /// No pace given and the layout has no default.
     #[error("agent {0}: the policy's observation carries a pace and none was given (the sidecar has no default)")]
     NoPace(u64),
@@ -232,6 +235,21 @@ impl OpenWorld {
         let a = self.agents.iter().find(|a| a.id == id)?;
         let d = &a.driver;
         Some(self.scene.within_reach(d.goal, d.state.position(), d.reach_m))
+    }
+
+    /// Put agent `id` at `state` before the next frame (the simulator could not move it where its
+    /// action asked, or a test holds it to a reference); its route progress follows. The next
+    /// frame's checks and scan are taken there.
+    pub fn place(&mut self, id: u64, state: State) -> Result<(), OpenError> {
+        check_user(&RoadUser { id, class: RoadUserClass::Car, length: 1.0, width: 1.0, state })?;
+        let routes = &self.routes;
+        match self.agents.iter_mut().find(|a| a.id == id && !a.leaving) {
+            Some(a) => {
+                a.driver.follow(state, routes);
+                Ok(())
+            }
+            None => Err(OpenError::NotDriven(id)),
+        }
     }
 
     /// Stop controlling agent `id` from the next frame on; its state now, if it was controlled.

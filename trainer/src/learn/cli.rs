@@ -248,7 +248,8 @@ fn export_run(
     let seed = summary["seed"].as_u64().unwrap_or(0);
     let epochs = epoch.or(summary["epochs"].as_u64()).unwrap_or(0) as usize;
     let routes = crate::sim::routes::Routes::of_run(run, &layout)?;
-    super::export::write(&policy, &layout, &routes, out, alg, seed, epochs)?;
+    let from = super::export::Provenance { algorithm: alg, seed, epochs };
+    super::export::write(&policy, &layout, &routes, cfg.sim.rules(), out, from)?;
     vibe_shared::outln!(
         "wrote {} and {} (from {})",
         out.display(),

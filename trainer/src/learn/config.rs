@@ -133,6 +133,15 @@ impl SimSection {
         }
     }
 
+    /// The goal and off-road rules, as an exported policy's sidecar carries them.
+    pub fn rules(&self) -> crate::sim::obs::SimRules {
+        crate::sim::obs::SimRules {
+            exit_match_m: self.exit_match_m,
+            goal_radius_m: self.goal_radius_m,
+            offroad_tolerance_m: self.offroad_tolerance_m,
+        }
+    }
+
     /// Index `scene` with this section's LiDAR and off-road settings.
     pub fn scene_index(&self, scene: vibe_shared::formats::scene::Scene) -> Option<crate::sim::world::SceneIndex> {
         let lidar = crate::sim::lidar::LidarConfig { beams: self.beams, range: self.range_m };

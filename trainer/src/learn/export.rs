@@ -8,7 +8,7 @@
 //! action's meaning and motion model, dt, the class it drives, the exit indexing and versions.
 
 use super::net::{values, Policy, Shape};
-use crate::sim::obs::ObsLayout;
+use crate::sim::obs::{ObsLayout, SimRules};
 use crate::sim::routes::Routes;
 use anyhow::{Context, Result};
 use std::path::Path;
@@ -81,10 +81,26 @@ pub fn policy_onnx(policy: &Policy, layout: &ObsLayout, meta: &[(&str, &str)]) -
     g.build(17, "vibe-train", meta).map_err(|e| anyhow::anyhow!("building the policy graph: {e}"))
 }
 
+/// Where an exported policy came from (the sidecar's `training` key).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Provenance<'a> {
+    /// The algorithm's name.
+    pub algorithm: &'a str,
+    /// The training seed.
+    pub seed: u64,
+    /// The epochs its weights were trained for.
+    pub epochs: usize,
+}
+
 /// The sidecar document: the observation layout plus what a simulator needs to drive an agent.
-pub fn sidecar(layout: &ObsLayout, routes: &Routes, algorithm: &str, seed: u64, epochs: usize) -> serde_json::Value {
+/// `layout` (the layout itself, machine-readable) and `simulator` (the goal and off-road rules)
+/// are what `vibe-policy` reads; the rest says the same in words.
+pub fn sidecar(layout: &ObsLayout, routes: &Routes, rules: SimRules, from: Provenance) -> serde_json::Value {
+    let Provenance { algorithm, seed, epochs } = from;
     let mut v = serde_json::to_value(layout.sidecar()).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
+        o.insert("layout".into(), serde_json::to_value(layout).unwrap_or_default());
+        o.insert("simulator".into(), serde_json::to_value(rules).unwrap_or_default());
         if !layout.route_ahead_m.is_empty() {
             o.insert("routes".into(), serde_json::to_value(routes.to_file()).unwrap_or_default());
         }
@@ -108,16 +124,15 @@ pub fn write(
     policy: &Policy,
     layout: &ObsLayout,
     routes: &Routes,
+    rules: SimRules,
     path: &Path,
-    algorithm: &str,
-    seed: u64,
-    epochs: usize,
+    from: Provenance,
 ) -> Result<()> {
     let dt = format!("{}", layout.dt);
-    let model = policy_onnx(policy, layout, &[("vibe.algorithm", algorithm), ("vibe.dt_s", &dt)])?;
+    let model = policy_onnx(policy, layout, &[("vibe.algorithm", from.algorithm), ("vibe.dt_s", &dt)])?;
     vibe_shared::output::write_atomic(path, &model.to_bytes())?;
     let side = path.with_extension("json");
-    let text = serde_json::to_string_pretty(&sidecar(layout, routes, algorithm, seed, epochs))?;
+    let text = serde_json::to_string_pretty(&sidecar(layout, routes, rules, from))?;
     vibe_shared::output::write_atomic(&side, text.as_bytes())?;
     Ok(())
 }

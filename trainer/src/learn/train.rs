@@ -692,15 +692,8 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
     }
     bar.finish_and_clear();
     nets.policy.vs.save(req.out.join("policy.ot"))?;
-    super::export::write(
-        &nets.policy,
-        &layout,
-        &routes,
-        &req.out.join("policy.onnx"),
-        alg.name(),
-        req.seed,
-        state.epoch,
-    )?;
+    let from = super::export::Provenance { algorithm: alg.name(), seed: req.seed, epochs: state.epoch };
+    super::export::write(&nets.policy, &layout, &routes, cfg.sim.rules(), &req.out.join("policy.onnx"), from)?;
     Ok(Trained {
         policy: nets.policy,
         epochs: state.epoch,

@@ -1,0 +1,1 @@
+//! The C ABI (see `include/vibe_policy.h`).

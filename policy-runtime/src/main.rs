@@ -1,0 +1,105 @@
+//! `vibe-policy`: drive a recorded window with an exported policy through the runtime (the
+//! reference a simulator integration is checked against).
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Run an exported vibe policy (policy.onnx + policy.json) outside the trainer, with exactly the
+/// trainer's observation and motion code and ONNX Runtime for the network.
+#[derive(Parser, Debug)]
+#[command(name = "vibe-policy", version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Drive every vehicle of a recorded window with the policy, as `vibe-train rollout` does
+    /// (vehicles enter at their first row, others are replayed, a vehicle leaves after its last row
+    /// or at its goal), and write the simulated trajectories in rollout's columns.
+    Rollout {
+        /// The exported policy (its .json sidecar beside it).
+        #[arg(long)]
+        policy: PathBuf,
+        /// The scene map (GeoJSON) the policy was trained on.
+        #[arg(long)]
+        scene: PathBuf,
+        /// The window: trajectory CSV.
+        #[arg(long)]
+        window: PathBuf,
+        /// Keep a vehicle that reaches its goal early driving until its last recorded row.
+        #[arg(long)]
+        stay_at_goal: bool,
+        /// A rollout of the same window to follow (e.g. `vibe-train rollout`'s CSV): before every
+        /// step each driven vehicle is put at that rollout's state, and the distance from where
+        /// the policy's step takes it to where the rollout has it next is reported (the same
+        /// observation, action and motion, without the closed loop's amplification).
+        #[arg(long)]
+        follow: Option<PathBuf>,
+        /// ONNX Runtime intra-op threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Where to write the rollout CSV.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Rollout { policy, scene, window, stay_at_goal, follow, threads, out } => {
+            let started = std::time::Instant::now();
+            let mut rt = vibe_policy::Runtime::load_with_threads(&policy, &scene, threads)?;
+            let rec = vibe_policy::window::read_window(&window, &rt)?;
+            let reference = match &follow {
+                Some(path) => {
+                    let table = vibe_shared::formats::trajectory::read_trajectories(path)?;
+                    let points: Vec<_> = table.points().copied().collect();
+                    Some(vibe_policy::window::reference(&points))
+                }
+                None => None,
+            };
+            let rolled = vibe_policy::window::drive_following(&mut rt, &rec, !stay_at_goal, reference.as_ref())?;
+            if let Some(path) = &follow {
+                let mut e = rolled.step_error_m.clone();
+                e.sort_by(f64::total_cmp);
+                let q = |p: f64| e.get(((e.len().max(1) - 1) as f64 * p).round() as usize).copied().unwrap_or(f64::NAN);
+                vibe_shared::outln!(
+                    "following {}: one-step position error over {} steps: median {:.1e} m, p99 {:.1e} m, max {:.1e} m; {} steps above 1e-4 m",
+                    path.display(),
+                    e.len(),
+                    q(0.5),
+                    q(0.99),
+                    q(1.0),
+                    e.iter().filter(|&&v| v > 1e-4).count()
+                )?;
+            }
+            let label = format!("vibe-policy:{}", rt.sidecar().algorithm);
+            vibe_policy::window::write(&out, &rolled, &label)?;
+            let controlled = rolled.controlled.iter().filter(|&&c| c).count();
+            vibe_shared::outln!(
+                "{}: {} frames from {}, {} vehicles driven ({} agent-steps) in {:.2} s; wrote {}",
+                window.display(),
+                rec.frames(),
+                rec.first_frame,
+                rolled.driven,
+                controlled,
+                started.elapsed().as_secs_f64(),
+                out.display()
+            )?;
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
