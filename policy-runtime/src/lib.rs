@@ -236,6 +236,9 @@ impl Runtime {
 
     /// As [`Self::load`], with `threads` ONNX Runtime intra-op threads.
     pub fn load_with_threads(policy: &Path, scene: &Path, threads: usize) -> Result<Self, Error> {
+        if !policy.is_file() {
+            return Err(Error::file(policy, "not found"));
+        }
         let sidecar = Sidecar::of_policy(policy)?;
         let network = Network::load(policy, &sidecar, threads)?;
         let scene_file =
