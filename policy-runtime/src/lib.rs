@@ -35,6 +35,7 @@
 
 #![warn(missing_docs)]
 
+pub mod bench;
 pub mod ffi;
 pub mod window;
 
@@ -162,6 +163,8 @@ pub struct Network {
     input: String,
     len: usize,
     out: Vec<f32>,
+    /// Time spent in ONNX Runtime (for the benchmark).
+    pub(crate) spent: std::time::Duration,
 }
 
 impl Network {
@@ -175,7 +178,8 @@ impl Network {
         if input.as_deref() != Some(sidecar.input.as_str()) {
             return Err(Error::file(model, format!("its input is {input:?}, the sidecar says {:?}", sidecar.input)));
         }
-        Ok(Self { session, input: sidecar.input.clone(), len: sidecar.layout.len(), out: Vec::new() })
+        let (input, len) = (sidecar.input.clone(), sidecar.layout.len());
+        Ok(Self { session, input, len, out: Vec::new(), spent: std::time::Duration::ZERO })
     }
 
     /// The actions (`(forward, left)` metres) of `n` observations laid end to end in `obs`.
@@ -184,6 +188,7 @@ impl Network {
         if n == 0 {
             return Ok(&self.out);
         }
+        let started = std::time::Instant::now();
         let input = ort::value::TensorRef::from_array_view(([n, self.len], obs))
             .map_err(|e| Error::Onnx(format!("input tensor: {e}")))?;
         let outputs = self
@@ -198,6 +203,7 @@ impl Network {
             )));
         }
         self.out.extend_from_slice(values);
+        self.spent += started.elapsed();
         Ok(&self.out)
     }
 }
@@ -220,7 +226,7 @@ pub struct AgentStep {
 /// An exported policy driving agents in a scene (see the crate notes).
 pub struct Runtime {
     world: OpenWorld,
-    network: Network,
+    pub(crate) network: Network,
     sidecar: Sidecar,
     obs: Vec<f32>,
     actions: Vec<[f64; 2]>,
@@ -277,6 +283,11 @@ impl Runtime {
             sidecar.rules.goal_radius_m,
         );
         Ok(Self { world, network, sidecar, obs: Vec::new(), actions: Vec::new(), report: Vec::new() })
+    }
+
+    /// Stop driving everyone and forget the past frames (a new episode, a new window).
+    pub fn clear(&mut self) {
+        self.world.clear();
     }
 
     /// Seconds per step.

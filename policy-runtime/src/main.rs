@@ -14,21 +14,37 @@ struct Cli {
     command: Command,
 }
 
+/// What both commands drive: a policy, its scene, a recorded window.
+#[derive(clap::Args, Debug)]
+struct Inputs {
+    /// The exported policy (its .json sidecar beside it).
+    #[arg(long)]
+    policy: PathBuf,
+    /// The scene map (GeoJSON) the policy was trained on.
+    #[arg(long)]
+    scene: PathBuf,
+    /// The window: trajectory CSV.
+    #[arg(long)]
+    window: PathBuf,
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Agent-steps per second of the runtime (observations, batched ONNX inference, motion) on a
+    /// recorded window, beside the trainer's simulator core driven by the same network, one thread.
+    Bench {
+        #[command(flatten)]
+        inputs: Inputs,
+        /// How many times each world drives the window.
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+    },
     /// Drive every vehicle of a recorded window with the policy, as `vibe-train rollout` does
     /// (vehicles enter at their first row, others are replayed, a vehicle leaves after its last row
     /// or at its goal), and write the simulated trajectories in rollout's columns.
     Rollout {
-        /// The exported policy (its .json sidecar beside it).
-        #[arg(long)]
-        policy: PathBuf,
-        /// The scene map (GeoJSON) the policy was trained on.
-        #[arg(long)]
-        scene: PathBuf,
-        /// The window: trajectory CSV.
-        #[arg(long)]
-        window: PathBuf,
+        #[command(flatten)]
+        inputs: Inputs,
         /// Keep a vehicle that reaches its goal early driving until its last recorded row.
         #[arg(long)]
         stay_at_goal: bool,
@@ -49,7 +65,26 @@ enum Command {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Rollout { policy, scene, window, stay_at_goal, follow, threads, out } => {
+        Command::Bench { inputs: Inputs { policy, scene, window }, repeat } => {
+            let mut rt = vibe_policy::Runtime::load_with_threads(&policy, &scene, 1)?;
+            let rec = std::sync::Arc::new(vibe_policy::window::read_window(&window, &rt)?);
+            let mut net = vibe_policy::Network::load(&policy, rt.sidecar(), 1)?;
+            // once each first (warm caches, ONNX Runtime's first-run allocations)
+            vibe_policy::bench::runtime(&mut rt, &rec, 1)?;
+            vibe_policy::bench::recording_world(&rt, &mut net, &rec, 1)?;
+            let env = vibe_policy::bench::recording_world(&rt, &mut net, &rec, repeat)?;
+            let ours = vibe_policy::bench::runtime(&mut rt, &rec, repeat)?;
+            vibe_shared::outln!(
+                "{} ({} frames, {} repeats), one thread, ONNX Runtime {}:\n",
+                window.display(),
+                rec.frames(),
+                repeat,
+                vibe_ort::ORT_VERSION
+            )?;
+            vibe_shared::out!("{}", vibe_policy::bench::table(&ours, &env))?;
+            Ok(())
+        }
+        Command::Rollout { inputs: Inputs { policy, scene, window }, stay_at_goal, follow, threads, out } => {
             let started = std::time::Instant::now();
             let mut rt = vibe_policy::Runtime::load_with_threads(&policy, &scene, threads)?;
             let rec = vibe_policy::window::read_window(&window, &rt)?;

@@ -22,6 +22,8 @@ pub struct Rollout {
     pub controlled: Vec<bool>,
     /// Vehicles driven.
     pub driven: usize,
+    /// Agent-steps taken (driven agents summed over the steps).
+    pub agent_steps: u64,
     /// The window's first frame.
     pub start: u32,
     /// Following a reference ([`drive_following`]): for each step, the largest distance between
@@ -127,6 +129,7 @@ pub fn drive_following(
             }
         }
         let steps = rt.step(&others, &entering)?;
+        out.agent_steps += steps.len() as u64;
         let mut arrived = Vec::new();
         let mut worst = 0.0f64;
         for s in steps {

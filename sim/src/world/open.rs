@@ -205,6 +205,15 @@ impl OpenWorld {
         }
     }
 
+    /// Forget every agent and every past frame (a new episode).
+    pub fn clear(&mut self) {
+        self.agents.clear();
+        self.order.clear();
+        self.past.clear();
+        self.crowd.clear();
+        self.frames = 0;
+    }
+
     /// The observation layout.
     pub fn layout(&self) -> &ObsLayout {
         &self.layout
