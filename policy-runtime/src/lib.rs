@@ -36,6 +36,7 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod cli;
 pub mod ffi;
 pub mod window;
 

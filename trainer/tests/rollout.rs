@@ -27,7 +27,8 @@ fn rollout_keeps_the_windows_tracks_and_frames() {
             policy: policy.into(),
             seed: None,
             after_goal: AfterGoal::Leave,
-            out: out.clone(),
+            from: None,
+            out: Some(out.clone()),
         };
         run_rollout(&a).unwrap();
         let t = read_trajectories(&out).unwrap();
@@ -52,7 +53,8 @@ fn rollout_keeps_the_windows_tracks_and_frames() {
         policy: "builtin:expert".into(),
         seed: None,
         after_goal: AfterGoal::Leave,
-        out: dir.path().join("x.csv"),
+        from: None,
+        out: Some(dir.path().join("x.csv")),
     };
     let e = format!("{:#}", run_rollout(&a).unwrap_err());
     assert!(e.contains("bad.csv"), "{e}");
@@ -62,8 +64,60 @@ fn rollout_keeps_the_windows_tracks_and_frames() {
         policy: dir.path().join("nope").display().to_string(),
         seed: None,
         after_goal: AfterGoal::Leave,
-        out: dir.path().join("x.csv"),
+        from: None,
+        out: Some(dir.path().join("x.csv")),
     };
     let e = format!("{:#}", run_rollout(&a).unwrap_err());
     assert!(e.contains("nope") && !e.contains('\n'), "{e}");
+}
+
+/// Trajectories simulated elsewhere (`--from`) are scored by the rule the simulator scores its
+/// own: scoring a rollout's own rows gives its counts back; a bad `controlled` field names the line.
+#[test]
+fn rollout_scores_trajectories_made_elsewhere() {
+    use std::sync::Arc;
+    use vibe_trainer::eval::protocol::{score_rows, simulate as roll, ConstantVelocityDriver, LinearDriver};
+    use vibe_trainer::sim::record::Recording;
+    use vibe_trainer::sim::world::{SceneIndex, SimConfig};
+    let dir = tempfile::tempdir().unwrap();
+    let pts = simulate(ExpertConfig { seed: 8, duration_s: 60.0, ..Default::default() }).unwrap();
+    let scene = Arc::new(SceneIndex::new(vibe_trainer::synth::builtin::scene(), Default::default()).unwrap());
+    let rec = Arc::new(Recording::new(&pts).unwrap());
+    let cfg = SimConfig::default();
+    for driver in
+        [&mut ConstantVelocityDriver::default() as &mut dyn vibe_trainer::eval::protocol::Driver, &mut LinearDriver]
+    {
+        let r = roll(&scene, &rec, cfg, AfterGoal::Leave, rec.first_frame, rec.frames(), driver).unwrap();
+        let s = score_rows(&scene, &rec, cfg, &r.points, &r.controlled).unwrap();
+        assert_eq!((s.driven, s.finished, s.failed), (r.driven, r.finished, r.failed), "{}", driver.label());
+        assert!(r.driven > 5 && r.finished > 0);
+    }
+    // through the command line, and a bad file
+    let scene_file = dir.path().join("scene.geojson");
+    vibe_shared::formats::scene::write_scene(&scene_file, &vibe_trainer::synth::builtin::scene()).unwrap();
+    let window = dir.path().join("window.csv");
+    write_trajectories(&window, &TrajectoryTable::from_points(pts)).unwrap();
+    let out = dir.path().join("cv.csv");
+    let args = |from: Option<std::path::PathBuf>, out: Option<std::path::PathBuf>| RolloutArgs {
+        scene: scene_file.clone(),
+        window: window.clone(),
+        policy: "builtin:cv".into(),
+        seed: None,
+        after_goal: AfterGoal::Leave,
+        from,
+        out,
+    };
+    run_rollout(&args(None, Some(out.clone()))).unwrap();
+    run_rollout(&args(Some(out.clone()), None)).unwrap();
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    let mut fields: Vec<&str> = lines[3].split(',').collect();
+    assert_eq!(lines[0].split(',').nth(11), Some("controlled"));
+    fields[11] = "yes";
+    let broken = fields.join(",");
+    lines[3] = &broken;
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(&bad, lines.join("\n")).unwrap();
+    let e = format!("{:#}", run_rollout(&args(Some(bad), None)).unwrap_err());
+    assert!(e.contains("bad.csv:4: field `controlled`"), "{e}");
 }

@@ -4,7 +4,7 @@
 //! [`super::run`].
 
 use super::metrics::{compare, samples};
-use super::protocol::{simulate, write_rollout, AfterGoal, DEFAULT_WINDOW};
+use super::protocol::{score_rows, simulate, write_rollout, AfterGoal, DEFAULT_WINDOW};
 use super::run::{check_layout, evaluate, markdown, read_scene_index, recording, EvalRequest, RunSource, Select};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
@@ -63,9 +63,14 @@ pub struct RolloutArgs {
     #[arg(long)]
     pub window: PathBuf,
     /// A training output folder, a .ot inside one, or builtin:expert / builtin:zero / builtin:cv /
-    /// builtin:linear.
+    /// builtin:linear. With --from, the run whose simulator settings (goal radius, off-road
+    /// tolerance) score the file, and its label.
     #[arg(long)]
     pub policy: String,
+    /// Score these simulated trajectories of the window instead of simulating (trajectory CSV with
+    /// a `controlled` column: `vibe-policy rollout`'s, or a simulator's such as the SUMO example's).
+    #[arg(long, value_name = "CSV")]
+    pub from: Option<PathBuf>,
     /// Draw actions from the policy's Gaussian with this seed (default: the mean action).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -74,9 +79,9 @@ pub struct RolloutArgs {
     #[arg(long, value_enum, default_value_t = AfterGoal::Leave)]
     pub after_goal: AfterGoal,
     /// Where to write the simulated trajectories (CSV, same columns plus controlled,
-    /// window_start, policy).
-    #[arg(long)]
-    pub out: PathBuf,
+    /// window_start, policy); not with --from.
+    #[arg(long, required_unless_present = "from", conflicts_with = "from")]
+    pub out: Option<PathBuf>,
 }
 
 impl From<&EvalArgs> for EvalRequest {
@@ -113,14 +118,44 @@ pub fn run_rollout(a: &RolloutArgs) -> Result<()> {
     let label = src.name();
     let spec = src.spec(None, &label)?;
     check_layout(&spec, &scene, &rec, cfg)?;
-    tch::set_num_threads(1);
-    let mut driver = spec.build(a.seed)?;
-    let rolled = simulate(&scene, &rec, cfg, a.after_goal, rec.first_frame, rec.frames(), driver.as_mut())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", a.window.display()))?;
-    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    write_rollout(&a.out, &rolled, rec.first_frame, &label)?;
+    let rolled = match &a.from {
+        Some(from) => {
+            let table = vibe_shared::formats::trajectory::read_trajectories(from)?;
+            let column = table.extra_columns.iter().position(|c| c == "controlled").with_context(|| {
+                format!("{}: no `controlled` column (1 for a driven vehicle's rows, 0 for the others)", from.display())
+            })?;
+            let mut controlled = Vec::with_capacity(table.rows.len());
+            for (i, r) in table.rows.iter().enumerate() {
+                controlled.push(match r.extra.get(column).map(String::as_str) {
+                    Some("1") => true,
+                    Some("0") => false,
+                    other => anyhow::bail!(
+                        "{}:{}: field `controlled` (track {}, frame {}): expected 0 or 1, got {:?}",
+                        from.display(),
+                        i + 2,
+                        r.point.track_id,
+                        r.point.frame_id,
+                        other.unwrap_or("")
+                    ),
+                });
+            }
+            let points: Vec<_> = table.points().copied().collect();
+            score_rows(&scene, &rec, cfg, &points, &controlled)
+                .map_err(|e| anyhow::anyhow!("{}: {e:#}", from.display()))?
+        }
+        None => {
+            tch::set_num_threads(1);
+            let mut driver = spec.build(a.seed)?;
+            let rolled = simulate(&scene, &rec, cfg, a.after_goal, rec.first_frame, rec.frames(), driver.as_mut())
+                .map_err(|e| anyhow::anyhow!("{}: {e}", a.window.display()))?;
+            let out = a.out.as_deref().context("--out")?;
+            if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            }
+            write_rollout(out, &rolled, rec.first_frame, &label)?;
+            rolled
+        }
+    };
     let data = samples(&super::protocol::data_points(&rec, rec.first_frame, rec.frames()), &scene, rec.dt);
     let sim = samples(&rolled.points, &scene, rec.dt);
     let m = compare(&data, &sim, &super::metrics::Grids::of(&scene));
@@ -148,6 +183,10 @@ pub fn run_rollout(a: &RolloutArgs) -> Result<()> {
         rec.starts_off_road.len(),
         scene.offroad_tolerance_m
     )?;
-    vibe_shared::outln!("wrote {}", a.out.display())?;
+    match (&a.from, &a.out) {
+        (Some(from), _) => vibe_shared::outln!("scored {}", from.display())?,
+        (None, Some(out)) => vibe_shared::outln!("wrote {}", out.display())?,
+        (None, None) => {}
+    }
     Ok(())
 }

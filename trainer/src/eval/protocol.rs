@@ -52,7 +52,7 @@ use std::sync::Arc;
 use vibe_shared::formats::scene::Bounds;
 use vibe_shared::formats::trajectory::{write_trajectories, TrajectoryRow, TrajectoryTable};
 use vibe_shared::rng::SplitMix64;
-use vibe_shared::TrajectoryPoint;
+use vibe_shared::{GroundPoint, TrajectoryPoint};
 
 /// The paper's window length, steps (frames).
 pub const DEFAULT_WINDOW: usize = 4000;
@@ -487,6 +487,53 @@ pub fn simulate(
         out.failed += (!ep.reached || ep.left_map) as usize;
     }
     out.overflow = env.overflow;
+    Ok(out)
+}
+
+/// Score simulated trajectories made elsewhere (the policy runtime, a simulator) of the window
+/// `rec` as [`simulate`] scores its own: `points` are every road user's rows, `controlled[i]`
+/// says whether row `i` is a driven vehicle's. A driven vehicle reached its goal when one of its
+/// rows is within reach of the goal its recorded end gives (`cfg`); it failed when it did not or
+/// left the map's bounds. The error names a driven track the window does not have.
+pub fn score_rows(
+    scene: &Arc<SceneIndex>,
+    rec: &Recording,
+    cfg: SimConfig,
+    points: &[TrajectoryPoint],
+    controlled: &[bool],
+) -> Result<Rolled> {
+    let bounds = map_bounds(scene, rec);
+    let mut eps: BTreeMap<u32, Episode> = BTreeMap::new();
+    for (p, _) in points.iter().zip(controlled).filter(|(_, &c)| c) {
+        let track = match eps.get(&p.track_id) {
+            Some(ep) => ep.track,
+            None => rec
+                .track_index(p.track_id)
+                .with_context(|| format!("driven track {} (frame {}) is not in the window", p.track_id, p.frame_id))?,
+        };
+        let t = &rec.tracks[track];
+        let last = t.states.last().expect("tracks have states").position();
+        let (goal, reach) = scene.goal_and_reach(last, &cfg);
+        let here = GroundPoint::new(p.x, p.y);
+        let ep = eps.entry(p.track_id).or_insert(Episode { track, reached: false, left_map: false });
+        ep.reached |= scene.within_reach(goal, here, reach);
+        if let Some(b) = &bounds {
+            ep.left_map |= !b.contains(here);
+        }
+    }
+    let end = rec.last_frame();
+    let mut out = Rolled {
+        points: points.to_vec(),
+        controlled: controlled.to_vec(),
+        driven: eps.len(),
+        finished: 0,
+        failed: 0,
+        overflow: 0,
+    };
+    for ep in eps.values().filter(|ep| rec.tracks[ep.track].last_frame() <= end) {
+        out.finished += 1;
+        out.failed += (!ep.reached || ep.left_map) as usize;
+    }
     Ok(out)
 }
 
