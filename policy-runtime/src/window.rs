@@ -55,6 +55,124 @@ pub fn drive(rt: &mut Runtime, rec: &Recording, leave_at_goal: bool) -> Result<R
     drive_following(rt, rec, leave_at_goal, None)
 }
 
+/// One frame of a window as a simulator loop needs it ([`Feed::frame`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Frame {
+    /// The frame.
+    pub frame: u32,
+    /// Driven vehicles whose recording ended before this frame: they leave now (stop driving
+    /// them and take them out of the simulator).
+    pub ended: Vec<u64>,
+    /// The road users the simulator moves as recorded (pedestrians, cyclists, and vehicles not
+    /// driven), at their recorded states now.
+    pub others: Vec<RoadUser>,
+    /// The vehicles the policy drives from now on, at their recorded states now.
+    pub entering: Vec<AgentSpec>,
+    /// Every road user's row of this frame (driven ones at their state as the loop reported it),
+    /// and whether it is driven.
+    pub rows: Vec<(TrajectoryPoint, bool)>,
+}
+
+/// The bookkeeping of a window driven by a loop: who enters, who is replayed, who leaves, by
+/// the rules of [`drive`]. [`drive`] uses it; so does the SUMO example (through the Python
+/// module), so the two loops cannot differ.
+#[derive(Debug, Clone)]
+pub struct Feed<R: std::ops::Deref<Target = Recording>> {
+    rec: R,
+    /// id → (track, state now).
+    driven: BTreeMap<u64, (usize, State)>,
+    left: BTreeSet<usize>,
+    next: u32,
+    /// Vehicles handed to the policy so far.
+    pub driven_total: usize,
+}
+
+impl<R: std::ops::Deref<Target = Recording>> Feed<R> {
+    /// A feed from the window's first frame (`rec`: a `&Recording`, or an `Arc` to own it).
+    pub fn new(rec: R) -> Self {
+        let next = rec.first_frame;
+        Self { rec, driven: BTreeMap::new(), left: BTreeSet::new(), next, driven_total: 0 }
+    }
+
+    /// The window's first and last frames.
+    pub fn frames(&self) -> (u32, u32) {
+        (self.rec.first_frame, self.rec.last_frame())
+    }
+
+    /// Where driven vehicle `id` is now (the loop says so after each step).
+    pub fn moved(&mut self, id: u64, state: State) {
+        if let Some(d) = self.driven.get_mut(&id) {
+            d.1 = state;
+        }
+    }
+
+    /// Driven vehicle `id` reached its goal and leaves (from the next frame on).
+    pub fn arrived(&mut self, id: u64) {
+        if let Some((t, _)) = self.driven.remove(&id) {
+            self.left.insert(t);
+        }
+    }
+
+    /// The state of driven vehicle `id` as the feed has it.
+    pub fn state(&self, id: u64) -> Option<State> {
+        self.driven.get(&id).map(|d| d.1)
+    }
+
+    /// The track of driven vehicle `id`.
+    pub fn track(&self, id: u64) -> Option<u32> {
+        self.driven.get(&id).map(|d| self.rec.tracks[d.0].id)
+    }
+
+    /// The next frame (`None` after the last), with `rt` for the goals of entering vehicles.
+    pub fn frame(&mut self, rt: &Runtime) -> Option<Frame> {
+        let Self { rec, driven, left, next, driven_total } = self;
+        let rec: &Recording = rec;
+        let f = *next;
+        if f > rec.last_frame() {
+            return None;
+        }
+        *next += 1;
+        let mut out = Frame { frame: f, ..Frame::default() };
+        // after its recorded last row a driven vehicle leaves
+        out.ended = driven.iter().filter(|(_, (t, _))| rec.tracks[*t].last_frame() < f).map(|(&id, _)| id).collect();
+        for id in &out.ended {
+            if let Some((t, _)) = driven.remove(id) {
+                left.insert(t);
+            }
+        }
+        let user = |t: usize, s: State| {
+            let tr = &rec.tracks[t];
+            RoadUser { id: u64::from(tr.id), class: tr.class, length: tr.length, width: tr.width, state: s }
+        };
+        for &t in rec.active(f) {
+            let t = t as usize;
+            let tr = &rec.tracks[t];
+            let id = u64::from(tr.id);
+            if left.contains(&t) {
+                continue;
+            }
+            if let Some(&(_, s)) = driven.get(&id) {
+                out.rows.push((rec.point(t, f, &s), true));
+                continue;
+            }
+            let s = *tr.at(f).expect("active");
+            let enters = tr.class.is_vehicle() && (f == rec.first_frame || tr.first_frame == f);
+            out.rows.push((rec.point(t, f, &s), enters));
+            if enters {
+                let last = tr.states.last().expect("tracks have states").position();
+                let (goal, reach) = rt.goal_of_end(last);
+                let pace = Some(tr.pace(f, rec.dt)).filter(|_| rt.sidecar().layout.pace);
+                out.entering.push(AgentSpec { user: user(t, s), goal, reach_m: Some(reach), pace });
+                driven.insert(id, (t, s));
+                *driven_total += 1;
+            } else {
+                out.others.push(user(t, s));
+            }
+        }
+        Some(out)
+    }
+}
+
 /// [`drive`], with every driven agent put back at `reference`'s state before each step (where
 /// the reference has it): each step is then the policy's one step from the reference's state,
 /// and [`Rollout::step_error_m`] says how far that step lands from the reference's next state.
@@ -66,81 +184,43 @@ pub fn drive_following(
     leave_at_goal: bool,
     reference: Option<&Reference>,
 ) -> Result<Rollout, Error> {
-    let (start, end) = (rec.first_frame, rec.last_frame());
-    let user = |t: usize, s: State| {
-        let tr = &rec.tracks[t];
-        RoadUser { id: u64::from(tr.id), class: tr.class, length: tr.length, width: tr.width, state: s }
-    };
-    let mut out = Rollout { start, ..Rollout::default() };
-    // driven agents: id → (track, state now)
-    let mut driven: BTreeMap<u64, (usize, State)> = BTreeMap::new();
-    let mut left: BTreeSet<usize> = BTreeSet::new();
-    let (mut others, mut entering) = (Vec::new(), Vec::new());
-    for f in start..=end {
-        // after its recorded last row a driven vehicle leaves
-        let ended: Vec<u64> =
-            driven.iter().filter(|(_, (t, _))| rec.tracks[*t].last_frame() < f).map(|(&id, _)| id).collect();
-        for id in ended {
-            rt.remove(id);
-            if let Some((t, _)) = driven.remove(&id) {
-                left.insert(t);
-            }
+    let mut out = Rollout { start: rec.first_frame, ..Rollout::default() };
+    let mut feed = Feed::new(rec);
+    let end = rec.last_frame();
+    while let Some(fr) = feed.frame(rt) {
+        let f = fr.frame;
+        for id in &fr.ended {
+            rt.remove(*id);
         }
-        others.clear();
-        entering.clear();
-        for &t in rec.active(f) {
-            let t = t as usize;
-            let tr = &rec.tracks[t];
-            let id = u64::from(tr.id);
-            if left.contains(&t) {
-                continue;
-            }
-            if let Some(&(_, s)) = driven.get(&id) {
-                out.points.push(rec.point(t, f, &s));
-                out.controlled.push(true);
-                continue;
-            }
-            let s = *tr.at(f).expect("active");
-            let enters = tr.class.is_vehicle() && (f == start || tr.first_frame == f);
-            out.points.push(rec.point(t, f, &s));
-            out.controlled.push(enters);
-            if enters {
-                let last = tr.states.last().expect("tracks have states").position();
-                let (goal, reach) = rt.goal_of_end(last);
-                let pace = Some(tr.pace(f, rec.dt)).filter(|_| rt.sidecar().layout.pace);
-                entering.push(AgentSpec { user: user(t, s), goal, reach_m: Some(reach), pace });
-                driven.insert(id, (t, s));
-                out.driven += 1;
-            } else {
-                others.push(user(t, s));
-            }
+        for (p, c) in &fr.rows {
+            out.points.push(*p);
+            out.controlled.push(*c);
         }
         if f == end {
             break;
         }
         if let Some(r) = reference {
-            for (&id, (t, s)) in driven.iter_mut() {
-                if let Some(&want) = r.get(&(rec.tracks[*t].id, f)) {
-                    if want != *s && !entering.iter().any(|e| e.user.id == id) {
+            for (id, track) in rt.agents().map(|(id, _)| (id, feed.track(id))).collect::<Vec<_>>() {
+                let (Some(track), Some(now)) = (track, feed.state(id)) else { continue };
+                if let Some(&want) = r.get(&(track, f)) {
+                    if want != now && !fr.entering.iter().any(|e| e.user.id == id) {
                         rt.place(id, want)?;
-                        *s = want;
+                        feed.moved(id, want);
                     }
                 }
             }
         }
-        let steps = rt.step(&others, &entering)?;
+        let steps = rt.step(&fr.others, &fr.entering)?;
         out.agent_steps += steps.len() as u64;
         let mut arrived = Vec::new();
         let mut worst = 0.0f64;
         for s in steps {
-            if let (Some(r), Some(&(t, _))) = (reference, driven.get(&s.id)) {
-                if let Some(want) = r.get(&(rec.tracks[t].id, f + 1)) {
+            if let (Some(r), Some(track)) = (reference, feed.track(s.id)) {
+                if let Some(want) = r.get(&(track, f + 1)) {
                     worst = worst.max((want.x - s.state.x).hypot(want.y - s.state.y));
                 }
             }
-            if let Some(d) = driven.get_mut(&s.id) {
-                d.1 = s.state;
-            }
+            feed.moved(s.id, s.state);
             if leave_at_goal && s.sensed.goal {
                 arrived.push(s.id);
             }
@@ -150,11 +230,10 @@ pub fn drive_following(
         }
         for id in arrived {
             rt.remove(id);
-            if let Some((t, _)) = driven.remove(&id) {
-                left.insert(t);
-            }
+            feed.arrived(id);
         }
     }
+    out.driven = feed.driven_total;
     Ok(out)
 }
 
