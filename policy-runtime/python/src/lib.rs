@@ -15,7 +15,10 @@ use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyRuntimeError, PyValueEr
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
+use std::sync::Arc;
+use vibe_policy::window::Feed;
 use vibe_policy::{AgentSpec, Error, GoalSpec, GroundPoint, RoadUser, RoadUserClass, State};
+use vibe_sim::record::Recording;
 
 fn py_err(e: Error) -> PyErr {
     let message = e.to_string();
@@ -72,6 +75,105 @@ fn spec(d: &Bound<'_, PyDict>) -> PyResult<AgentSpec> {
         _ => return Err(PyValueError::new_err(format!("{what}: give exactly one of `goal_exit` and `goal_point`"))),
     };
     Ok(AgentSpec { user, goal, reach_m: optional(d, "reach_m", &what)?, pace: optional(d, "pace", &what)? })
+}
+
+fn user_dict<'py>(py: Python<'py>, u: &RoadUser) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("id", u.id)?;
+    d.set_item("class", u.class.name())?;
+    d.set_item("length", u.length)?;
+    d.set_item("width", u.width)?;
+    let s = &u.state;
+    for (k, v) in [("x", s.x), ("y", s.y), ("vx", s.vx), ("vy", s.vy), ("psi", s.psi)] {
+        d.set_item(k, v)?;
+    }
+    Ok(d)
+}
+
+fn spec_dict<'py>(py: Python<'py>, a: &AgentSpec) -> PyResult<Bound<'py, PyDict>> {
+    let d = user_dict(py, &a.user)?;
+    match a.goal {
+        GoalSpec::Exit(e) => d.set_item("goal_exit", e)?,
+        GoalSpec::Point(p) => d.set_item("goal_point", (p.x, p.y))?,
+    }
+    d.set_item("reach_m", a.reach_m)?;
+    d.set_item("pace", a.pace)?;
+    Ok(d)
+}
+
+/// A recorded window fed to a simulator loop by the rules `vibe-policy rollout` (and
+/// `vibe-train rollout`) drive it by: every vehicle enters at its first row in the window (those
+/// present at its start at once), pedestrians and others are replayed, a driven vehicle leaves
+/// after its last row or where it reaches its goal (tell the window with `arrived`).
+#[pyclass(unsendable, module = "vibe_policy")]
+struct Window {
+    feed: Feed<Arc<Recording>>,
+}
+
+#[pymethods]
+impl Window {
+    /// Read a window (trajectory CSV) for `runtime`'s scene.
+    #[new]
+    fn new(path: PathBuf, runtime: &Runtime) -> PyResult<Self> {
+        let rec = vibe_policy::window::read_window(&path, &runtime.rt).map_err(py_err)?;
+        Ok(Self { feed: Feed::new(Arc::new(rec)) })
+    }
+
+    /// The window's first and last frames.
+    #[getter]
+    fn frames(&self) -> (u32, u32) {
+        self.feed.frames()
+    }
+
+    /// The next frame as a dict, or None after the last: `frame`; `ended` (ids of driven
+    /// vehicles whose recording ended: they leave now); `others` (road users to move as
+    /// recorded, as dicts `Runtime.step` takes); `entering` (vehicles the policy drives from now
+    /// on); `rows` (every road user's row: track_id, frame_id, timestamp_ms, agent_type, x, y,
+    /// vx, vy, psi_rad, length, width, controlled; driven ones where the loop last said they are).
+    fn frame<'py>(&mut self, py: Python<'py>, runtime: &Runtime) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(fr) = self.feed.frame(&runtime.rt) else { return Ok(None) };
+        let d = PyDict::new(py);
+        d.set_item("frame", fr.frame)?;
+        d.set_item("ended", fr.ended.clone())?;
+        d.set_item("others", fr.others.iter().map(|u| user_dict(py, u)).collect::<PyResult<Vec<_>>>()?)?;
+        d.set_item("entering", fr.entering.iter().map(|a| spec_dict(py, a)).collect::<PyResult<Vec<_>>>()?)?;
+        let rows = fr
+            .rows
+            .iter()
+            .map(|(p, c)| {
+                let r = PyDict::new(py);
+                r.set_item("track_id", p.track_id)?;
+                r.set_item("frame_id", p.frame_id)?;
+                r.set_item("timestamp_ms", p.timestamp_ms)?;
+                r.set_item("agent_type", p.agent_type.name())?;
+                for (k, v) in [("x", p.x), ("y", p.y), ("vx", p.vx), ("vy", p.vy), ("psi_rad", p.psi_rad)] {
+                    r.set_item(k, v)?;
+                }
+                r.set_item("length", p.length)?;
+                r.set_item("width", p.width)?;
+                r.set_item("controlled", *c)?;
+                Ok(r)
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        d.set_item("rows", rows)?;
+        Ok(Some(d))
+    }
+
+    /// Driven vehicle `id` is now at this state (after a step, or where the simulator put it).
+    fn moved(&mut self, id: u64, x: f64, y: f64, vx: f64, vy: f64, psi: f64) {
+        self.feed.moved(id, State { x, y, vx, vy, psi });
+    }
+
+    /// Driven vehicle `id` reached its goal and leaves from the next frame on.
+    fn arrived(&mut self, id: u64) {
+        self.feed.arrived(id);
+    }
+
+    /// Vehicles handed to the policy so far.
+    #[getter]
+    fn driven(&self) -> usize {
+        self.feed.driven_total
+    }
 }
 
 /// An exported policy driving agents in a scene.
@@ -169,6 +271,7 @@ impl Runtime {
 #[pyo3(name = "vibe_policy")]
 fn vibe_policy_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Runtime>()?;
+    m.add_class::<Window>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -115,3 +115,21 @@ pub fn drive_in_rust(onnx: &Path, scene: &Path) -> String {
     }
     out
 }
+
+/// Two cars and a pedestrian for 4 s at 15 Hz, as trajectory CSV.
+pub fn window_csv() -> String {
+    let mut s = String::from("track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width\n");
+    for f in 0..60u32 {
+        let t = f64::from(f) / 15.0;
+        s += &format!("1,{f},{},car,{},-2,6,0,0,4.5,1.8\n", (t * 1000.0).round(), -40.0 + 6.0 * t);
+        if f >= 10 {
+            s += &format!(
+                "2,{f},{},car,-2,{},0,6,1.5707963267948966,4.5,1.8\n",
+                (t * 1000.0).round(),
+                -40.0 + 6.0 * (t - 0.667)
+            );
+        }
+        s += &format!("100,{f},{},pedestrian,{},-12,1.2,0,0,0.5,0.5\n", (t * 1000.0).round(), -5.0 + 1.2 * t);
+    }
+    s
+}
