@@ -1,6 +1,7 @@
 //! The trainer is not tied to the built-in scene: a Lanelet2 map (the format of INTERACTION,
 //! inD, rounD) and INTERACTION-format trajectory CSV at 10 Hz go through prepare → train → eval
-//! with no code change.
+//! with no code change, and its exported policy drives the test split in the policy runtime and
+//! inside SUMO (the network built from the routes learnt on this map).
 //!
 //! The map is the small INTERACTION-layout fixture of `shared/tests/fixtures` (a straight
 //! two-lane road, 80 m, eastbound lane y ∈ [1000, 1003.5], westbound [1003.5, 1007], two
@@ -121,7 +122,7 @@ fn a_lanelet2_map_and_interaction_csv_go_through_prepare_train_and_eval() {
 
     // eval on the held-out split, with model selection on the validation split
     let report = evaluate(&EvalRequest {
-        scene: scene_path,
+        scene: scene_path.clone(),
         test: prep.join("test.csv"),
         val: Some(prep.join("validation.csv")),
         runs,
@@ -140,4 +141,33 @@ fn a_lanelet2_map_and_interaction_csv_go_through_prepare_train_and_eval() {
     println!("expert replay joint JSD on the Lanelet2 scene: {joint:?}");
     assert!(joint.mean.is_some_and(|m| m < 0.01), "the expert replayed in this scene should match its data: {joint:?}");
     assert!(dir.path().join("eval/eval.json").exists() && dir.path().join("eval/eval.md").exists());
+
+    // the exported BC policy in the policy runtime and inside SUMO on the Lanelet2 scene
+    let onnx = dir.path().join("bc/policy.onnx");
+    let mut rt = vibe_policy::Runtime::load(&onnx, &scene_path).expect("the runtime loads the Lanelet2 policy");
+    let window = prep.join("test.csv");
+    let rec = vibe_policy::window::read_window(&window, &rt).unwrap();
+    let rolled = vibe_policy::window::drive(&mut rt, &rec, true).unwrap();
+    assert!(rolled.driven > 3, "{} vehicles driven", rolled.driven);
+    let reference = dir.path().join("runtime.csv");
+    vibe_policy::window::write(&reference, &rolled, "runtime").unwrap();
+    let python = std::env::var("VIBE_PYTHON").unwrap_or_else(|_| "python3".into());
+    let probe = std::process::Command::new(&python).args(["-c", "import sumo, traci, vibe_policy"]).output();
+    if !probe.as_ref().is_ok_and(|o| o.status.success()) {
+        assert!(!vibe_shared::testdata::in_ci(), "{python} cannot import sumo, traci and vibe_policy (scripts/setup)");
+        eprintln!("skipped the SUMO part: {python} cannot import sumo, traci and vibe_policy; run scripts/setup");
+        return;
+    }
+    let drive = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/sumo/drive.py");
+    let o = std::process::Command::new(&python)
+        .arg(drive)
+        .args(["--policy".as_ref(), onnx.as_os_str(), "--scene".as_ref(), scene_path.as_os_str()])
+        .args(["--window".as_ref(), window.as_os_str(), "--check".as_ref(), reference.as_os_str()])
+        .args(["--out".as_ref(), dir.path().join("sumo.csv").as_os_str()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    println!("{stdout}");
+    assert!(o.status.success(), "SUMO on the Lanelet2 scene: {}\n{stdout}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("0 in one only"), "{stdout}");
 }
