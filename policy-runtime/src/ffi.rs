@@ -137,7 +137,7 @@ fn set_error(message: String) {
 
 fn code_of(e: &Error) -> i32 {
     match e {
-        Error::File { .. } => VIBE_FILE,
+        Error::File { .. } | Error::Format(_) => VIBE_FILE,
         Error::Onnx(_) => VIBE_ONNX,
         Error::World(_) => VIBE_REFUSED,
     }

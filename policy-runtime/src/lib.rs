@@ -66,6 +66,10 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// A file in one of the shared formats is malformed or unreadable (the message names the
+    /// file, line and field).
+    #[error(transparent)]
+    Format(#[from] vibe_shared::FormatError),
     /// ONNX Runtime could not load or run the network.
     #[error("ONNX Runtime: {0}")]
     Onnx(String),
@@ -248,8 +252,7 @@ impl Runtime {
         }
         let sidecar = Sidecar::of_policy(policy)?;
         let network = Network::load(policy, &sidecar, threads)?;
-        let scene_file =
-            vibe_shared::formats::scene::read_scene(scene).map_err(|e| Error::file(scene, e.to_string()))?;
+        let scene_file = vibe_shared::formats::scene::read_scene(scene)?;
         Self::new(scene_file, sidecar, network, scene)
     }
 

@@ -42,7 +42,7 @@ pub fn reference(points: &[TrajectoryPoint]) -> Reference {
 /// Read a window (trajectory CSV) as the trainer's evaluation reads it, with the runtime's scene
 /// for the off-road check of the first rows.
 pub fn read_window(path: &Path, rt: &Runtime) -> Result<Recording, Error> {
-    let table = read_trajectories(path).map_err(|e| Error::file(path, e.to_string()))?;
+    let table = read_trajectories(path)?;
     let points: Vec<TrajectoryPoint> = table.points().copied().collect();
     let scene = rt.scene();
     Recording::with_checks(&points, Default::default(), Some((&scene.grid, scene.offroad_tolerance_m)))
@@ -249,5 +249,5 @@ pub fn write(path: &Path, rollout: &Rollout, policy: &str) -> Result<(), Error> 
         .collect();
     let table =
         TrajectoryTable { extra_columns: vec!["controlled".into(), "window_start".into(), "policy".into()], rows };
-    write_trajectories(path, &table).map_err(|e| Error::file(path, e.to_string()))
+    Ok(write_trajectories(path, &table)?)
 }

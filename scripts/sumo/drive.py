@@ -203,4 +203,8 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except (OSError, ValueError, RuntimeError, traci.exceptions.TraCIException) as e:
+        # one line naming the file or road user, not a traceback
+        sys.exit("drive.py: error: %s" % e)

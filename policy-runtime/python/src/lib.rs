@@ -25,6 +25,8 @@ fn py_err(e: Error) -> PyErr {
     match e {
         Error::File { path, .. } if !path.exists() => PyFileNotFoundError::new_err(message),
         Error::File { .. } => PyOSError::new_err(message),
+        Error::Format(f) if f.to_string().contains("No such file") => PyFileNotFoundError::new_err(message),
+        Error::Format(_) => PyValueError::new_err(message),
         Error::Onnx(_) => PyRuntimeError::new_err(message),
         Error::World(_) => PyValueError::new_err(message),
     }
