@@ -80,15 +80,38 @@ impl BBox {
     }
 }
 
+/// Why a `WxH` image size did not parse ([`parse_wxh_parts`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SizeError {
+    /// No `x` between two parts.
+    NotWxH,
+    /// The width is not a whole number (the parser's message).
+    BadWidth(String),
+    /// The height is not a whole number (the parser's message).
+    BadHeight(String),
+    /// A side outside the allowed range.
+    OutOfRange,
+}
+
 /// Parses an image size written `WxH` (`1280x720`; `X` also separates, spaces around the
-/// numbers are allowed), each side a whole number in `sides`. The error is one line that quotes
-/// the text.
-pub fn parse_wxh(text: &str, sides: std::ops::RangeInclusive<u32>) -> Result<(u32, u32), String> {
-    let (w, h) = text.split_once(['x', 'X']).ok_or_else(|| format!("`{text}`: expected WxH, e.g. 1280x720"))?;
-    match (w.trim().parse::<u32>(), h.trim().parse::<u32>()) {
-        (Ok(w), Ok(h)) if sides.contains(&w) && sides.contains(&h) => Ok((w, h)),
-        _ => Err(format!("`{text}`: width and height must be whole numbers from {} to {}", sides.start(), sides.end())),
+/// numbers are allowed), each side a whole number in `sides`; the caller words the error.
+pub fn parse_wxh_parts(text: &str, sides: std::ops::RangeInclusive<u32>) -> Result<(u32, u32), SizeError> {
+    let (w, h) = text.split_once(['x', 'X']).ok_or(SizeError::NotWxH)?;
+    let w: u32 = w.trim().parse().map_err(|e: std::num::ParseIntError| SizeError::BadWidth(e.to_string()))?;
+    let h: u32 = h.trim().parse().map_err(|e: std::num::ParseIntError| SizeError::BadHeight(e.to_string()))?;
+    if sides.contains(&w) && sides.contains(&h) {
+        Ok((w, h))
+    } else {
+        Err(SizeError::OutOfRange)
     }
+}
+
+/// [`parse_wxh_parts`] with a one-line error that quotes the text.
+pub fn parse_wxh(text: &str, sides: std::ops::RangeInclusive<u32>) -> Result<(u32, u32), String> {
+    parse_wxh_parts(text, sides.clone()).map_err(|e| match e {
+        SizeError::NotWxH => format!("`{text}`: expected WxH, e.g. 1280x720"),
+        _ => format!("`{text}`: width and height must be whole numbers from {} to {}", sides.start(), sides.end()),
+    })
 }
 
 #[cfg(test)]

@@ -62,8 +62,15 @@ pub const LANDMARK_MARGIN: f64 = 0.02;
 
 /// Parses `WxH` (e.g. `1920x1080`), each side 16 to [`MAX_IMAGE_SIDE`] pixels.
 pub fn parse_image_size(s: &str) -> Result<ImageSize> {
-    let (width, height) =
-        vibe_shared::geom::parse_wxh(s, 16..=MAX_IMAGE_SIDE).map_err(|e| anyhow::anyhow!("image size {e}"))?;
+    use vibe_shared::geom::SizeError;
+    let (width, height) = vibe_shared::geom::parse_wxh_parts(s, 16..=MAX_IMAGE_SIDE).map_err(|e| match e {
+        SizeError::NotWxH => anyhow::anyhow!("image size {s:?}: expected WxH, e.g. 1920x1080"),
+        SizeError::BadWidth(why) => anyhow::anyhow!("image size {s:?}: bad width: {why}"),
+        SizeError::BadHeight(why) => anyhow::anyhow!("image size {s:?}: bad height: {why}"),
+        SizeError::OutOfRange => {
+            anyhow::anyhow!("image size {s:?}: width and height must be between 16 and {MAX_IMAGE_SIDE} pixels")
+        }
+    })?;
     Ok(ImageSize { width, height })
 }
 
@@ -302,7 +309,7 @@ mod tests {
     fn image_sizes_no_camera_has_are_refused() {
         for bad in ["1x1", "4294967295x4294967295", "16385x720", "1280x15"] {
             let e = parse_image_size(bad).unwrap_err().to_string();
-            assert!(e.contains("from 16 to 16384"), "{bad}: {e}");
+            assert!(e.contains("between 16 and 16384 pixels"), "{bad}: {e}");
         }
         assert!(parse_image_size("16384x16").is_ok());
     }
