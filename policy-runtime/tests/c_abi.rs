@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{drive_in_rust, write_policy, CRATE};
+use common::{drive_in_rust, step_lines, write_policy, CRATE};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -60,15 +60,7 @@ fn c_drives_the_same_agents_as_rust() {
     let ran = Command::new(&exe).arg(&onnx).arg(&scene).env_remove("LD_LIBRARY_PATH").output().unwrap();
     let stdout = String::from_utf8_lossy(&ran.stdout);
     assert!(ran.status.success(), "drive.c failed: {}\n{stdout}", String::from_utf8_lossy(&ran.stderr));
-    let error = stdout.lines().find(|l| l.starts_with("error: ")).unwrap();
-    assert!(error.contains("/nonexistent/policy.onnx") && error.contains("not found"), "{error}");
-    let refused = stdout.lines().find(|l| l.starts_with("refused: ")).unwrap();
-    assert!(refused.contains("road user 100 appears twice"), "{refused}");
-    let from_c: String = stdout
-        .lines()
-        .filter(|l| !l.starts_with("error: ") && !l.starts_with("refused: "))
-        .map(|l| format!("{l}\n"))
-        .collect();
+    let from_c = step_lines(&stdout);
     let from_rust = drive_in_rust(&onnx, &scene);
     let rows = from_rust.lines().count();
     assert!(rows > 150, "{rows} rows");

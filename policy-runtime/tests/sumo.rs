@@ -6,20 +6,15 @@
 
 mod common;
 
-use common::{window_csv, write_policy, CRATE};
+use common::{python_with, window_csv, write_policy, CRATE};
 use std::path::Path;
 use std::process::Command;
 
 #[test]
 fn sumo_drives_the_window_as_the_runtime_does() {
-    let python = std::env::var("VIBE_PYTHON").unwrap_or_else(|_| "python3".into());
-    let probe = Command::new(&python).args(["-c", "import sumo, traci, vibe_policy"]).output();
-    if !probe.as_ref().is_ok_and(|o| o.status.success()) {
-        let why = probe.map_or_else(|e| e.to_string(), |o| String::from_utf8_lossy(&o.stderr).trim().to_string());
-        assert!(!vibe_shared::testdata::in_ci(), "{python} cannot import sumo, traci and vibe_policy: {why}");
-        eprintln!("skipped sumo_drives_the_window_as_the_runtime_does: {why}; run scripts/setup");
+    let Some(python) = python_with("sumo, traci, vibe_policy", "sumo_drives_the_window_as_the_runtime_does") else {
         return;
-    }
+    };
     let dir = tempfile::tempdir().unwrap();
     let (onnx, scene) = write_policy(dir.path());
     let window = dir.path().join("window.csv");

@@ -133,3 +133,31 @@ pub fn window_csv() -> String {
     }
     s
 }
+
+/// The project's Python (`$VIBE_PYTHON`) when it can import `modules`; `None` (the test is
+/// skipped, saying why) when it cannot, except under `CI=true`, where that fails the test.
+pub fn python_with(modules: &str, test: &str) -> Option<String> {
+    let python = std::env::var("VIBE_PYTHON").unwrap_or_else(|_| "python3".into());
+    let probe = std::process::Command::new(&python).args(["-c", &format!("import {modules}")]).output();
+    if probe.as_ref().is_ok_and(|o| o.status.success()) {
+        return Some(python);
+    }
+    let why = probe.map_or_else(|e| e.to_string(), |o| String::from_utf8_lossy(&o.stderr).trim().to_string());
+    assert!(!vibe_shared::testdata::in_ci(), "{python} cannot import {modules} (scripts/setup installs them): {why}");
+    eprintln!("skipped {test}: {python} cannot import {modules} ({why}); run scripts/setup");
+    None
+}
+
+/// The scenario's printout (drive.c's or drive.py's): checks its error and refusal lines and
+/// returns the step lines.
+pub fn step_lines(stdout: &str) -> String {
+    let error = stdout.lines().find(|l| l.starts_with("error: ")).expect("an error line");
+    assert!(error.contains("/nonexistent/policy.onnx") && error.contains("not found"), "{error}");
+    let refused = stdout.lines().find(|l| l.starts_with("refused: ")).expect("a refusal line");
+    assert!(refused.contains("road user 100 appears twice"), "{refused}");
+    stdout
+        .lines()
+        .filter(|l| !l.starts_with("error: ") && !l.starts_with("refused: "))
+        .map(|l| format!("{l}\n"))
+        .collect()
+}
