@@ -2,7 +2,7 @@
 //! inference, motion) on a recorded window, beside the trainer's simulator core (the recording
 //! world `Env`, driven by the same network) in the same run, on one thread.
 
-use crate::{window, Error, Network, Runtime};
+use crate::{window, Error, Runtime};
 use std::fmt::Write as _;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -39,31 +39,15 @@ pub fn runtime(rt: &mut Runtime, rec: &Recording, repeat: usize) -> Result<Timin
     Ok(Timing { agent_steps, elapsed: started.elapsed(), inference: rt.network.spent })
 }
 
-/// The trainer's recording world on `rec` with `net` choosing the actions, `repeat` times.
-pub fn recording_world(rt: &Runtime, net: &mut Network, rec: &Arc<Recording>, repeat: usize) -> Result<Timing, Error> {
-    let side = rt.sidecar();
-    let l = &side.layout;
-    let cfg = SimConfig {
-        lidar: l.lidar,
-        stack: l.stack,
-        exit_match_m: side.rules.exit_match_m,
-        goal_radius_m: side.rules.goal_radius_m,
-        end_on_collision: false,
-        release_at_goal: true,
-        route: !l.route_ahead_m.is_empty(),
-        motion: l.motion,
-        pace: l.pace,
-        path: l.path,
-    };
+/// The trainer's recording world on `rec`, the runtime's network choosing the actions, `repeat`
+/// times (the same scene index, routes and network as the runtime's).
+pub fn recording_world(rt: &mut Runtime, rec: &Arc<Recording>, repeat: usize) -> Result<Timing, Error> {
+    let Runtime { world, network: net, sidecar, .. } = rt;
+    let cfg = SimConfig::of_policy(&sidecar.layout, &sidecar.rules);
     let most = (rec.first_frame..=rec.last_frame()).map(|f| rec.active(f).len()).max().unwrap_or(0);
     let slots = 2 * most + 1;
-    let scene = Arc::new(
-        vibe_sim::world::SceneIndex::new(rt.scene().scene.clone(), l.lidar)
-            .ok_or_else(|| Error::Onnx("the scene has no finite bounds".into()))?
-            .with_offroad_tolerance(side.rules.offroad_tolerance_m),
-    );
-    let mut env = Env::new(scene, Arc::clone(rec), cfg, slots);
-    env.set_routes(Arc::new(side.routes.clone()));
+    let mut env = Env::new(Arc::clone(world.scene()), Arc::clone(rec), cfg, slots);
+    env.set_routes(Arc::clone(world.routes()));
     let len = env.layout().len();
     let (mut obs, mut occupied) = (Vec::new(), Vec::new());
     let mut actions = vec![[0.0; 2]; slots];
@@ -72,7 +56,7 @@ pub fn recording_world(rt: &Runtime, net: &mut Network, rec: &Arc<Recording>, re
     net.spent = Duration::ZERO;
     let mut agent_steps = 0;
     for _ in 0..repeat.max(1) {
-        env.reset(rec.first_frame, &Control::Vehicles).map_err(|e| Error::Onnx(e.to_string()))?;
+        env.reset(rec.first_frame, &Control::Vehicles)?;
         while env.frame() < rec.last_frame() {
             occupied.clear();
             occupied.extend((0..slots).filter(|&k| env.slot_track(k).is_some()));
@@ -86,7 +70,7 @@ pub fn recording_world(rt: &Runtime, net: &mut Network, rec: &Arc<Recording>, re
                 actions[k] = [f64::from(a[0]), f64::from(a[1])];
             }
             agent_steps += occupied.len() as u64;
-            env.step(&actions, &mut info).map_err(|e| Error::Onnx(e.to_string()))?;
+            env.step(&actions, &mut info)?;
         }
     }
     Ok(Timing { agent_steps, elapsed: started.elapsed(), inference: net.spent })

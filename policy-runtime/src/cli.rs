@@ -71,11 +71,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench { inputs: Inputs { policy, scene, window }, repeat } => {
             let mut rt = crate::Runtime::load_with_threads(&policy, &scene, 1)?;
             let rec = std::sync::Arc::new(crate::window::read_window(&window, &rt)?);
-            let mut net = crate::Network::load(&policy, rt.sidecar(), 1)?;
             // once each first (warm caches, ONNX Runtime's first-run allocations)
             crate::bench::runtime(&mut rt, &rec, 1)?;
-            crate::bench::recording_world(&rt, &mut net, &rec, 1)?;
-            let env = crate::bench::recording_world(&rt, &mut net, &rec, repeat)?;
+            crate::bench::recording_world(&mut rt, &rec, 1)?;
+            let env = crate::bench::recording_world(&mut rt, &rec, repeat)?;
             let ours = crate::bench::runtime(&mut rt, &rec, repeat)?;
             vibe_shared::outln!(
                 "{} ({} frames, {} repeats), one thread, ONNX Runtime {}:\n",

@@ -137,9 +137,9 @@ fn set_error(message: String) {
 
 fn code_of(e: &Error) -> i32 {
     match e {
-        Error::File { .. } | Error::Format(_) => VIBE_FILE,
+        Error::File { .. } | Error::Format(_) | Error::Window(_) => VIBE_FILE,
         Error::Onnx(_) => VIBE_ONNX,
-        Error::World(_) => VIBE_REFUSED,
+        Error::World(_) | Error::Sim(_) => VIBE_REFUSED,
     }
 }
 

@@ -76,6 +76,12 @@ pub enum Error {
     /// A frame, agent or action the world refused (nothing was changed).
     #[error(transparent)]
     World(#[from] OpenError),
+    /// A window file that is not a recording (names the file, track and frame).
+    #[error(transparent)]
+    Window(#[from] vibe_sim::world::WindowError),
+    /// The trainer's recording world refused a reset or step (the benchmark's baseline).
+    #[error(transparent)]
+    Sim(#[from] vibe_sim::world::SimError),
 }
 
 impl Error {
@@ -230,7 +236,7 @@ pub struct AgentStep {
 
 /// An exported policy driving agents in a scene (see the crate notes).
 pub struct Runtime {
-    world: OpenWorld,
+    pub(crate) world: OpenWorld,
     pub(crate) network: Network,
     sidecar: Sidecar,
     obs: Vec<f32>,
@@ -313,11 +319,7 @@ impl Runtime {
     /// by the rule training used (the nearest exit within `exit_match_m`, else the point).
     pub fn goal_of_end(&self, end: GroundPoint) -> (GoalSpec, f64) {
         let scene = self.world.scene();
-        let cfg = vibe_sim::world::SimConfig {
-            exit_match_m: self.sidecar.rules.exit_match_m,
-            goal_radius_m: self.sidecar.rules.goal_radius_m,
-            ..Default::default()
-        };
+        let cfg = vibe_sim::world::SimConfig::of_policy(&self.sidecar.layout, &self.sidecar.rules);
         let (goal, reach) = scene.goal_and_reach(end, &cfg);
         let spec = match goal {
             vibe_sim::world::Goal::Exit(k) => GoalSpec::Exit(scene.exit_id(k)),

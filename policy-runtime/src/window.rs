@@ -9,7 +9,7 @@
 use crate::{AgentSpec, Error, RoadUser, Runtime, State};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
-use vibe_shared::formats::trajectory::{read_trajectories, write_trajectories, TrajectoryRow, TrajectoryTable};
+use vibe_shared::formats::trajectory::{write_trajectories, TrajectoryRow, TrajectoryTable};
 use vibe_shared::TrajectoryPoint;
 use vibe_sim::record::Recording;
 
@@ -42,11 +42,7 @@ pub fn reference(points: &[TrajectoryPoint]) -> Reference {
 /// Read a window (trajectory CSV) as the trainer's evaluation reads it, with the runtime's scene
 /// for the off-road check of the first rows.
 pub fn read_window(path: &Path, rt: &Runtime) -> Result<Recording, Error> {
-    let table = read_trajectories(path)?;
-    let points: Vec<TrajectoryPoint> = table.points().copied().collect();
-    let scene = rt.scene();
-    Recording::with_checks(&points, Default::default(), Some((&scene.grid, scene.offroad_tolerance_m)))
-        .map_err(|e| Error::file(path, e.to_string()))
+    Ok(rt.scene().read_window(path)?)
 }
 
 /// Drive every vehicle of `rec` with `rt` (see the module notes); with `leave_at_goal` false a

@@ -22,13 +22,13 @@ use vibe_sim::record::Recording;
 
 fn py_err(e: Error) -> PyErr {
     let message = e.to_string();
+    let missing = |p: &std::path::Path| !p.exists();
     match e {
-        Error::File { path, .. } if !path.exists() => PyFileNotFoundError::new_err(message),
+        Error::File { path, .. } if missing(&path) => PyFileNotFoundError::new_err(message),
+        Error::Format(f) if missing(&f.location.file) => PyFileNotFoundError::new_err(message),
         Error::File { .. } => PyOSError::new_err(message),
-        Error::Format(f) if f.to_string().contains("No such file") => PyFileNotFoundError::new_err(message),
-        Error::Format(_) => PyValueError::new_err(message),
+        Error::Format(_) | Error::Window(_) | Error::World(_) | Error::Sim(_) => PyValueError::new_err(message),
         Error::Onnx(_) => PyRuntimeError::new_err(message),
-        Error::World(_) => PyValueError::new_err(message),
     }
 }
 

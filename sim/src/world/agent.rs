@@ -102,9 +102,11 @@ pub struct Driver {
     pub pace: f64,
     /// Its index in the crowd of this frame.
     pub at: usize,
-    /// `stack` scans, ring-ordered; `head` is the oldest.
+    /// `stack` scans of `scan_len` values, ring-ordered; `head` is the oldest.
     history: Vec<f32>,
     head: usize,
+    stack: usize,
+    scan_len: usize,
 }
 
 impl Driver {
@@ -122,6 +124,8 @@ impl Driver {
             at: 0,
             history: vec![0.0; layout.lidar_len()],
             head: 0,
+            stack: layout.stack.max(1),
+            scan_len: layout.scan_len(),
         }
     }
 
@@ -170,28 +174,27 @@ impl Driver {
 
     /// After a move, with `crowd` the road users of the new frame (this agent at index
     /// [`Self::at`]): the collision, off-road and goal checks, and the new scan appended to the
-    /// history (`stack` scans are kept).
-    pub fn sense(&mut self, crowd: &Crowd, scene: &SceneIndex, stack: usize, buf: &mut ScanBuffer) -> Sensed {
+    /// history (the layout's `stack` scans are kept).
+    pub fn sense(&mut self, crowd: &Crowd, scene: &SceneIndex, buf: &mut ScanBuffer) -> Sensed {
         let me = self.at;
         let collided = crowd.collides(me);
         let p = self.state.position();
         let offroad = self.class.is_vehicle() && scene.off_road(p);
         let goal = scene.within_reach(self.goal, p, self.reach_m);
-        let scan_len = self.history.len() / stack.max(1);
-        let out = &mut self.history[self.head * scan_len..(self.head + 1) * scan_len];
+        let n = self.scan_len;
+        let out = &mut self.history[self.head * n..(self.head + 1) * n];
         let s = &self.state;
         scene.lidar.scan(p, s.psi, s.vx, s.vy, crowd.shapes(), Some(me), buf, out);
-        self.head = (self.head + 1) % stack.max(1);
+        self.head = (self.head + 1) % self.stack;
         Sensed { collided, offroad, goal }
     }
 
-    /// Start the history afresh: scan `h` (0 = oldest of `stack`) is taken at state `s` among
-    /// `shapes` (the agent itself at index `me`); the next [`Self::sense`] overwrites scan 0.
-    #[allow(clippy::too_many_arguments)]
+    /// Start the history afresh: scan `h` (0 = oldest of the layout's `stack`) is taken at state
+    /// `s` among `shapes` (the agent itself at index `me`); the next [`Self::sense`] overwrites
+    /// scan 0.
     pub fn scan_into(
         &mut self,
         h: usize,
-        stack: usize,
         scene: &SceneIndex,
         s: &State,
         shapes: &[AgentShape],
@@ -199,8 +202,8 @@ impl Driver {
         buf: &mut ScanBuffer,
     ) {
         self.head = 0;
-        let scan_len = self.history.len() / stack.max(1);
-        let out = &mut self.history[h * scan_len..(h + 1) * scan_len];
+        let n = self.scan_len;
+        let out = &mut self.history[h * n..(h + 1) * n];
         scene.lidar.scan(s.position(), s.psi, s.vx, s.vy, shapes, me, buf, out);
     }
 
@@ -209,11 +212,10 @@ impl Driver {
     /// pace and the path-ahead block, among `crowd` (the road users of this frame).
     pub fn observe(&self, crowd: &Crowd, scene: &SceneIndex, routes: &Routes, layout: &ObsLayout, out: &mut [f32]) {
         debug_assert_eq!(out.len(), layout.len());
-        let scan_len = layout.scan_len();
-        let stack = layout.stack.max(1);
+        let (n, stack) = (self.scan_len, self.stack);
         for h in 0..stack {
             let src = (self.head + h) % stack;
-            out[h * scan_len..(h + 1) * scan_len].copy_from_slice(&self.history[src * scan_len..(src + 1) * scan_len]);
+            out[h * n..(h + 1) * n].copy_from_slice(&self.history[src * n..(src + 1) * n]);
         }
         let tail = &mut out[layout.lidar_len()..];
         let st = &self.state;

@@ -94,6 +94,52 @@ impl Default for SimConfig {
     }
 }
 
+/// Why a window file could not be read as a recording.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WindowError {
+    /// Unreadable or malformed trajectory CSV (names the file, line and field).
+    #[error(transparent)]
+    Format(#[from] vibe_shared::FormatError),
+    /// Rows that do not make a recording (names the file, track and frame).
+    #[error("{}: {error}", path.display())]
+    Recording {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        error: super::record::RecordingError,
+    },
+}
+
+impl SceneIndex {
+    /// Read a window (trajectory CSV) as the evaluation reads it: every row, the default limits,
+    /// and the vehicles that start off-road counted against this scene.
+    pub fn read_window(&self, path: &std::path::Path) -> Result<Recording, WindowError> {
+        let table = vibe_shared::formats::trajectory::read_trajectories(path)?;
+        let points: Vec<_> = table.points().copied().collect();
+        Recording::with_checks(&points, Default::default(), Some((&self.grid, self.offroad_tolerance_m)))
+            .map_err(|error| WindowError::Recording { path: path.to_path_buf(), error })
+    }
+}
+
+impl SimConfig {
+    /// The evaluation's settings for an exported policy's `layout` and `rules` (its sidecar):
+    /// collisions are counted, not ending an episode; an agent leaves at its goal.
+    pub fn of_policy(layout: &ObsLayout, rules: &super::obs::SimRules) -> Self {
+        Self {
+            lidar: layout.lidar,
+            stack: layout.stack,
+            exit_match_m: rules.exit_match_m,
+            goal_radius_m: rules.goal_radius_m,
+            end_on_collision: false,
+            release_at_goal: true,
+            route: !layout.route_ahead_m.is_empty(),
+            motion: layout.motion,
+            pace: layout.pace,
+            path: layout.path,
+        }
+    }
+}
+
 /// The default off-road tolerance: a vehicle's centre may be this far beyond the drivable
 /// surface before it counts as off-road, metres.
 pub const DEFAULT_OFFROAD_TOLERANCE_M: f64 = 1.0;
@@ -581,7 +627,7 @@ impl Env {
             for h in 0..stack {
                 let f = frame.saturating_sub((stack - 1 - h) as u32).max(t.first_frame);
                 if f == frame {
-                    d.scan_into(h, stack, scene, &state, crowd.shapes(), Some(at), scan_buf);
+                    d.scan_into(h, scene, &state, crowd.shapes(), Some(at), scan_buf);
                 } else {
                     // a frame in the past: everyone at the recorded state of that frame
                     past.clear();
@@ -594,7 +640,7 @@ impl Env {
                         }
                     }
                     let s = *t.at(f).expect("present");
-                    d.scan_into(h, stack, scene, &s, past.shapes(), me, scan_buf);
+                    d.scan_into(h, scene, &s, past.shapes(), me, scan_buf);
                 }
             }
         }
@@ -662,14 +708,13 @@ impl Env {
             }
         }
         self.rebuild_present(false);
-        let stack = self.cfg.stack;
         for k in 0..n {
             let Self { slots, scene, scan_buf, crowd, cfg, .. } = self;
             let s = &mut slots[k];
             if !s.active || s.fresh {
                 continue;
             }
-            let Sensed { collided, offroad, goal } = s.driver.sense(crowd, scene, stack, scan_buf);
+            let Sensed { collided, offroad, goal } = s.driver.sense(crowd, scene, scan_buf);
             let done = (goal && cfg.release_at_goal) || (cfg.end_on_collision && (collided || offroad));
             info[k] = StepInfo {
                 occupied: true,

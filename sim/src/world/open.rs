@@ -19,7 +19,8 @@
 //! stops controlling an agent from the next frame on (the frame it was removed in keeps it, as
 //! the recording world keeps an agent in the frame it reaches its goal).
 //!
-//! After the first frames nothing allocates unless the number of road users grows.
+//! The per-frame buffers (road users, crowd, past frames, scans) are kept and reused; a frame
+//! still allocates its small lists of ids and of the checks it returns.
 
 use super::agent::{Crowd, Driver, Sensed};
 use super::{Goal, SceneIndex};
@@ -219,6 +220,11 @@ impl OpenWorld {
         &self.layout
     }
 
+    /// The routes of the route waypoints.
+    pub fn routes(&self) -> &Arc<Routes> {
+        &self.routes
+    }
+
     /// The scene.
     pub fn scene(&self) -> &Arc<SceneIndex> {
         &self.scene
@@ -363,18 +369,19 @@ impl OpenWorld {
         let mut sensed = Vec::with_capacity(self.agents.len());
         let Self { agents, crowd, scene, scan_buf, past, past_crowd, .. } = self;
         for a in agents.iter_mut().filter(|a| !a.fresh) {
-            sensed.push((a.id, a.driver.sense(crowd, scene, stack, scan_buf)));
+            sensed.push((a.id, a.driver.sense(crowd, scene, scan_buf)));
         }
         for a in agents.iter_mut().filter(|a| a.fresh) {
             let (state, at) = (a.driver.state, a.driver.at);
             // the first of the last `stack - 1` frames in which this world saw it
             let first = past.iter().position(|f| f.iter().any(|u| u.id == a.id)).unwrap_or(past.len());
             for h in 0..stack {
-                // frame h of the stack is past frame `h - (stack - 1 - past.len())`, or now
-                let back = stack - 1 - h; // frames before now
+                // scan h is `stack - 1 - h` frames before now: that past frame, or the first one
+                // this world saw the agent in when it is older, or now (p == past.len())
+                let back = stack - 1 - h;
                 let p = (past.len() as isize - back as isize).max(first as isize) as usize;
                 if p >= past.len() {
-                    a.driver.scan_into(h, stack, scene, &state, crowd.shapes(), Some(at), scan_buf);
+                    a.driver.scan_into(h, scene, &state, crowd.shapes(), Some(at), scan_buf);
                 } else {
                     past_crowd.clear();
                     let mut me = None;
@@ -385,7 +392,7 @@ impl OpenWorld {
                             (me, mine) = (Some(j), u.state);
                         }
                     }
-                    a.driver.scan_into(h, stack, scene, &mine, past_crowd.shapes(), me, scan_buf);
+                    a.driver.scan_into(h, scene, &mine, past_crowd.shapes(), me, scan_buf);
                 }
             }
         }

@@ -27,7 +27,6 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use vibe_shared::formats::scene::{read_scene, Scene};
-use vibe_shared::formats::trajectory::read_trajectories;
 use vibe_shared::output::write_atomic;
 /// What [`evaluate`] evaluates (the library face of `vibe-train eval`'s arguments).
 #[derive(Debug, Clone)]
@@ -233,12 +232,7 @@ pub(crate) fn read_scene_index(path: &Path, sim: &SimSection) -> Result<(Scene, 
 }
 
 pub(crate) fn recording(path: &Path, scene: &SceneIndex) -> Result<Arc<Recording>> {
-    let table = read_trajectories(path)?;
-    let points: Vec<_> = table.points().copied().collect();
-    Ok(Arc::new(
-        Recording::with_checks(&points, Default::default(), Some((&scene.grid, scene.offroad_tolerance_m)))
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
-    ))
+    Ok(Arc::new(scene.read_window(path)?))
 }
 
 /// Scenes indexed per LiDAR setting (runs may differ in beams and range).
