@@ -43,6 +43,12 @@ int main(int argc, char **argv) {
     if (n == 0 || strstr(m, "/nonexistent/policy") == NULL) return fail("the error does not name the file", 0);
     printf("error: %s\n", m);
 
+    /* a null handle or path is a code, not a crash */
+    size_t none = 0;
+    if (vibe_policy_step(NULL, NULL, 0, NULL, 0, NULL, 0, &none) != VIBE_INVALID_ARGUMENT) return fail("a null handle", 0);
+    if (vibe_policy_load(NULL, argv[2], 1) != NULL) return fail("a null path", 0);
+    if (!isnan(vibe_policy_dt(NULL))) return fail("dt of a null handle", 0);
+
     VibePolicy *p = vibe_policy_load(argv[1], argv[2], 1);
     if (p == NULL) return fail("vibe_policy_load", 0);
     printf("dt %016llx\n", bits(vibe_policy_dt(p)));
@@ -66,6 +72,15 @@ int main(int argc, char **argv) {
             int rc = vibe_policy_step(p, &walker, 1, NULL, 0, out, 1, &len);
             if (rc != VIBE_BUFFER_TOO_SMALL || len != 4) return fail("a small buffer", rc);
             /* a road user twice is refused, naming it */
+            /* a NaN position and an unknown class are refused, naming the road user */
+            VibeRoadUser lost = walker;
+            lost.x = NAN;
+            if (vibe_policy_step(p, &lost, 1, NULL, 0, out, 8, &len) != VIBE_REFUSED) return fail("a NaN position", 0);
+            lost = walker;
+            lost.class_code = 9;
+            if (vibe_policy_step(p, &lost, 1, NULL, 0, out, 8, &len) != VIBE_INVALID_ARGUMENT) return fail("class 9", 0);
+            vibe_policy_last_error(m, sizeof m);
+            if (strstr(m, "road user 100: unknown class code 9") == NULL) return fail("the class message", 0);
             VibeRoadUser twice[2] = {walker, walker};
             rc = vibe_policy_step(p, twice, 2, NULL, 0, out, 8, &len);
             if (rc != VIBE_REFUSED) return fail("a duplicate id", rc);
