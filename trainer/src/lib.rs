@@ -18,6 +18,7 @@
 //!   [`synth`]: the synthetic world on it (built-in roundabout, expert traffic, virtual camera).
 
 pub mod appearance;
+pub mod batch;
 pub mod calibrate;
 pub mod cli;
 pub mod doctor;

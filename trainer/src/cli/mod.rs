@@ -98,6 +98,10 @@ pub enum Command {
     /// `<family>.onnx` for the edge's --appearance, appearance.json (held-out AUC, threshold at 1 %
     /// false matches), report.md, metrics.jsonl and roc.png.
     Appearance(crate::appearance::cli::AppearanceArgs),
+    /// The nightly batch: a plan file (scenes, algorithms, seeds, budget) run as a dependency
+    /// graph of content-addressed steps, on this machine or as Slurm jobs; only scenes with new
+    /// trajectory files are trained again.
+    Batch(crate::batch::cli::BatchArgs),
 }
 
 /// Run one command; a failure is printed as one line and exits 1.
@@ -120,6 +124,7 @@ pub fn dispatch(command: Command) -> ExitCode {
         Command::Score(a) => one_line(crate::score::run(&a)),
         Command::Scene(c) => one_line(crate::cli::scene::run(c)),
         Command::Bench(c) => one_line(crate::cli::bench::run(c)),
+        Command::Batch(a) => one_line(crate::batch::cli::run(a)),
     }
 }
 

@@ -534,6 +534,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
         disc_rng: req.seed ^ 0x5EED_0003,
     };
     if req.resume {
+        super::checkpoint::settle(&ckpt)?;
         let text = std::fs::read_to_string(ckpt.join("state.json"))
             .with_context(|| format!("--resume: no checkpoint in {}", ckpt.display()))?;
         state = serde_json::from_str(&text).with_context(|| format!("{}", ckpt.join("state.json").display()))?;
@@ -566,7 +567,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
         // a fresh run in a used folder: nothing of the earlier run may pass for this one's (model
         // selection reads every snapshot in the folder)
         let _ = std::fs::remove_file(&metrics_path);
-        for stale in [req.out.join("snapshots"), ckpt.clone()] {
+        for stale in [req.out.join("snapshots"), ckpt.clone(), ckpt.with_extension("new"), ckpt.with_extension("old")] {
             if stale.is_dir() {
                 std::fs::remove_dir_all(&stale).with_context(|| format!("removing {}", stale.display()))?;
             }
@@ -681,12 +682,15 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
             }
             state.ppo_rng = ppo_rng.state();
             state.disc_rng = disc_rng.state();
-            nets.save(&ckpt)?;
             // a policy snapshot per checkpoint, for model selection on the validation split
             let snaps = req.out.join("snapshots");
             std::fs::create_dir_all(&snaps).with_context(|| format!("creating {}", snaps.display()))?;
             nets.policy.vs.save(snaps.join(format!("policy_e{:05}.ot", state.epoch)))?;
-            write_atomic(&ckpt.join("state.json"), serde_json::to_string_pretty(&state)?.as_bytes())?;
+            super::checkpoint::commit(&ckpt, |dir| {
+                nets.save(dir)?;
+                write_atomic(&dir.join("state.json"), serde_json::to_string_pretty(&state)?.as_bytes())?;
+                Ok(())
+            })?;
             metrics_file.sync_data().ok();
         }
     }
