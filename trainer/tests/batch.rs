@@ -67,7 +67,7 @@ config = "tiny.toml"
 window = 150
 max_snapshots = 3
 [slurm]
-mem = "1G"
+mem = "400M"
 time_train = "00:10:00"
 time_other = "00:10:00"
 "#,
@@ -262,7 +262,7 @@ mod slurm {
 
         fn logs(&self) -> String {
             let mut t = String::new();
-            for f in ["slurmctld.log", "slurmd.log"] {
+            for f in ["log/slurmctld.log", "log/slurmd.log"] {
                 let text = std::fs::read_to_string(self.dir.join(f)).unwrap_or_default();
                 let tail: Vec<&str> = text.lines().rev().take(15).collect();
                 t += &format!("--- {f} (last lines)\n{}\n", tail.into_iter().rev().collect::<Vec<_>>().join("\n"));
@@ -364,7 +364,7 @@ mod slurm {
 
         // the same files as the local executor's: bit-identical policies for the same seeds
         let (l, r) = (local, policies(&out));
-        assert_eq!(l.len(), 10, "8 runs' weights and 2 exports: {:?}", l.keys().collect::<Vec<_>>());
+        assert_eq!(l.len(), 18, "8 runs' weights and ONNX files, 2 exports: {:?}", l.keys().collect::<Vec<_>>());
         assert_eq!(l.keys().collect::<Vec<_>>(), r.keys().collect::<Vec<_>>(), "different steps (keys)");
         for (k, v) in l {
             assert!(r[k] == *v, "{k} differs between the local and the Slurm executor");

@@ -283,3 +283,12 @@ pub fn seeded<T>(seed: u64, f: impl FnOnce() -> T) -> T {
     tch::manual_seed(seed as i64);
     f()
 }
+
+/// Save a variable store's tensors sorted by name: the same weights give the same bytes (tch's
+/// `VarStore::save` writes them in hash-map order, which differs from process to process), so
+/// runs can be compared file to file. `VarStore::load` reads either.
+pub fn save_vars(vs: &nn::VarStore, path: impl AsRef<std::path::Path>) -> Result<(), tch::TchError> {
+    let mut named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    Tensor::save_multi(&named, path)
+}

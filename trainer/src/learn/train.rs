@@ -167,9 +167,9 @@ impl Nets {
 
     fn save(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        self.policy.vs.save(dir.join("policy.ot"))?;
-        self.critic.vs.save(dir.join("critic.ot"))?;
-        self.disc.vs.save(dir.join("disc.ot"))?;
+        super::net::save_vars(&self.policy.vs, dir.join("policy.ot"))?;
+        super::net::save_vars(&self.critic.vs, dir.join("critic.ot"))?;
+        super::net::save_vars(&self.disc.vs, dir.join("disc.ot"))?;
         self.popt.save(&dir.join("adam_policy.ot"))?;
         self.copt.save(&dir.join("adam_critic.ot"))?;
         self.dopt.save(&dir.join("adam_disc.ot"))?;
@@ -685,7 +685,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
             // a policy snapshot per checkpoint, for model selection on the validation split
             let snaps = req.out.join("snapshots");
             std::fs::create_dir_all(&snaps).with_context(|| format!("creating {}", snaps.display()))?;
-            nets.policy.vs.save(snaps.join(format!("policy_e{:05}.ot", state.epoch)))?;
+            super::net::save_vars(&nets.policy.vs, snaps.join(format!("policy_e{:05}.ot", state.epoch)))?;
             super::checkpoint::commit(&ckpt, |dir| {
                 nets.save(dir)?;
                 write_atomic(&dir.join("state.json"), serde_json::to_string_pretty(&state)?.as_bytes())?;
@@ -695,7 +695,7 @@ pub fn train(cfg: &TrainConfig, req: &TrainRequest) -> Result<Trained> {
         }
     }
     bar.finish_and_clear();
-    nets.policy.vs.save(req.out.join("policy.ot"))?;
+    super::net::save_vars(&nets.policy.vs, req.out.join("policy.ot"))?;
     let from = super::export::Provenance { algorithm: alg.name(), seed: req.seed, epochs: state.epoch };
     super::export::write(&nets.policy, &layout, &routes, cfg.sim.rules(), &req.out.join("policy.onnx"), from)?;
     Ok(Trained {
