@@ -407,3 +407,103 @@ fn add_scene(b: &mut Builder<'_>, plan: &Plan, s: &ScenePlan, files: &[PathBuf])
     b.steps[i].0.argv.clear();
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn setup(d: &Path, extra: &str) -> Plan {
+        for (scene, body) in [("a", "x"), ("b", "y")] {
+            std::fs::create_dir_all(d.join("boxes").join(scene)).unwrap();
+            std::fs::write(d.join(format!("{scene}.geojson")), body).unwrap();
+            std::fs::write(d.join("boxes").join(scene).join("h1.csv"), format!("{scene}1")).unwrap();
+        }
+        std::fs::write(d.join("boxes/a/h2.csv.partial"), "half").unwrap();
+        std::fs::write(d.join("bin"), "a binary").unwrap();
+        let text = format!(
+            "out = \"out\"\n[[scene]]\nname = \"a\"\nmap = \"a.geojson\"\ntrajectories = \"boxes/a\"\n{extra}\
+             [[scene]]\nname = \"b\"\nmap = \"b.geojson\"\ntrajectories = \"boxes/b/*.csv\"\n\
+             [train]\nalgorithms = [\"bc\", \"gail\"]\nseeds = [1, 2]\n"
+        );
+        Plan::parse(&text, &d.join("nightly.toml")).unwrap()
+    }
+
+    fn keys(g: &Graph) -> BTreeMap<String, String> {
+        g.steps.iter().map(|s| (s.id.clone(), s.key.clone())).collect()
+    }
+
+    #[test]
+    fn keys_follow_the_inputs_and_nothing_else() {
+        let t = tempfile::tempdir().unwrap();
+        let d = t.path();
+        let plan = setup(d, "");
+        let graph_of = |plan: &Plan, force| {
+            let mut c = HashCache::default();
+            build(plan, &d.join("out"), &d.join("bin"), force, &mut c).unwrap()
+        };
+        let g = graph_of(&plan, false);
+        assert_eq!(g.steps.len(), 20);
+        assert!(g.skipped.is_empty());
+        // dependency order, deps inside the graph, one folder per key
+        for (i, s) in g.steps.iter().enumerate() {
+            for dep in &s.deps {
+                assert!(g.steps[..i].iter().any(|p| &p.id == dep), "{} needs {dep} first", s.id);
+            }
+        }
+        let gail = g.step("a/train-gail-s2").unwrap();
+        assert!(gail.deps.contains(&"a/train-bc-s2".to_owned()) && gail.argv.iter().any(|a| a == "--init-from"));
+        assert!(g.step("a/prepare").unwrap().argv.iter().all(|a| !a.ends_with(".partial")), "a .partial file was read");
+        let k0 = keys(&g);
+        // the same inputs in another output folder: the same keys
+        let mut c = HashCache::default();
+        assert_eq!(keys(&build(&plan, &d.join("elsewhere"), &d.join("bin"), false, &mut c).unwrap()), k0);
+
+        // a changed .partial changes nothing; a new hour of scene a changes scene a's keys only
+        std::fs::write(d.join("boxes/a/h2.csv.partial"), "half and more").unwrap();
+        assert_eq!(keys(&graph_of(&plan, false)), k0);
+        std::fs::write(d.join("boxes/a/h2.csv"), "a2").unwrap();
+        let k1 = keys(&graph_of(&plan, false));
+        for (id, k) in &k1 {
+            assert_eq!(k == &k0[id], id.starts_with("b/"), "{id}");
+        }
+        // an option changes the steps it reaches: BC's epochs reach every run, evaluation and export
+        let mut p2 = plan.clone();
+        p2.file.train.bc_epochs = Some(77);
+        let k2 = keys(&graph_of(&p2, false));
+        assert_eq!(k2["a/prepare"], k1["a/prepare"]);
+        assert_ne!(k2["a/train-gail-s1"], k1["a/train-gail-s1"], "GAIL starts from BC");
+        assert_ne!(k2["b/export"], k1["b/export"]);
+        // the binary counts
+        std::fs::write(d.join("bin"), "another binary").unwrap();
+        let k3 = keys(&graph_of(&plan, false));
+        assert!(k3.iter().all(|(id, k)| k != &k1[id]));
+    }
+
+    #[test]
+    fn scenes_trained_on_every_file_are_skipped_unless_forced() {
+        let t = tempfile::tempdir().unwrap();
+        let d = t.path();
+        let plan = setup(d, "keep_last = 1\n");
+        let out = d.join("out");
+        let mut c = HashCache::default();
+        let g = build(&plan, &out, &d.join("bin"), false, &mut c).unwrap();
+        // what publish records
+        let mut ing = Ingested::default();
+        for (f, h) in &g.inputs["a"] {
+            ing.files.insert(f.clone(), h.clone());
+        }
+        std::fs::create_dir_all(out.join("scenes/a")).unwrap();
+        std::fs::write(out.join("scenes/a/ingested.json"), serde_json::to_string(&ing).unwrap()).unwrap();
+        let g = build(&plan, &out, &d.join("bin"), false, &mut c).unwrap();
+        assert_eq!(g.skipped.len(), 1, "{:?}", g.skipped);
+        assert!(g.skipped[0].reason.contains("nothing new"));
+        assert!(g.steps.iter().all(|s| s.scene == "b"));
+        let g = build(&plan, &out, &d.join("bin"), true, &mut c).unwrap();
+        assert!(g.skipped.is_empty() && g.steps.len() == 20);
+        // keep_last: only the newest file
+        std::fs::write(d.join("boxes/a/h0.csv"), "older").unwrap();
+        std::fs::write(d.join("boxes/a/h9.csv"), "newest").unwrap();
+        let files = scene_files(&plan.file.scenes[0]).unwrap();
+        assert_eq!(files, vec![d.join("boxes/a/h9.csv")]);
+    }
+}

@@ -446,4 +446,23 @@ mod tests {
             assert!(!time_ok(t), "{t}");
         }
     }
+
+    proptest::proptest! {
+        /// Any text, and the example with any one byte range replaced, is a plan or an error
+        /// with the plan's path; never a panic.
+        #[test]
+        fn any_text_is_a_plan_or_an_error(text in "\\PC{0,400}", at in 0usize..3000, len in 0usize..40, with in "\\PC{0,20}") {
+            let p = Path::new("/nonexistent/nightly.toml");
+            if let Err(e) = Plan::parse(&text, p) {
+                proptest::prop_assert!(e.to_string().contains("nightly.toml"));
+            }
+            let mut ex = EXAMPLE_PLAN.to_owned();
+            let a = ex.char_indices().map(|(i, _)| i).nth(at % ex.chars().count()).unwrap_or(0);
+            let b = ex[a..].char_indices().map(|(i, _)| a + i).nth(len).unwrap_or(ex.len());
+            ex.replace_range(a..b, &with);
+            if let Err(e) = Plan::parse(&ex, p) {
+                proptest::prop_assert!(e.to_string().contains("nightly.toml"));
+            }
+        }
+    }
 }

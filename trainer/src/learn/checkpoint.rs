@@ -40,16 +40,20 @@ pub(super) fn commit(ckpt: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Re
 /// Finish a checkpoint swap that a killed process left half done: with no `checkpoint/`, a whole
 /// `checkpoint.new/` (its state.json is written last) or else `checkpoint.old/` becomes it.
 pub(super) fn settle(ckpt: &Path) -> Result<()> {
-    if ckpt.join("state.json").exists() {
-        return Ok(());
-    }
-    for cand in [ckpt.with_extension("new"), ckpt.with_extension("old")] {
-        if cand.join("state.json").exists() {
+    if !ckpt.join("state.json").exists() {
+        if let Some(cand) =
+            [ckpt.with_extension("new"), ckpt.with_extension("old")].into_iter().find(|c| c.join("state.json").exists())
+        {
             if ckpt.exists() {
                 std::fs::remove_dir_all(ckpt).with_context(|| format!("removing {}", ckpt.display()))?;
             }
             std::fs::rename(&cand, ckpt).with_context(|| format!("renaming {}", cand.display()))?;
-            return Ok(());
+        }
+    }
+    // what is left beside a whole checkpoint is stale
+    for stale in [ckpt.with_extension("new"), ckpt.with_extension("old")] {
+        if stale.exists() && ckpt.join("state.json").exists() {
+            std::fs::remove_dir_all(&stale).with_context(|| format!("removing {}", stale.display()))?;
         }
     }
     Ok(())
@@ -80,14 +84,15 @@ mod tests {
         });
         settle(&ck).unwrap();
         assert_eq!(std::fs::read_to_string(ck.join("policy.ot")).unwrap(), "w2");
+        assert!(!ck.with_extension("new").exists(), "the half-written one is cleared away");
         // killed between the two renames: the whole new one wins
-        std::fs::remove_dir_all(ck.with_extension("new")).unwrap();
         std::fs::create_dir_all(ck.with_extension("new")).unwrap();
         write_state(&ck.with_extension("new"), 3).unwrap();
         std::fs::rename(&ck, ck.with_extension("old")).unwrap();
         settle(&ck).unwrap();
         assert_eq!(std::fs::read_to_string(ck.join("state.json")).unwrap(), "3");
         assert_eq!(std::fs::read_to_string(ck.join("policy.ot")).unwrap(), "w3");
+        assert!(!ck.with_extension("old").exists());
         // killed after the old one moved away and before the new one was complete
         std::fs::rename(&ck, ck.with_extension("old")).unwrap();
         std::fs::create_dir_all(ck.with_extension("new")).unwrap();
