@@ -121,14 +121,32 @@ fn command(graph: &Graph, step: &Step, resume: bool) -> Result<()> {
         println!("{}: resuming from the checkpoint in {}", step.id, step.dir.display());
     }
     println!("{}: {} {}", step.id, graph.binary.display(), shell_words(&argv));
-    let status = Command::new(&graph.binary)
+    let mut child = Command::new(&graph.binary)
         .args(&argv)
         .env("OMP_NUM_THREADS", "1")
         .env("MKL_NUM_THREADS", "1")
-        .status()
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .with_context(|| format!("{}: cannot start {}", step.id, graph.binary.display()))?;
+    // the command's errors go to the log as they come, and its last error line into failed.json
+    let mut last_error = None;
+    if let Some(err) = child.stderr.take() {
+        use std::io::{BufRead, Write};
+        let mut log = std::io::stderr();
+        for line in std::io::BufReader::new(err).lines().map_while(|l| l.ok()) {
+            let _ = writeln!(log, "{line}");
+            if line.starts_with("error") {
+                last_error = Some(line);
+            }
+        }
+    }
+    let status = child.wait().with_context(|| format!("{}: waiting for {}", step.id, graph.binary.display()))?;
     if !status.success() {
-        bail!("{}: `vibe-train {}` failed ({status})", step.id, argv.first().map_or("", |s| s.as_str()));
+        let what = argv.first().map_or("", |s| s.as_str());
+        match last_error {
+            Some(e) => bail!("`vibe-train {what}` failed ({status}): {e}"),
+            None => bail!("`vibe-train {what}` failed ({status})"),
+        }
     }
     Ok(())
 }
