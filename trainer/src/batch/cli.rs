@@ -109,7 +109,7 @@ pub fn run(a: BatchArgs) -> Result<()> {
         Some(BatchCommand::Status(s)) => status(&s),
         Some(BatchCommand::Step { graph, step: id }) => {
             let g = Graph::read(&graph)?;
-            step::run(&g, &id).map(|_| ())
+            step::run(&g, &id, &mut step::Log::Inherit).map(|_| ())
         }
         Some(BatchCommand::Index { graph }) => {
             let g = Graph::read(&graph)?;
@@ -187,7 +187,7 @@ fn run_plan(a: &RunArgs) -> Result<()> {
                 out.join("logs").display()
             );
             let t0 = std::time::Instant::now();
-            let s = local::run(&graph, &kept, jobs, std::io::IsTerminal::is_terminal(&std::io::stderr()))?;
+            let s = local::run(&graph, jobs, std::io::IsTerminal::is_terminal(&std::io::stderr()))?;
             let index = summary::write_index(&graph, &super::store::pid_alive)?;
             println!(
                 "batch: {} ran, {} done before, {} failed, {} not started (upstream failed) in {:.1} s; summary {}",

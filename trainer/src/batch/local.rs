@@ -1,15 +1,16 @@
-//! `--executor local`: a pool of workers on this machine, each step a `vibe-train batch step`
-//! process (as under Slurm), started as soon as its upstream steps are done. A failed step stops
-//! only what needs it; everything else goes on.
+//! `--executor local`: a pool of worker threads on this machine, each running a step as `vibe-train
+//! batch step` does under Slurm (the same [`step::run`](super::step::run), in this process: one
+//! process start less per step), started as soon as its upstream steps are done. A failed step
+//! stops only what needs it; everything else goes on.
 
 use std::collections::HashMap;
 use std::path::Path;
-use std::process::{Command, Stdio};
-use std::sync::mpsc;
+use std::sync::{mpsc, Arc};
 
 use anyhow::{Context, Result};
 
 use super::graph::Graph;
+use super::step::{self, Log};
 use super::store::{self, State};
 
 /// What a local run did.
@@ -39,8 +40,9 @@ pub fn workers(jobs: usize) -> usize {
     }
 }
 
-/// Run every step of `graph` (written at `graph_path`) that is not done, `jobs` at once.
-pub fn run(graph: &Graph, graph_path: &Path, jobs: usize, show_progress: bool) -> Result<LocalSummary> {
+/// Run every step of `graph` that is not done, `jobs` at once.
+pub fn run(graph: &Graph, jobs: usize, show_progress: bool) -> Result<LocalSummary> {
+    let shared = Arc::new(graph.clone());
     let n = graph.steps.len();
     let index: HashMap<&str, usize> = graph.steps.iter().enumerate().map(|(i, s)| (s.id.as_str(), i)).collect();
     let deps: Vec<Vec<usize>> =
@@ -96,24 +98,24 @@ pub fn run(graph: &Graph, graph_path: &Path, jobs: usize, show_progress: bool) -
             let step = &graph.steps[i];
             let log = log_path(&graph.out, &step.id);
             let file = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-            let err = file.try_clone().with_context(|| format!("opening {}", log.display()))?;
-            let mut child = Command::new(&graph.binary)
-                .args(["batch", "step", "--graph"])
-                .arg(graph_path)
-                .args(["--step", &step.id])
-                .stdin(Stdio::null())
-                .stdout(file)
-                .stderr(err)
-                .spawn()
-                .with_context(|| format!("cannot start {}", graph.binary.display()))?;
+            let (g, id, tx) = (Arc::clone(&shared), step.id.clone(), tx.clone());
+            std::thread::spawn(move || {
+                let mut log = Log::File(file);
+                let ok = match step::run(&g, &id, &mut log) {
+                    Ok(_) => true,
+                    Err(e) => {
+                        if let Log::File(f) = &mut log {
+                            use std::io::Write;
+                            let _ = writeln!(f, "error: {e:#}");
+                        }
+                        false
+                    }
+                };
+                let _ = tx.send((i, ok));
+            });
             st[i] = S::Running;
             running += 1;
             bar.set_message(step.id.clone());
-            let tx = tx.clone();
-            std::thread::spawn(move || {
-                let ok = child.wait().is_ok_and(|s| s.success());
-                let _ = tx.send((i, ok));
-            });
         }
         if running == 0 {
             break;

@@ -34,11 +34,47 @@ pub fn slurm_job() -> Option<String> {
     }
 }
 
-/// Run the step `id` of `graph`.
-pub fn run(graph: &Graph, id: &str) -> Result<Outcome> {
+/// Where a step's messages and its command's output go: this process's standard streams
+/// (`batch step`, a Slurm job's log) or a log file (the local executor's workers).
+pub enum Log {
+    Inherit,
+    File(std::fs::File),
+}
+
+impl Log {
+    fn line(&mut self, text: &str) {
+        use std::io::Write;
+        match self {
+            Self::Inherit => println!("{text}"),
+            Self::File(f) => {
+                let _ = writeln!(f, "{text}");
+            }
+        }
+    }
+
+    fn stdout(&self) -> Result<std::process::Stdio> {
+        Ok(match self {
+            Self::Inherit => std::process::Stdio::inherit(),
+            Self::File(f) => f.try_clone().context("duplicating the log file")?.into(),
+        })
+    }
+
+    fn err_line(&mut self, text: &str) {
+        use std::io::Write;
+        match self {
+            Self::Inherit => eprintln!("{text}"),
+            Self::File(f) => {
+                let _ = writeln!(f, "{text}");
+            }
+        }
+    }
+}
+
+/// Run the step `id` of `graph`, its messages and its command's output to `log`.
+pub fn run(graph: &Graph, id: &str, log: &mut Log) -> Result<Outcome> {
     let step = graph.step(id).with_context(|| format!("no step {id} in the graph of {}", graph.plan.display()))?;
     if let State::Done(_) = store::state(step, &|_| false) {
-        println!("{id}: done already ({})", step.dir.display());
+        log.line(&format!("{id}: done already ({})", step.dir.display()));
         return Ok(Outcome::Skipped);
     }
     for d in &step.deps {
@@ -67,7 +103,7 @@ pub fn run(graph: &Graph, id: &str) -> Result<Outcome> {
     };
     store::write_marker(step, "running.json", &running)?;
     let t0 = Instant::now();
-    let result = if step.kind == Kind::Publish { publish(graph, step) } else { command(graph, step, resume) };
+    let result = if step.kind == Kind::Publish { publish(graph, step, log) } else { command(graph, step, resume, log) };
     store::remove_marker(step, "running.json");
     match result {
         Ok(()) => {
@@ -114,27 +150,27 @@ fn checkpoint_epoch(step: &Step) -> Option<u64> {
     })
 }
 
-fn command(graph: &Graph, step: &Step, resume: bool) -> Result<()> {
+fn command(graph: &Graph, step: &Step, resume: bool, log: &mut Log) -> Result<()> {
     let mut argv = step.argv.clone();
     if resume {
         argv.push("--resume".into());
-        println!("{}: resuming from the checkpoint in {}", step.id, step.dir.display());
+        log.line(&format!("{}: resuming from the checkpoint in {}", step.id, step.dir.display()));
     }
-    println!("{}: {} {}", step.id, graph.binary.display(), shell_words(&argv));
+    log.line(&format!("{}: {} {}", step.id, graph.binary.display(), shell_words(&argv)));
     let mut child = Command::new(&graph.binary)
         .args(&argv)
         .env("OMP_NUM_THREADS", "1")
         .env("MKL_NUM_THREADS", "1")
+        .stdout(log.stdout()?)
         .stderr(std::process::Stdio::piped())
         .spawn()
         .with_context(|| format!("{}: cannot start {}", step.id, graph.binary.display()))?;
     // the command's errors go to the log as they come, and its last error line into failed.json
     let mut last_error = None;
     if let Some(err) = child.stderr.take() {
-        use std::io::{BufRead, Write};
-        let mut log = std::io::stderr();
+        use std::io::BufRead;
         for line in std::io::BufReader::new(err).lines().map_while(|l| l.ok()) {
-            let _ = writeln!(log, "{line}");
+            log.err_line(&line);
             if line.starts_with("error") {
                 last_error = Some(line);
             }
@@ -171,7 +207,7 @@ fn copy(from: &Path, to: &Path) -> Result<()> {
     Ok(())
 }
 
-fn publish(graph: &Graph, step: &Step) -> Result<()> {
+fn publish(graph: &Graph, step: &Step, log: &mut Log) -> Result<()> {
     let dep = |k: Kind| {
         step.deps
             .iter()
@@ -206,6 +242,6 @@ fn publish(graph: &Graph, step: &Step) -> Result<()> {
         &step.dir.join("ingested.json"),
         serde_json::to_string_pretty(&ingested)?.as_bytes(),
     )?;
-    println!("{}: published {}", step.id, step.dir.join("policy.onnx").display());
+    log.line(&format!("{}: published {}", step.id, step.dir.join("policy.onnx").display()));
     Ok(())
 }
