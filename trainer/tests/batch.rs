@@ -287,6 +287,9 @@ mod slurm {
         let out = d.join("out-slurm");
         let text = cluster.ok(&["batch", "run", "--plan", s(plan), "--executor", "slurm", "--out", s(&out)]);
         assert!(text.contains("(array of 2)"), "seeds are job arrays: {text}");
+        // run again while the jobs are queued: nothing is submitted twice
+        let again = cluster.ok(&["batch", "run", "--plan", s(plan), "--executor", "slurm", "--out", s(&out)]);
+        assert!(again.contains("batch: 0 Slurm jobs submitted"), "{again}");
 
         // kill scene a's BC seed 1 job mid-run, after a checkpoint and before its end
         let g = json(&out.join("batch/graph.json"));

@@ -205,11 +205,7 @@ fn run_plan(a: &RunArgs) -> Result<()> {
         }
         Executor::Slurm => {
             let submitted = slurm::submit(&graph, &kept, &plan.file.slurm)?;
-            println!(
-                "batch: {} Slurm jobs submitted; `vibe-train batch status --out {}` follows them",
-                submitted.len(),
-                out.display()
-            );
+            println!("batch: `vibe-train batch status --out {}` follows them", out.display());
             if !a.wait {
                 return Ok(());
             }

@@ -24,6 +24,9 @@ pub struct Submitted {
     pub job: String,
     /// The steps it runs (an array's, by task index).
     pub steps: Vec<String>,
+    /// A job array (its tasks are `JOB_T`).
+    #[serde(default)]
+    pub array: bool,
     pub script: PathBuf,
 }
 
@@ -95,7 +98,8 @@ fn resources(plan: &SlurmPlan, train: bool) -> Vec<String> {
     a
 }
 
-/// Submit every step of `graph` (written at `graph_path`) that is not done or running.
+/// Submit every step of `graph` (written at `graph_path`) that is not done, running or queued
+/// from an earlier submission; returns the jobs to wait for (this submission's and those).
 pub fn submit(graph: &Graph, graph_path: &Path, plan: &SlurmPlan) -> Result<Vec<Submitted>> {
     let jobs = active_jobs();
     let alive = alive_with(&jobs);
@@ -106,12 +110,29 @@ pub fn submit(graph: &Graph, graph_path: &Path, plan: &SlurmPlan) -> Result<Vec<
     }
     // step id → what its dependants wait for ("J" or "J_T"); done steps need no waiting
     let mut wait_for: HashMap<String, String> = HashMap::new();
+    // jobs of an earlier submission that Slurm still has (pending ones have no running record)
+    let record = graph.out.join("batch").join("slurm-jobs.json");
+    let earlier: Vec<Submitted> =
+        std::fs::read_to_string(&record).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
+    let mut queued: HashMap<String, String> = HashMap::new();
+    for sub in &earlier {
+        for (t, id) in sub.steps.iter().enumerate() {
+            let job = if sub.array { format!("{}_{t}", sub.job) } else { sub.job.clone() };
+            if jobs.as_ref().is_some_and(|a| a.contains(&job)) {
+                queued.insert(id.clone(), job);
+            }
+        }
+    }
     let mut todo: Vec<&Step> = vec![];
     for s in &graph.steps {
         match store::state(s, &alive) {
             State::Done(_) => {}
             State::Running(r) => {
                 wait_for.insert(s.id.clone(), r.job.clone().unwrap_or_default());
+            }
+            _ if queued.contains_key(&s.id) => {
+                println!("batch: {} is queued already as job {}", s.id, queued[&s.id]);
+                wait_for.insert(s.id.clone(), queued[&s.id].clone());
             }
             _ => todo.push(s),
         }
@@ -171,7 +192,7 @@ pub fn submit(graph: &Graph, graph_path: &Path, plan: &SlurmPlan) -> Result<Vec<
             "batch: submitted {g} as job {job}{}",
             if array { format!(" (array of {})", group.len()) } else { String::new() }
         );
-        submitted.push(Submitted { job, steps: group.iter().map(|s| s.id.clone()).collect(), script });
+        submitted.push(Submitted { job, steps: group.iter().map(|s| s.id.clone()).collect(), array, script });
         i = j;
     }
     if !submitted.is_empty() {
@@ -193,11 +214,15 @@ pub fn submit(graph: &Graph, graph_path: &Path, plan: &SlurmPlan) -> Result<Vec<
         ];
         args.extend(resources(plan, false).into_iter().filter(|a| !a.starts_with("--kill-on-invalid-dep")));
         let job = sbatch(&args, &script)?;
-        submitted.push(Submitted { job, steps: vec![], script });
+        submitted.push(Submitted { job, steps: vec![], array: false, script });
     }
-    let record = graph.out.join("batch").join("slurm-jobs.json");
-    vibe_shared::output::write_atomic(&record, serde_json::to_string_pretty(&submitted)?.as_bytes())?;
-    Ok(submitted)
+    // what is still queued from before stays on record beside this submission
+    let mut all = earlier;
+    all.retain(|sub| sub.steps.iter().any(|id| queued.contains_key(id)));
+    all.extend(submitted.iter().cloned());
+    vibe_shared::output::write_atomic(&record, serde_json::to_string_pretty(&all)?.as_bytes())?;
+    println!("batch: {} Slurm jobs submitted, {} queued from before", submitted.len(), all.len() - submitted.len());
+    Ok(all)
 }
 
 /// Wait until none of `submitted` is pending or running (at most `timeout`).
