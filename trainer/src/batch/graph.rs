@@ -103,6 +103,10 @@ pub struct Graph {
     /// The binary that runs the steps, and its SHA-256.
     pub binary: PathBuf,
     pub binary_sha256: String,
+    /// The binary's length and modification time when the graph was made: a step refuses to
+    /// run under a binary that changed since (its outputs would pass for the old binary's).
+    #[serde(default)]
+    pub binary_stamp: (u64, u128),
     pub steps: Vec<Step>,
     pub skipped: Vec<Skipped>,
     /// Per scene: the trajectory files this run trains on (path → SHA-256).
@@ -239,6 +243,13 @@ fn join(dir: &Path, sub: &str) -> String {
     }
 }
 
+/// A file's length and modification time (ns since the epoch).
+pub fn file_stamp(f: &Path) -> Result<(u64, u128)> {
+    let m = std::fs::metadata(f).with_context(|| format!("reading {}", f.display()))?;
+    let t = m.modified().ok().and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok()).map_or(0, |d| d.as_nanos());
+    Ok((m.len(), t))
+}
+
 /// Lowercase hex.
 pub fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
@@ -287,6 +298,7 @@ pub fn build(plan: &Plan, out: &Path, binary: &Path, force: bool, cache: &mut Ha
         out: out.to_path_buf(),
         binary: binary.to_path_buf(),
         binary_sha256,
+        binary_stamp: file_stamp(binary)?,
         steps: b.steps.into_iter().map(|(s, _)| s).collect(),
         skipped,
         inputs,

@@ -77,6 +77,12 @@ pub fn run(graph: &Graph, id: &str, log: &mut Log) -> Result<Outcome> {
         log.line(&format!("{id}: done already ({})", step.dir.display()));
         return Ok(Outcome::Skipped);
     }
+    if super::graph::file_stamp(&graph.binary)? != graph.binary_stamp {
+        bail!(
+            "{id}: {} changed since this run's plan was made (its keys name the old binary); run `vibe-train batch run` again",
+            graph.binary.display()
+        );
+    }
     for d in &step.deps {
         let up = graph.step(d).with_context(|| format!("{id}: its upstream step {d} is not in the graph"))?;
         if !matches!(store::state(up, &|_| false), State::Done(_)) {
