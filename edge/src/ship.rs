@@ -19,13 +19,10 @@
 //!   delivered under two names.
 //! - One shipper per export folder (`flock` on `<dir>/.vibe-ship.lock`).
 
-use std::io::Read as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-
-use sha2::Digest as _;
 
 use crate::config::{Loaded, ShipSection};
 use crate::export::budget::{completed_files, marker};
@@ -420,23 +417,7 @@ fn drain<R: std::io::Read + Send + 'static>(pipe: Option<R>) -> std::thread::Joi
 
 /// Size and SHA-256 (lower-case hex) of a file.
 pub fn digest(path: &Path) -> anyhow::Result<(u64, String)> {
-    let mut f = std::fs::File::open(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    let mut h = sha2::Sha256::new();
-    let mut buf = vec![0u8; 1 << 16];
-    let mut n = 0u64;
-    loop {
-        let k = f.read(&mut buf).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        if k == 0 {
-            break;
-        }
-        h.update(&buf[..k]);
-        n += k as u64;
-    }
-    Ok((n, hex(&h.finalize())))
-}
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
+    vibe_shared::files::sha256_file(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// `stat -c %s` then `sha256sum` output: the size and the digest.

@@ -23,6 +23,7 @@ pub mod alloc_count;
 pub mod class;
 pub mod doctor;
 pub mod error;
+pub mod files;
 pub mod formats;
 pub mod geom;
 pub mod mot_metrics;

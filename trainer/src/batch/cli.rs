@@ -113,37 +113,10 @@ pub fn run(a: BatchArgs) -> Result<()> {
         }
         Some(BatchCommand::Index { graph }) => {
             let g = Graph::read(&graph)?;
-            let jobs = slurm::active_jobs();
-            let p = summary::write_index(&g, &slurm::alive_with(&jobs))?;
+            let p = summary::write_index(&g, &slurm::liveness())?;
             println!("batch: summary {}", p.display());
             Ok(())
         }
-    }
-}
-
-/// A lock on the output folder for the time of one `batch run` (two at once would race).
-struct OutLock {
-    _file: std::fs::File,
-}
-
-impl OutLock {
-    fn take(out: &std::path::Path) -> Result<Self> {
-        use std::os::fd::AsRawFd;
-        let dir = out.join("batch");
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        let p = dir.join("lock");
-        let f = std::fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&p)
-            .with_context(|| format!("opening {}", p.display()))?;
-        // SAFETY: flock on a descriptor this function owns; no memory is involved
-        let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-        if r != 0 {
-            bail!("another `vibe-train batch run` is using {} (lock {})", out.display(), p.display());
-        }
-        Ok(Self { _file: f })
     }
 }
 
@@ -153,7 +126,8 @@ fn run_plan(a: &RunArgs) -> Result<()> {
         Some(o) => std::path::absolute(o).with_context(|| format!("{}", o.display()))?,
         None => plan.file.out.clone(),
     };
-    let _lock = OutLock::take(&out)?;
+    // one `batch run` per output folder at a time (two would race)
+    let _lock = vibe_shared::files::FolderLock::acquire(&out.join("batch"), "lock", "vibe-train batch run")?;
     let binary = std::env::current_exe().context("cannot find this program's path")?;
     let mut cache = HashCache::open(&out);
     let graph = graph::build(&plan, &out, &binary, a.force, &mut cache)?;
@@ -162,8 +136,7 @@ fn run_plan(a: &RunArgs) -> Result<()> {
         println!("batch: scene {} skipped: {}", s.scene, s.reason);
     }
     if a.dry_run {
-        let jobs = slurm::active_jobs();
-        print!("{}", summary::status_table(&graph, &slurm::alive_with(&jobs)));
+        print!("{}", summary::status_table(&graph, &slurm::liveness()));
         return Ok(());
     }
     // each run's graph is kept; graph.json is the latest (what status reads)
@@ -210,8 +183,7 @@ fn run_plan(a: &RunArgs) -> Result<()> {
                 return Ok(());
             }
             slurm::wait(&submitted, a.timeout.map(Duration::from_secs))?;
-            let jobs = slurm::active_jobs();
-            let alive = slurm::alive_with(&jobs);
+            let alive = slurm::liveness();
             let index = summary::write_index(&graph, &alive)?;
             let bad: Vec<String> = summary::states(&graph, &alive)
                 .into_iter()
@@ -238,7 +210,6 @@ fn status(a: &StatusArgs) -> Result<()> {
         bail!("{}: no batch run yet (no {})", out.display(), path.display());
     }
     let g = Graph::read(&path)?;
-    let jobs = slurm::active_jobs();
-    vibe_shared::out!("{}", summary::status_table(&g, &slurm::alive_with(&jobs)))?;
+    vibe_shared::out!("{}", summary::status_table(&g, &slurm::liveness()))?;
     Ok(())
 }

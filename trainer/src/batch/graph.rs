@@ -199,7 +199,7 @@ impl Builder<'_> {
         for d in &deps {
             h.update(self.steps[*d].0.key.as_bytes());
         }
-        let key = hex(&h.finalize());
+        let key = vibe_shared::files::hex(&h.finalize());
         let label = match run {
             Some((a, s)) => format!("{}-{}-s{s}", kind.name(), a.name()),
             None => kind.name().to_owned(),
@@ -241,18 +241,6 @@ fn join(dir: &Path, sub: &str) -> String {
     } else {
         dir.join(sub).to_string_lossy().into_owned()
     }
-}
-
-/// A file's length and modification time (ns since the epoch).
-pub fn file_stamp(f: &Path) -> Result<(u64, u128)> {
-    let m = std::fs::metadata(f).with_context(|| format!("reading {}", f.display()))?;
-    let t = m.modified().ok().and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok()).map_or(0, |d| d.as_nanos());
-    Ok((m.len(), t))
-}
-
-/// Lowercase hex.
-pub fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 fn lits(v: &[&str]) -> Vec<Arg> {
@@ -298,7 +286,7 @@ pub fn build(plan: &Plan, out: &Path, binary: &Path, force: bool, cache: &mut Ha
         out: out.to_path_buf(),
         binary: binary.to_path_buf(),
         binary_sha256,
-        binary_stamp: file_stamp(binary)?,
+        binary_stamp: vibe_shared::files::stamp(binary).with_context(|| format!("reading {}", binary.display()))?,
         steps: b.steps.into_iter().map(|(s, _)| s).collect(),
         skipped,
         inputs,

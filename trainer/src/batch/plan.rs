@@ -258,6 +258,11 @@ impl Validate for PlanFile {
     fn validate(&self, source: &Path) -> Result<()> {
         let base = source.parent().unwrap_or(Path::new("."));
         let key = |k: String, m: String| Err(FormatError::key(source, k, m));
+        // a file the plan names (relative to the plan) must exist
+        let file = |k: &str, p: Option<&Path>| match p.map(|p| resolve(base, p)) {
+            Some(f) if !f.is_file() => key(k.into(), format!("no such file: {}", f.display())),
+            _ => Ok(()),
+        };
         if self.scenes.is_empty() {
             return key("scene".into(), "the plan has no [[scene]]".into());
         }
@@ -271,16 +276,8 @@ impl Validate for PlanFile {
             if let Some(j) = self.scenes[..i].iter().position(|o| o.name == s.name) {
                 return key(format!("scene[{i}].name"), format!("{:?} is also scene {}'s name", s.name, j + 1));
             }
-            let map = resolve(base, &s.map);
-            if !map.is_file() {
-                return key(format!("scene[{i}].map"), format!("no such file: {}", map.display()));
-            }
-            if let Some(c) = &s.camera {
-                let c = resolve(base, c);
-                if !c.is_file() {
-                    return key(format!("scene[{i}].camera"), format!("no such file: {}", c.display()));
-                }
-            }
+            file(&format!("scene[{i}].map"), Some(&s.map))?;
+            file(&format!("scene[{i}].camera"), s.camera.as_deref())?;
             if s.trajectories.trim().is_empty() {
                 return key(format!("scene[{i}].trajectories"), "empty: give a folder or a glob".into());
             }
@@ -316,12 +313,7 @@ impl Validate for PlanFile {
                 "must be at least 1".into(),
             );
         }
-        if let Some(c) = &t.config {
-            let c = resolve(base, c);
-            if !c.is_file() {
-                return key("train.config".into(), format!("no such file: {}", c.display()));
-            }
-        }
+        file("train.config", t.config.as_deref())?;
         if !matches!(self.eval.select.as_str(), "targets" | "jsd") {
             return key("eval.select".into(), format!("{:?}: targets or jsd", self.eval.select));
         }

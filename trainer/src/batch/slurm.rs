@@ -43,13 +43,21 @@ pub fn active_jobs() -> Option<HashSet<String>> {
     Some(String::from_utf8_lossy(&out.stdout).lines().map(|l| l.trim().to_owned()).filter(|l| !l.is_empty()).collect())
 }
 
-/// Whether a running record's job (or, without one, its process) is still alive.
-pub fn alive_with(jobs: &Option<HashSet<String>>) -> impl Fn(&store::Running) -> bool + '_ {
-    move |r| match (&r.job, jobs) {
+/// Whether a running record's job (or, without one, its process) is still alive, given the
+/// jobs Slurm has (`None`: Slurm cannot be asked, so a job counts as alive).
+fn alive_in(jobs: &Option<HashSet<String>>, r: &store::Running) -> bool {
+    match (&r.job, jobs) {
         (Some(j), Some(active)) => active.contains(j),
         (Some(_), None) => true,
         (None, _) => store::pid_alive(r),
     }
+}
+
+/// Whether a running record's step still runs: its Slurm job is queued (one `squeue` call, now)
+/// or its process lives.
+pub fn liveness() -> impl Fn(&store::Running) -> bool {
+    let jobs = active_jobs();
+    move |r| alive_in(&jobs, r)
 }
 
 fn label(step: &Step) -> String {
@@ -102,7 +110,7 @@ fn resources(plan: &SlurmPlan, train: bool) -> Vec<String> {
 /// from an earlier submission; returns the jobs to wait for (this submission's and those).
 pub fn submit(graph: &Graph, graph_path: &Path, plan: &SlurmPlan) -> Result<Vec<Submitted>> {
     let jobs = active_jobs();
-    let alive = alive_with(&jobs);
+    let alive = |r: &store::Running| alive_in(&jobs, r);
     let scripts = graph.out.join("batch").join("slurm");
     let logs = graph.out.join("logs").join("slurm");
     for d in [&scripts, &logs] {

@@ -42,9 +42,12 @@ pub enum Log {
 }
 
 impl Log {
-    fn line(&mut self, text: &str) {
+    /// One line: a message (standard output when inherited) or the command's error stream
+    /// (standard error when inherited).
+    fn line(&mut self, text: &str, error: bool) {
         use std::io::Write;
         match self {
+            Self::Inherit if error => eprintln!("{text}"),
             Self::Inherit => println!("{text}"),
             Self::File(f) => {
                 let _ = writeln!(f, "{text}");
@@ -58,26 +61,16 @@ impl Log {
             Self::File(f) => f.try_clone().context("duplicating the log file")?.into(),
         })
     }
-
-    fn err_line(&mut self, text: &str) {
-        use std::io::Write;
-        match self {
-            Self::Inherit => eprintln!("{text}"),
-            Self::File(f) => {
-                let _ = writeln!(f, "{text}");
-            }
-        }
-    }
 }
 
 /// Run the step `id` of `graph`, its messages and its command's output to `log`.
 pub fn run(graph: &Graph, id: &str, log: &mut Log) -> Result<Outcome> {
     let step = graph.step(id).with_context(|| format!("no step {id} in the graph of {}", graph.plan.display()))?;
     if let State::Done(_) = store::state(step, &|_| false) {
-        log.line(&format!("{id}: done already ({})", step.dir.display()));
+        log.line(&format!("{id}: done already ({})", step.dir.display()), false);
         return Ok(Outcome::Skipped);
     }
-    if super::graph::file_stamp(&graph.binary)? != graph.binary_stamp {
+    if vibe_shared::files::stamp(&graph.binary).ok() != Some(graph.binary_stamp) {
         bail!(
             "{id}: {} changed since this run's plan was made (its keys name the old binary); run `vibe-train batch run` again",
             graph.binary.display()
@@ -91,8 +84,13 @@ pub fn run(graph: &Graph, id: &str, log: &mut Log) -> Result<Outcome> {
     }
     let job = slurm_job();
     let started = store::now();
-    let resume = step_has_checkpoint(step);
-    let resumed = resume.then(|| checkpoint_epoch(step)).flatten();
+    // a training run with a checkpoint (whole, or a swap a kill left half done) resumes from it
+    let saved = if step.resumable { crate::learn::checkpoint::find(&step.dir.join("checkpoint")) } else { None };
+    let resume = saved.is_some();
+    let resumed = saved.and_then(|state| {
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(state).ok()?).ok()?;
+        v["epoch"].as_u64()
+    });
     if !step.resumable && step.kind != Kind::Publish && step.dir.exists() {
         // a rerun after a failure starts clean: nothing half written passes for output
         std::fs::remove_dir_all(&step.dir).with_context(|| format!("removing {}", step.dir.display()))?;
@@ -141,28 +139,13 @@ pub fn run(graph: &Graph, id: &str, log: &mut Log) -> Result<Outcome> {
     }
 }
 
-fn step_has_checkpoint(step: &Step) -> bool {
-    step.resumable
-        && ["checkpoint", "checkpoint.new", "checkpoint.old"]
-            .iter()
-            .any(|c| step.dir.join(c).join("state.json").exists())
-}
-
-/// The epoch of the checkpoint a resumed run starts from (a swap left half done included).
-fn checkpoint_epoch(step: &Step) -> Option<u64> {
-    ["checkpoint", "checkpoint.new", "checkpoint.old"].iter().find_map(|c| {
-        let t = std::fs::read_to_string(step.dir.join(c).join("state.json")).ok()?;
-        serde_json::from_str::<serde_json::Value>(&t).ok()?["epoch"].as_u64()
-    })
-}
-
 fn command(graph: &Graph, step: &Step, resume: bool, log: &mut Log) -> Result<()> {
     let mut argv = step.argv.clone();
     if resume {
         argv.push("--resume".into());
-        log.line(&format!("{}: resuming from the checkpoint in {}", step.id, step.dir.display()));
+        log.line(&format!("{}: resuming from the checkpoint in {}", step.id, step.dir.display()), false);
     }
-    log.line(&format!("{}: {} {}", step.id, graph.binary.display(), shell_words(&argv)));
+    log.line(&format!("{}: {} {}", step.id, graph.binary.display(), shell_words(&argv)), false);
     let mut child = Command::new(&graph.binary)
         .args(&argv)
         .env("OMP_NUM_THREADS", "1")
@@ -176,7 +159,7 @@ fn command(graph: &Graph, step: &Step, resume: bool, log: &mut Log) -> Result<()
     if let Some(err) = child.stderr.take() {
         use std::io::BufRead;
         for line in std::io::BufReader::new(err).lines().map_while(|l| l.ok()) {
-            log.err_line(&line);
+            log.line(&line, true);
             if line.starts_with("error") {
                 last_error = Some(line);
             }
@@ -248,6 +231,6 @@ fn publish(graph: &Graph, step: &Step, log: &mut Log) -> Result<()> {
         &step.dir.join("ingested.json"),
         serde_json::to_string_pretty(&ingested)?.as_bytes(),
     )?;
-    log.line(&format!("{}: published {}", step.id, step.dir.join("policy.onnx").display()));
+    log.line(&format!("{}: published {}", step.id, step.dir.join("policy.onnx").display()), false);
     Ok(())
 }

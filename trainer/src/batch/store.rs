@@ -4,15 +4,15 @@
 //! `done.json` names its key.
 
 use std::collections::BTreeMap;
-use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::time::UNIX_EPOCH;
 
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
-use super::graph::{hex, Step};
+use vibe_shared::files;
+
+use super::graph::Step;
 
 /// SHA-256 of files, remembered by (path, length, modification time) in `batch/hashes.json`, so a
 /// nightly run does not read every old hourly file again.
@@ -35,15 +35,15 @@ impl HashCache {
 
     /// The file's SHA-256 (hex).
     pub fn sha256(&mut self, file: &Path) -> Result<String> {
-        let meta = std::fs::metadata(file).with_context(|| format!("reading {}", file.display()))?;
-        let mtime = meta.modified().ok().and_then(|t| t.duration_since(UNIX_EPOCH).ok()).map_or(0, |d| d.as_nanos());
-        if let Some((len, t, h)) = self.entries.get(file) {
-            if *len == meta.len() && *t == mtime && mtime != 0 {
+        let ctx = || format!("reading {}", file.display());
+        let (len, mtime) = files::stamp(file).with_context(ctx)?;
+        if let Some((l, t, h)) = self.entries.get(file) {
+            if *l == len && *t == mtime && mtime != 0 {
                 return Ok(h.clone());
             }
         }
-        let h = sha256_file(file)?;
-        self.entries.insert(file.to_path_buf(), (meta.len(), mtime, h.clone()));
+        let (_, h) = files::sha256_file(file).with_context(ctx)?;
+        self.entries.insert(file.to_path_buf(), (len, mtime, h.clone()));
         Ok(h)
     }
 
@@ -56,21 +56,6 @@ impl HashCache {
             }
         }
     }
-}
-
-/// SHA-256 of a file's bytes (hex).
-pub fn sha256_file(file: &Path) -> Result<String> {
-    let mut f = std::fs::File::open(file).with_context(|| format!("reading {}", file.display()))?;
-    let mut h = Sha256::new();
-    let mut buf = vec![0u8; 1 << 20];
-    loop {
-        let n = f.read(&mut buf).with_context(|| format!("reading {}", file.display()))?;
-        if n == 0 {
-            break;
-        }
-        h.update(&buf[..n]);
-    }
-    Ok(hex(&h.finalize()))
 }
 
 /// The files a scene's published policy was trained on (`scenes/<name>/ingested.json`).

@@ -9,6 +9,7 @@ use anyhow::Result;
 
 use super::graph::{Graph, Kind};
 use super::store::{self, Ingested, Running, State};
+use crate::report::html::escape as esc;
 
 /// Every step's state, as rows `(id, state, seconds, detail)`.
 pub fn states(graph: &Graph, alive: &dyn Fn(&Running) -> bool) -> Vec<(String, State)> {
@@ -42,10 +43,6 @@ pub fn status_table(graph: &Graph, alive: &dyn Fn(&Running) -> bool) -> String {
         let _ = writeln!(t, "| {}/* | skipped | – | {} |", s.scene, s.reason);
     }
     t
-}
-
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
 fn rel(out: &Path, p: &Path) -> String {

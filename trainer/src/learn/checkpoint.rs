@@ -37,18 +37,24 @@ pub(super) fn commit(ckpt: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Re
     Ok(())
 }
 
+/// The state file of the checkpoint a resume would read: `checkpoint/`'s, or that of the whole
+/// one a kill left beside it ([`settle`] makes it `checkpoint/`); `None` when there is none.
+pub fn find(ckpt: &Path) -> Option<std::path::PathBuf> {
+    [ckpt.to_path_buf(), ckpt.with_extension("new"), ckpt.with_extension("old")]
+        .into_iter()
+        .map(|d| d.join("state.json"))
+        .find(|s| s.exists())
+}
+
 /// Finish a checkpoint swap that a killed process left half done: with no `checkpoint/`, a whole
 /// `checkpoint.new/` (its state.json is written last) or else `checkpoint.old/` becomes it.
 pub(super) fn settle(ckpt: &Path) -> Result<()> {
-    if !ckpt.join("state.json").exists() {
-        if let Some(cand) =
-            [ckpt.with_extension("new"), ckpt.with_extension("old")].into_iter().find(|c| c.join("state.json").exists())
-        {
-            if ckpt.exists() {
-                std::fs::remove_dir_all(ckpt).with_context(|| format!("removing {}", ckpt.display()))?;
-            }
-            std::fs::rename(&cand, ckpt).with_context(|| format!("renaming {}", cand.display()))?;
+    let found = find(ckpt);
+    if let Some(cand) = found.as_deref().and_then(Path::parent).filter(|d| *d != ckpt) {
+        if ckpt.exists() {
+            std::fs::remove_dir_all(ckpt).with_context(|| format!("removing {}", ckpt.display()))?;
         }
+        std::fs::rename(cand, ckpt).with_context(|| format!("renaming {}", cand.display()))?;
     }
     // what is left beside a whole checkpoint is stale
     for stale in [ckpt.with_extension("new"), ckpt.with_extension("old")] {

@@ -15,7 +15,7 @@
 
 pub mod adam;
 pub mod check;
-mod checkpoint;
+pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod env;
