@@ -225,17 +225,7 @@ impl DetectionBatch {
 
     /// Appends a detection; returns false (and counts it) when the batch is full.
     pub fn push(&mut self, det: DetectionMsg) -> bool {
-        match self.items.get_mut(self.len as usize) {
-            Some(slot) => {
-                *slot = det;
-                self.len += 1;
-                true
-            }
-            None => {
-                self.overflow += 1;
-                false
-            }
-        }
+        push_fixed(&mut self.items, &mut self.len, &mut self.overflow, det)
     }
 }
 
@@ -306,17 +296,7 @@ impl TrackBatch {
 
     /// Appends a row; returns false (and counts it) when the batch is full.
     pub fn push(&mut self, row: TrackMsg) -> bool {
-        match self.items.get_mut(self.len as usize) {
-            Some(slot) => {
-                *slot = row;
-                self.len += 1;
-                true
-            }
-            None => {
-                self.overflow += 1;
-                false
-            }
-        }
+        push_fixed(&mut self.items, &mut self.len, &mut self.overflow, row)
     }
 }
 
@@ -365,6 +345,21 @@ impl FrameHeader {
     /// Bytes of pixels the header describes (BGR, 3 bytes a pixel).
     pub fn pixel_bytes(&self) -> usize {
         self.width as usize * self.height as usize * 3
+    }
+}
+
+/// Appends `item` at `len` in a fixed-capacity batch; when full, counts it in `overflow` instead.
+fn push_fixed<T>(items: &mut [T], len: &mut u32, overflow: &mut u32, item: T) -> bool {
+    match items.get_mut(*len as usize) {
+        Some(slot) => {
+            *slot = item;
+            *len += 1;
+            true
+        }
+        None => {
+            *overflow += 1;
+            false
+        }
     }
 }
 

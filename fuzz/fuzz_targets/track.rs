@@ -13,7 +13,7 @@ libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     drop_repeated_rows(&mut rows);
     let detections = detections_by_frame(&rows);
     for kind in [TrackerKind::ViBe, TrackerKind::Sort, TrackerKind::Iou] {
-        let options = RunOptions { kind, interpolate: 3, ..RunOptions::default() };
+        let options = RunOptions { kind, interpolate_s: 0.3, ..RunOptions::default() };
         let tracks = track_image_space(&detections, &options, |_, _| {});
         let out: Vec<MotRow> = tracks.iter().map(MotRow::from_track).collect();
         let written = format_mot(&out);

@@ -12,9 +12,11 @@
 //!   and a standard output that never panics.
 //! - [`rng`]: the seeded generator (SplitMix64) every random choice uses.
 //! - [`motion`]: the heading of a track from its velocity (one rule for edge and trainer).
+//! - [`reference`](mod@reference): where the project's read-only reference data (`../shared/`) lives.
 //!
-//! - `alloc_count` (feature `test-support`, for tests only): a counting allocator that proves a
-//!   hot loop allocates nothing.
+//! For tests only (feature `test-support`, which only dev-dependencies turn on):
+//! - `alloc_count`: a counting allocator that proves a hot loop allocates nothing.
+//! - `testdata`: the reference data a test needs, or a skip line (a failure under `CI=true`).
 //!
 //! Nothing here knows of ort, opencv, tch or iceoryx2.
 
@@ -30,7 +32,9 @@ pub mod mot_metrics;
 pub mod motion;
 pub mod onnx;
 pub mod output;
+pub mod reference;
 pub mod rng;
+#[cfg(any(test, feature = "test-support"))]
 pub mod testdata;
 pub mod types;
 

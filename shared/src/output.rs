@@ -189,7 +189,7 @@ impl OutputFile {
         Ok(OutputFile { path: path.to_path_buf(), target, writer: BufWriter::with_capacity(64 * 1024, tmp) })
     }
 
-    /// Flushes the file and puts it in place ([`install`]).
+    /// Flushes the file and puts it in place (`install`).
     pub fn commit(self) -> Result<()> {
         let tmp = self
             .writer

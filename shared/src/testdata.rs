@@ -1,19 +1,12 @@
-//! Locating the project's read-only reference data (`../shared/` beside the checkout: real MOT15
-//! sequences, videos, detectors) for tests and benchmarks.
+//! Reference data for tests and benchmarks (feature `test-support`, or this crate's own tests):
+//! the data lives in [`crate::reference::shared_dir`].
 //!
 //! Tests never copy that data into the repository. When it is absent a test prints that it was
 //! skipped and passes, except under `CI=true`, where absent reference data is a failure.
 
 use std::path::PathBuf;
 
-/// The `shared/` folder: `$VIBE_SHARED_DIR` if set (cargo sets it from .cargo/config.toml),
-/// else `../shared` beside the workspace root.
-pub fn shared_dir() -> PathBuf {
-    if let Some(dir) = std::env::var_os("VIBE_SHARED_DIR") {
-        return PathBuf::from(dir);
-    }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("..").join("shared")
-}
+pub use crate::reference::shared_dir;
 
 /// Whether this run is CI (`CI=true`), where missing reference data must fail a test.
 pub fn in_ci() -> bool {

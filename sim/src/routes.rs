@@ -222,7 +222,7 @@ impl Routes {
     /// The route an agent at `p` heading `psi` follows to its goal (the exit `exit_id`, or with
     /// `None` the point `goal`): of the routes ending at that exit, or passing within the
     /// matching distance of the point ahead of the agent, the one nearest to the agent (distance plus
-    /// [`HEADING_COST_M`] per radian of heading disagreement), with the agent's progress on it.
+    /// `HEADING_COST_M` per radian of heading disagreement), with the agent's progress on it.
     /// `None` when no route reaches the goal.
     pub fn pick(&self, exit_id: Option<u32>, goal: GroundPoint, p: GroundPoint, psi: f64) -> Option<RouteProgress> {
         let mut best: Option<(f64, RouteProgress)> = None;
@@ -249,7 +249,7 @@ impl Routes {
     }
 
     /// The progress after the agent moved to `p`: its projection on the route within a window
-    /// around the last progress (never more than [`PROGRESS_BACK_M`] back).
+    /// around the last progress (never more than `PROGRESS_BACK_M` back).
     pub fn advance(&self, at: RouteProgress, p: GroundPoint) -> RouteProgress {
         let path = &self.paths[at.route];
         let s = path.project_within(p, at.s - PROGRESS_BACK_M, at.s + PROGRESS_AHEAD_M);

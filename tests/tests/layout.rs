@@ -173,20 +173,23 @@ fn metrics_names_one_thing() {
     }
 }
 
-/// Test helpers are built only for tests: `vibe_shared::alloc_count` sits behind the
-/// `test-support` feature, only dev-dependencies turn it on, and no library source uses it.
+/// Test helpers are built only for tests: `vibe_shared::alloc_count` and `vibe_shared::testdata`
+/// (whose lookup panics under CI) sit behind the `test-support` feature, only dev-dependencies
+/// turn it on, and no library source uses the allocator (the compiler keeps `testdata` out of
+/// library code: without the feature it does not exist).
 #[test]
 fn test_helpers_stay_out_of_the_libraries() {
     let srcs = sources();
     let lib = &srcs.iter().find(|(p, _)| p == "shared/src/lib.rs").expect("shared/src/lib.rs").1;
     assert!(lib.contains("#[cfg(feature = \"test-support\")]\npub mod alloc_count;"), "alloc_count is not gated");
+    assert!(lib.contains("#[cfg(any(test, feature = \"test-support\"))]\npub mod testdata;"), "testdata is not gated");
     for (p, t) in &srcs {
         if p != "shared/src/lib.rs" && p != "shared/src/alloc_count.rs" {
             assert!(!t.contains("alloc_count"), "{p} uses the test-only allocator");
         }
     }
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    for krate in ["calib", "edge", "trainer", "tests"] {
+    for krate in ["calib", "edge", "trainer", "tests", "sim", "ort", "policy-runtime"] {
         let manifest = std::fs::read_to_string(root.join(krate).join("Cargo.toml")).expect("read a manifest");
         let normal = manifest.split("[dev-dependencies]").next().unwrap_or_default();
         assert!(!normal.contains("test-support"), "{krate} turns test-support on outside its dev-dependencies");

@@ -1,34 +1,8 @@
 //! `vibe-train prepare`: from INTERACTION-format trajectory CSV (from any source) to clean
 //! train / validation / test files, and a report of what was dropped and why.
-//!
-//! The steps, in order:
-//! 1. **Read** every input file (each is one recording) and infer its frame rate from the
-//!    timestamps (the median of Δtimestamp / Δframe within tracks), unless `fps` is given.
-//! 2. **Check** each track on the data as recorded (so smoothing cannot hide an artefact), and
-//!    drop it at its first problem ([`checks::Reason`]): fewer than two rows, timestamps that do
-//!    not increase, a frame gap longer than `max_gap_s`, a jump (a step longer than the class's
-//!    top speed allows plus `jump_slack_m`), speed, acceleration or jerk above the class's
-//!    [`ClassLimits`] (differenced over ±`window_s`), and, when a scene is given, a vehicle off
-//!    the road for longer than `off_road_s`. Then **collisions** among the tracks that passed
-//!    (a track that teleports would collide by accident): every pair whose boxes overlap in a frame (vehicles against vehicles by default, boxes shrunk by
-//!    `collision_shrink_m`) drops both.
-//! 3. **Split by time**, per recording: its frame range is cut at the fractions (default
-//!    0.7 / 0.15 / 0.15) into three consecutive windows; a track that crosses a boundary is
-//!    **cut** there, its pieces going to their windows under the same track id, so no frame is
-//!    in two splits; a piece of a single row is dropped (`short_after_cut`). With several inputs,
-//!    each split's recordings are laid one after another in time (frame ids and timestamps
-//!    shifted, a gap of 10 s between recordings) with track ids renumbered to stay unique; the
-//!    columns `source_file` and `source_track_id` keep the originals.
-//! 4. **Smooth** (none, centred moving average or Savitzky–Golay on x / y) and **resample**
-//!    (linear, to `resample_hz`) each piece, recomputing vx, vy and psi_rad. This runs after the
-//!    cut, so no smoothed value mixes frames of two splits.
-//! 5. **Write** `train.csv`, `validation.csv`, `test.csv`, `prepare_report.md` and
-//!    `prepare_summary.json` into the output folder.
-//!
-//! The edge's uncertainty columns (`pos_sigma_m`, `observed`) are kept on every row when every
-//! input has them and nothing is resampled; `max_sigma_m` first cuts the rows above it out of
-//! their tracks ([`uncertainty`]).
-
+//! The steps (read, check, split by time, smooth and resample, write) are `docs/prepare.md`,
+//! included below.
+#![doc = include_str!("../../docs/prepare.md")]
 #![warn(missing_docs)]
 
 pub mod checks;

@@ -284,7 +284,7 @@ pub struct EmbedBenchArgs {
 pub fn bench_embed(args: &EmbedBenchArgs) -> anyhow::Result<()> {
     let video = match &args.video {
         Some(v) => v.clone(),
-        None => vibe_shared::testdata::shared_dir().join("data/video/vtest.avi"),
+        None => vibe_shared::reference::shared_dir().join("data/video/vtest.avi"),
     };
     let mut embedder = Embedder::load(&args.model, args.threads.max(1), 64)?;
     let mut source = VideoSource::open(&video)?;

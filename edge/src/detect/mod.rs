@@ -187,7 +187,7 @@ impl Default for DetectorConfig {
 /// Folders searched for a model file, in order: `../shared/models` (from the working
 /// directory), the shared folder of this checkout (`$VIBE_SHARED_DIR/models`), `$VIBE_MODELS`.
 pub fn model_search_dirs() -> Vec<PathBuf> {
-    let mut dirs = vec![PathBuf::from("../shared/models"), vibe_shared::testdata::shared_dir().join("models")];
+    let mut dirs = vec![PathBuf::from("../shared/models"), vibe_shared::reference::shared_dir().join("models")];
     if let Some(d) = std::env::var_os(MODELS_ENV) {
         dirs.push(PathBuf::from(d));
     }

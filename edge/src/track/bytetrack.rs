@@ -1,30 +1,9 @@
 //! Baseline: ByteTrack (Zhang et al., ECCV 2022), as `BYTETracker.update` of its reference
 //! repository (`yolox/tracker/byte_tracker.py`) runs it with its MOT17 evaluation settings, in
 //! image space.
-//!
-//! - State: Deep SORT's Kalman filter on (x, y, a, h) (the reference reuses it), noise scaled by
-//!   the estimated height.
-//! - Per frame: detections scoring above `track_thresh` are *high*, those above `low_thresh` and
-//!   below `track_thresh` *low*.
-//!   1. the tracked and the lost tracks (all predicted) against the high detections: cost
-//!      1 − IoU·score (`fuse_score`), matched by a linear assignment that leaves a pair
-//!      unmatched when that is cheaper than `match_thresh` (lapjv's `cost_limit`); a lost track
-//!      that matches is re-activated with its id;
-//!   2. **BYTE's second association**: the tracked tracks the first step left, against the low
-//!      detections, by 1 − IoU with a limit of 0.5; tracked tracks still unmatched become lost;
-//!   3. the unconfirmed tracks (born in the previous frame) against the high detections left,
-//!      1 − IoU·score with a limit of 0.7; an unconfirmed track that misses is removed;
-//!   4. a high detection left with a score ≥ `track_thresh + 0.1` starts an unconfirmed track
-//!      (confirmed at once in the first frame); low detections never start tracks;
-//!   5. a lost track is removed after `track_buffer` frames at 30 fps (`frame_rate / 30 ·
-//!      track_buffer` frames at other rates).
-//! - Output: the confirmed tracked tracks, each with the box of its updated state; as the MOT17
-//!   evaluation script writes them, boxes wider than `aspect_ratio_thresh` × their height or of
-//!   area ≤ `min_box_area` are left out (the script is for pedestrians).
-//!
-//! Differences from the reference: a track never takes a detection of another class (the
-//! reference has no classes); detections with no positive, finite box are ignored; ids are given
-//! at birth (as the reference does, so reported ids have gaps where unconfirmed tracks died).
+//! The rule book (state, the five steps of a frame, output, differences from the reference) is
+//! `docs/bytetrack.md`, included below.
+#![doc = include_str!("../../../docs/bytetrack.md")]
 
 use super::assign::{Assigner, CostMatrix};
 use super::deepsort::{from_xyah, initial_variance, noise, to_xyah, DeepSortConfig};

@@ -1,52 +1,8 @@
 //! Baseline: Deep SORT (Wojke, Bewley & Paulus, ICIP 2017) as its reference implementation
 //! `nwojke/deep_sort` runs it, in image space, with any appearance embedding.
-//!
-//! - State: an 8-dimensional constant-velocity Kalman filter on the box centre x, y, the aspect
-//!   a = w / h and the height h, and their velocities (`kalman_filter.py`). The process and
-//!   measurement noise scale with the estimated height (`std_weight_position` 1/20,
-//!   `std_weight_velocity` 1/160); the aspect gets fixed small noise. Every matrix of that filter
-//!   is diagonal or couples an axis only with its own velocity, so it is exactly four
-//!   independent 2×2 filters: [`ConstantVelocity<4>`] with the noise recomputed from h each frame.
-//! - Association, per frame, after every track predicted (`tracker.py`):
-//!   1. the *matching cascade* over confirmed tracks, youngest miss first (time since update 1,
-//!      2, …, `max_age`): cost = the smallest cosine distance between the detection's feature
-//!      and the track's gallery (the last `feature_budget` features), set to [`GATED_COST`] where
-//!      the squared Mahalanobis distance of the detection's (x, y, a, h) from the prediction
-//!      exceeds `gating_threshold` (`gate_cost_matrix`); each level solved by the Hungarian
-//!      algorithm, costs above `max_cosine` clipped to `max_cosine + 1e-5` first and such pairs
-//!      dropped after (`min_cost_matching`);
-//!   2. IOU matching (cost 1 − IoU with the predicted box, clipped the same way at
-//!      `max_iou_distance`) of the tentative tracks and the confirmed tracks that missed only
-//!      this frame (time since update 1) against the detections the cascade left (`iou_cost`
-//!      gates every track with time since update > 1).
-//! - Lifecycle (`track.py`): a detection nobody took starts a tentative track (hits 1); a match
-//!   adds a hit and a feature to the gallery; a tentative track is confirmed at `n_init` hits
-//!   and deleted at its first miss; a confirmed track is deleted once it has missed more than
-//!   `max_age` frames in a row.
-//! - Output: the confirmed tracks matched in this frame, each with the box of its updated
-//!   Kalman state (`to_tlwh()`, as `deep_sort_app.py` writes it). `deep_sort_app.py` also writes
-//!   confirmed tracks that missed exactly this frame, at their prediction; this tracker reports
-//!   matched tracks only.
-//!
-//! Differences from the reference, all at its edges:
-//! - A track never takes a detection of another class (its cost is [`GATED_COST`] in both
-//!   steps; the reference has no classes).
-//! - **Without features** (a frame whose `features` slice is empty or of the wrong length, and
-//!   every frame fed through [`FrameTracker::update`]) the appearance cascade is skipped and the
-//!   IOU step runs over all tracks; `iou_cost`'s rule still gates the tracks that missed more
-//!   than one frame, so a confirmed track then survives `max_age` misses but can only be
-//!   matched again by IOU in the frame after its last match (Deep SORT is defined with
-//!   features; this is the honest fallback, not a tuned tracker).
-//! - Detections with a non-positive or non-finite box, and those scoring below `min_confidence`,
-//!   are ignored (the reference would divide by zero; the confidence threshold is
-//!   `deep_sort_app.py`'s, applied here so that the tracker can run on raw detections).
-//! - A track whose predicted state is no longer a box (h or a not positive and finite) is
-//!   deleted.
-//! - Track ids are given at birth, as in the reference (so reported ids have gaps where
-//!   tentative tracks died).
-//!
-//! After warm-up an update allocates nothing: every buffer is sized from the configured capacity
-//! (and grows once if a frame exceeds it).
+//! The rule book (state, association, lifecycle, output, differences from the reference) is
+//! `docs/deep-sort.md`, included below.
+#![doc = include_str!("../../../docs/deep-sort.md")]
 
 use super::assign::{Assigner, CostMatrix};
 use super::gallery::{frame_features, mark, Gallery, Ring};

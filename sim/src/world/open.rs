@@ -2,7 +2,7 @@
 //! policies (SUMO, CARLA, a game engine). The simulator owns every road user; each frame it says
 //! where the ones it keeps are and which ones enter under policy control, and this world moves
 //! the controlled agents with the same motion model, checks, LiDAR history and observations as
-//! the trainer's [`super::Env`] ([`super::agent`] is the one implementation both use).
+//! the trainer's [`super::Env`] (`super::agent` is the one implementation both use).
 //!
 //! One frame, in the order the recording world does it:
 //! 1. [`OpenWorld::frame`]`(others, entering)`: the road users of the new frame are the

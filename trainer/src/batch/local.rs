@@ -1,5 +1,5 @@
 //! `--executor local`: a pool of worker threads on this machine, each running a step as `vibe-train
-//! batch step` does under Slurm (the same [`step::run`](super::step::run), in this process: one
+//! batch step` does under Slurm (the same [`super::step::run`], in this process: one
 //! process start less per step), started as soon as its upstream steps are done. A failed step
 //! stops only what needs it; everything else goes on.
 

@@ -157,7 +157,7 @@ pub fn pets_subsets_table(boxes: &[GroundTruthBox], sizes: &[usize], subsets: u6
 pub fn run(scenes: usize, seed: u64, pets_gt: Option<&Path>) -> Result<String> {
     let t0 = Instant::now();
     let mut out = String::new();
-    let gt = pets_gt.map(Path::to_path_buf).unwrap_or_else(|| vibe_shared::testdata::shared_dir().join(PETS_GT));
+    let gt = pets_gt.map(Path::to_path_buf).unwrap_or_else(|| vibe_shared::reference::shared_dir().join(PETS_GT));
     if gt.exists() {
         let _ = writeln!(
             out,

@@ -1,41 +1,8 @@
 //! The evaluation protocol: held-out windows, every vehicle driven by a [`Driver`], the others
 //! played back, no termination on collision, metrics per window, and the real-data floor.
-//!
-//! **Windows.** A recording of `F` frames gives `⌊F / W⌋` non-overlapping windows of `W` frames
-//! (`W` = 4000 by default) from its first frame on; the remaining `F mod W` frames at the end are
-//! not used. A recording shorter than one window gives one window of all its `F` frames.
-//!
-//! **Simulation of a window.** The environment is reset at the window's first frame with
-//! [`Control::Vehicles`]: every vehicle present then, or entering later, is driven from its
-//! recorded state at that frame; pedestrians and others are played back. A driven vehicle leaves
-//! the scene when it reaches its goal ([`AfterGoal::Leave`], the default: the goal is where its
-//! recording leaves the camera's view or the map, so a car that gets there leaves as the recorded
-//! one does, and as in training), or else after its last recorded frame; collisions are counted,
-//! never terminate. Its goal (the exit its recorded track ends at, or that end point) counts as
-//! reached when its centre comes within the run's `goal_radius_m` of the goal region at any step
-//! (or within its recorded end's distance from that exit, when larger:
-//! [`SceneIndex::goal_and_reach`]). [`AfterGoal::Stay`] is the earlier protocol: a vehicle that
-//! reached its goal early goes on being driven there, beyond its route, until its recorded last
-//! frame (the same tracks on the same frames as the data, but cars lingering past the edge of
-//! the view, where nothing taught the policy to drive, block the cars behind them). The expert
-//! replay is never released early: it is the data.
-//!
-//! **Goal failure.** Of the driven vehicles whose recording ends inside the window (on its last
-//! frame included; a vehicle released at its goal counts by its recorded last frame too, so the
-//! denominator does not depend on the policy), the fraction that never reached their goal or
-//! that left the map at some step: went outside the bounding box of the scene and of every recorded position (recordings
-//! run past the mapped roads). Vehicles recorded beyond the window's end are not counted (nor in
-//! the denominator). The expert replays the data state by state ([`Env::step_replay`]), so it
-//! scores as the data: no goal failure, and the data's own collisions and off-road steps.
-//!
-//! **Baselines.** `expert` (the replay), `zero` (never moves), `cv` (each vehicle keeps the
-//! velocity it entered with) and `linear` (each vehicle drives straight at its recorded mean speed
-//! to its recorded last position, then stops). A learnt policy is judged against them.
-//!
-//! **Floor.** The same metrics between two disjoint halves of the data: windows `2i` and `2i+1`
-//! (alternate windows) when there are at least two windows, else the first and second half of the
-//! only window. The floor's rates are the data's own (per window, over all windows); its goal-
-//! failure rate is not defined (`null`).
+//! The rules (windows, simulation of a window, goal failure, baselines, floor) are
+//! `docs/evaluation-protocol.md`, included below.
+#![doc = include_str!("../../../docs/evaluation-protocol.md")]
 
 use super::metrics::{compare, samples, Grids, Samples};
 use crate::learn::net::{NetConfig, Policy, Shape};

@@ -38,7 +38,7 @@ pub(super) fn commit(ckpt: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Re
 }
 
 /// The state file of the checkpoint a resume would read: `checkpoint/`'s, or that of the whole
-/// one a kill left beside it ([`settle`] makes it `checkpoint/`); `None` when there is none.
+/// one a kill left beside it (`settle` makes it `checkpoint/`); `None` when there is none.
 pub fn find(ckpt: &Path) -> Option<std::path::PathBuf> {
     [ckpt.to_path_buf(), ckpt.with_extension("new"), ckpt.with_extension("old")]
         .into_iter()

@@ -4,7 +4,7 @@
 //!   connected layers with heading, goal distance and goal exit), the observation normaliser.
 //! - [`adam`]: Adam with checkpointable state.
 //! - [`ppo`]: the PPO core — rollouts, truncation-aware returns, GAE(λ), clipped updates.
-//! - [`env`]: the simulator as the learners' environment; the expert's (observation, action) pairs.
+//! - [`env`](mod@env): the simulator as the learners' environment; the expert's (observation, action) pairs.
 //! - [`export`]: the policy as ONNX (normaliser inside) with its JSON sidecar.
 //! - [`config`]: the training TOML, one section per algorithm.
 //! - [`train`]: a run of one algorithm with checkpoints, resume and metrics.

@@ -54,15 +54,15 @@ pub(super) fn detector(ctx: &StageContext, ports: &Ports, s: &DetectorSettings) 
     let frames = frames_service(&node, ports)?;
     let dets = batch_service::<DetectionBatch>(&node, ports, "detections")?;
     let progress_service = batch_service::<u64>(&node, ports, "progress")?;
-    let progress = progress_service.publisher_builder().create().map_err(ice("progress publisher"))?;
-    let publisher = dets.publisher_builder().create().map_err(ice("detections publisher"))?;
+    let progress = progress_service.publisher_builder().create().ice("progress publisher")?;
+    let publisher = dets.publisher_builder().create().ice("detections publisher")?;
     let consumers = s.consumers;
     if !wait_until(ctx, &node, "the tracker to connect", || dets.dynamic_config().number_of_subscribers() >= consumers)
     {
         return Ok(());
     }
     let subscriber: Subscriber<Svc, [u8], FrameHeader> =
-        frames.subscriber_builder().buffer_size(ports.frame_buffer).create().map_err(ice("frames subscriber"))?;
+        frames.subscriber_builder().buffer_size(ports.frame_buffer).create().ice("frames subscriber")?;
     let m = &ctx.metrics;
     let dropped = Metrics::counter(&m.frames_dropped, "reason", "queue_full");
     let stage_time = Metrics::histogram(&m.stage_latency, "detector");
@@ -72,7 +72,7 @@ pub(super) fn detector(ctx: &StageContext, ports: &Ports, s: &DetectorSettings) 
     let mut seq: u32 = 0;
     let mut last = FrameHeader::default();
     loop {
-        let Some(sample) = subscriber.receive().map_err(ice("receive a frame"))? else {
+        let Some(sample) = subscriber.receive().ice("receive a frame")? else {
             match idle(ctx, &node) {
                 Idle::Again => continue,
                 Idle::UpstreamDone => break,
@@ -103,7 +103,7 @@ pub(super) fn detector(ctx: &StageContext, ports: &Ports, s: &DetectorSettings) 
             let spent = (times.preprocess + times.inference + times.postprocess)
                 - (before.preprocess + before.inference + before.postprocess);
             m.detector_seconds.observe(spent.as_secs_f64());
-            let mut out = publisher.loan_uninit().map_err(ice("loan a detection batch"))?;
+            let mut out = publisher.loan_uninit().ice("loan a detection batch")?;
             DetectionBatch::init_zeroed(out.payload_mut());
             // SAFETY: initialised (to the default batch) just above.
             let mut out = unsafe { out.assume_init() };
@@ -140,7 +140,7 @@ pub(super) fn detector(ctx: &StageContext, ports: &Ports, s: &DetectorSettings) 
             }
             drop(mat);
             drop(sample);
-            out.send().map_err(ice("send detections"))?;
+            out.send().ice("send detections")?;
             let _ = progress.send_copy(header.frame);
             m.handed_on(Stage::Detector as usize);
             seq = seq.wrapping_add(1);
@@ -166,12 +166,12 @@ pub(super) fn detector(ctx: &StageContext, ports: &Ports, s: &DetectorSettings) 
             "appearance embedder per frame: cutting the crops, ONNX Runtime"
         );
     }
-    let mut out = publisher.loan_uninit().map_err(ice("loan the end marker"))?;
+    let mut out = publisher.loan_uninit().ice("loan the end marker")?;
     DetectionBatch::init_zeroed(out.payload_mut());
     // SAFETY: initialised just above.
     let mut out = unsafe { out.assume_init() };
     out.payload_mut().header = BatchHeader::end(last.frame, last.stream, last.flags, seq);
-    out.send().map_err(ice("send the end marker"))?;
+    out.send().ice("send the end marker")?;
     linger(ctx, &node, || dets.dynamic_config().number_of_subscribers());
     Ok(())
 }

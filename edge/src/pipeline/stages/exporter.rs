@@ -13,18 +13,17 @@ pub(super) fn exporter(ctx: &StageContext, ports: &Ports, s: &ExporterSettings) 
     let node = node("exporter")?;
     let tracks = batch_service::<TrackBatch>(&node, ports, "tracks")?;
     let exported_service = batch_service::<u64>(&node, ports, "exported")?;
-    let exported = exported_service.publisher_builder().create().map_err(ice("exported publisher"))?;
+    let exported = exported_service.publisher_builder().create().ice("exported publisher")?;
     // the detections of each frame, for the optional detections file: subscribed before the
     // tracks (the detector waits for this subscriber too), kept until their frame's tracks come
     let det_subscriber = if options.mot_detections {
         let dets = batch_service::<DetectionBatch>(&node, ports, "detections")?;
-        Some(dets.subscriber_builder().buffer_size(ports.batch_buffer).create().map_err(ice("detections subscriber"))?)
+        Some(dets.subscriber_builder().buffer_size(ports.batch_buffer).create().ice("detections subscriber")?)
     } else {
         None
     };
     let mut pending = DetectionRing::new(if options.mot_detections { ports.batch_buffer } else { 0 });
-    let subscriber =
-        tracks.subscriber_builder().buffer_size(ports.batch_buffer).create().map_err(ice("tracks subscriber"))?;
+    let subscriber = tracks.subscriber_builder().buffer_size(ports.batch_buffer).create().ice("tracks subscriber")?;
     let m = &ctx.metrics;
     let dropped = Metrics::counter(&m.batches_dropped, "stage", "exporter");
     let stage_time = Metrics::histogram(&m.stage_latency, "exporter");
@@ -41,7 +40,7 @@ pub(super) fn exporter(ctx: &StageContext, ports: &Ports, s: &ExporterSettings) 
         seen = now;
     };
     loop {
-        let Some(sample) = subscriber.receive().map_err(ice("receive tracks"))? else {
+        let Some(sample) = subscriber.receive().ice("receive tracks")? else {
             exporter.tick()?;
             count_deleted(exporter.stats().deleted);
             match idle(ctx, &node) {
@@ -64,7 +63,7 @@ pub(super) fn exporter(ctx: &StageContext, ports: &Ports, s: &ExporterSettings) 
             let head = batch.header;
             dropped.inc_by(gaps.lost(origin, head.seq));
             if let Some(d) = det_subscriber.as_ref() {
-                while let Some(s) = d.receive().map_err(ice("receive detections"))? {
+                while let Some(s) = d.receive().ice("receive detections")? {
                     pending.insert(s.payload());
                 }
             }

@@ -58,7 +58,7 @@ pub use tracker::{step_over_gap, tracker_clock};
 use detector::detector;
 use detector::load_camera;
 use exporter::exporter;
-use ports::{batch_service, frames_service, ice, linger, wait_until, Gaps, Svc};
+use ports::{batch_service, frames_service, linger, wait_until, Gaps, Ice, Svc};
 use settings::{DetectorSettings, EmbedderSettings, ExporterSettings, Ports, SourceSettings, TrackerSettings};
 use source::source;
 use tracker::tracker;
@@ -177,11 +177,11 @@ fn send_end<T: std::fmt::Debug + ZeroCopySend + 'static>(
 ) -> anyhow::Result<()> {
     let node = node(node_name)?;
     let svc = batch_service::<T>(&node, ports, service)?;
-    let publisher = svc.publisher_builder().create().map_err(ice(format!("{service} publisher")))?;
+    let publisher = svc.publisher_builder().create().ice(format!("{service} publisher"))?;
     if !wait_until(ctx, &node, downstream, || svc.dynamic_config().number_of_subscribers() > 0) {
         return Ok(());
     }
-    publisher.send_copy(end).map_err(ice("send the end marker"))?;
+    publisher.send_copy(end).ice("send the end marker")?;
     linger(ctx, &node, || svc.dynamic_config().number_of_subscribers());
     Ok(())
 }

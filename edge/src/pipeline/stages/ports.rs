@@ -5,17 +5,24 @@ use super::*;
 
 pub(super) type Svc = ipc::Service;
 
-/// The error of an iceoryx2 call, naming what failed. `what` is formatted only on failure (a
-/// `&'static str` on the per-item paths: nothing is allocated when the call succeeds).
-pub(super) fn ice<E: std::fmt::Debug, W: std::fmt::Display>(what: W) -> impl FnOnce(E) -> anyhow::Error {
-    move |e| anyhow::anyhow!("iceoryx2: {what}: {e:?}")
+/// An iceoryx2 call's error as one naming what failed: `publisher.send().ice("send tracks")?`.
+/// `what` is formatted only on failure (a `&'static str` on the per-item paths: nothing is
+/// allocated when the call succeeds).
+pub(super) trait Ice<T> {
+    fn ice(self, what: impl std::fmt::Display) -> anyhow::Result<T>;
+}
+
+impl<T, E: std::fmt::Debug> Ice<T> for Result<T, E> {
+    fn ice(self, what: impl std::fmt::Display) -> anyhow::Result<T> {
+        self.map_err(|e| anyhow::anyhow!("iceoryx2: {what}: {e:?}"))
+    }
 }
 
 /// A node of this stage; dead nodes of earlier runs (a killed stage) are cleaned up first, so
 /// a restarted stage can take their place.
 pub fn node(stage: &str) -> anyhow::Result<Node<Svc>> {
-    let name = NodeName::new(&format!("vibe-{stage}")).map_err(ice(format!("node name for {stage}")))?;
-    let node = NodeBuilder::new().name(&name).create::<Svc>().map_err(ice(format!("node for {stage}")))?;
+    let name = NodeName::new(&format!("vibe-{stage}")).ice(format!("node name for {stage}"))?;
+    let node = NodeBuilder::new().name(&name).create::<Svc>().ice(format!("node for {stage}"))?;
     let cleaned = node.try_cleanup_dead_nodes();
     if cleaned.cleanups > 0 || cleaned.failed_cleanups > 0 {
         tracing::info!(
@@ -29,7 +36,7 @@ pub fn node(stage: &str) -> anyhow::Result<Node<Svc>> {
 }
 
 pub(super) fn service_name(name: &str) -> anyhow::Result<ServiceName> {
-    ServiceName::new(name).map_err(ice(format!("service name {name}")))
+    ServiceName::new(name).ice(format!("service name {name}"))
 }
 
 /// The frames service: `[u8]` pixels with a [`FrameHeader`].
@@ -46,7 +53,7 @@ pub(super) fn frames_service(node: &Node<Svc>, ports: &Ports) -> anyhow::Result<
         .max_publishers(2)
         .max_subscribers(4)
         .open_or_create()
-        .map_err(ice(format!("service {name}")))
+        .ice(format!("service {name}"))
 }
 
 pub(super) fn batch_service<T: std::fmt::Debug + ZeroCopySend + 'static>(
@@ -64,7 +71,7 @@ pub(super) fn batch_service<T: std::fmt::Debug + ZeroCopySend + 'static>(
         .max_publishers(2)
         .max_subscribers(4)
         .open_or_create()
-        .map_err(ice(format!("service {name}")))
+        .ice(format!("service {name}"))
 }
 
 /// Identity of a source stream: for a file, a hash of its absolute path and size (the same

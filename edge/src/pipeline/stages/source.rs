@@ -20,11 +20,11 @@ pub(super) fn source(ctx: &StageContext, ports: &Ports, s: &SourceSettings) -> a
         .initial_max_slice_len(bytes)
         .allocation_strategy(AllocationStrategy::Static)
         .create()
-        .map_err(ice("frames publisher"))?;
+        .ice("frames publisher")?;
     let progress_service = batch_service::<u64>(&node, ports, "progress")?;
-    let progress = progress_service.subscriber_builder().create().map_err(ice("progress subscriber"))?;
+    let progress = progress_service.subscriber_builder().create().ice("progress subscriber")?;
     let exported_service = batch_service::<u64>(&node, ports, "exported")?;
-    let exported = exported_service.subscriber_builder().create().map_err(ice("exported subscriber"))?;
+    let exported = exported_service.subscriber_builder().create().ice("exported subscriber")?;
     // Resume an interrupted run of the same file after the exporter's watermark.
     let resume_after = match (live, crate::export::read_watermark(&s.export_dir)) {
         (false, Some(c)) if c.stream == stream => Some(c.frame),
@@ -94,7 +94,7 @@ pub(super) fn source(ctx: &StageContext, ports: &Ports, s: &SourceSettings) -> a
             }
         }
         let t0 = Instant::now();
-        let mut sample = publisher.loan_slice_uninit(bytes).map_err(ice("loan a frame"))?;
+        let mut sample = publisher.loan_slice_uninit(bytes).ice("loan a frame")?;
         let ptr = sample.payload_mut().as_mut_ptr() as *mut c_void;
         // SAFETY: the sample holds `bytes` = h × w × 3 bytes and outlives `shm`.
         let mut shm = unsafe { mat_over(h, w, ptr)? };
@@ -174,7 +174,7 @@ pub(super) fn source(ctx: &StageContext, ports: &Ports, s: &SourceSettings) -> a
         drop(shm);
         // SAFETY: every byte was written by the decoder or the resize above.
         let sample = unsafe { sample.assume_init() };
-        let receivers = sample.send().map_err(ice("send a frame"))?;
+        let receivers = sample.send().ice("send a frame")?;
         if receivers == 0 {
             no_consumer.inc();
         }
@@ -191,11 +191,11 @@ pub(super) fn source(ctx: &StageContext, ports: &Ports, s: &SourceSettings) -> a
     drop(progress);
     drop(exported);
     // the end marker
-    let mut sample = publisher.loan_slice_uninit(0).map_err(ice("loan the end marker"))?;
+    let mut sample = publisher.loan_slice_uninit(0).ice("loan the end marker")?;
     *sample.user_header_mut() =
         FrameHeader { stream, flags: flags | FLAG_END, seq, sent_ns: wall_ns(), ..Default::default() };
     // SAFETY: an empty slice has nothing to initialise.
-    unsafe { sample.assume_init() }.send().map_err(ice("send the end marker"))?;
+    unsafe { sample.assume_init() }.send().ice("send the end marker")?;
     ctx.progress.finish_and_clear();
     tracing::info!(frames = sent, "source finished");
     linger(ctx, &node, || frames.dynamic_config().number_of_subscribers());

@@ -54,12 +54,11 @@ pub(super) fn track_loop<P: Projector>(
     let node = node("tracker")?;
     let dets = batch_service::<DetectionBatch>(&node, ports, "detections")?;
     let tracks = batch_service::<TrackBatch>(&node, ports, "tracks")?;
-    let publisher = tracks.publisher_builder().create().map_err(ice("tracks publisher"))?;
+    let publisher = tracks.publisher_builder().create().ice("tracks publisher")?;
     if !wait_until(ctx, &node, "the exporter to connect", || tracks.dynamic_config().number_of_subscribers() > 0) {
         return Ok(());
     }
-    let subscriber =
-        dets.subscriber_builder().buffer_size(ports.batch_buffer).create().map_err(ice("detections subscriber"))?;
+    let subscriber = dets.subscriber_builder().buffer_size(ports.batch_buffer).create().ice("detections subscriber")?;
     let m = &ctx.metrics;
     let dropped = Metrics::counter(&m.batches_dropped, "stage", "tracker");
     let stage_time = Metrics::histogram(&m.stage_latency, "tracker");
@@ -81,7 +80,7 @@ pub(super) fn track_loop<P: Projector>(
     // the header of the end marker: the upstream's, or one made here when it never came
     let mut end = BatchHeader::default();
     loop {
-        let Some(sample) = subscriber.receive().map_err(ice("receive detections"))? else {
+        let Some(sample) = subscriber.receive().ice("receive detections")? else {
             match idle(ctx, &node) {
                 Idle::Again => continue,
                 Idle::UpstreamDone => {
@@ -140,8 +139,7 @@ pub(super) fn track_loop<P: Projector>(
                 Some(f) => tracker.update_with_features(mot_frame, &detections, f),
                 None => tracker.update(mot_frame, &detections),
             };
-            let mut out =
-                publisher.loan_uninit().map_err(ice("loan a track batch"))?.write_payload(TrackBatch::default());
+            let mut out = publisher.loan_uninit().ice("loan a track batch")?.write_payload(TrackBatch::default());
             let tb = out.payload_mut();
             tb.header = head.relay(seq);
             let mut confirmed = 0i64;
@@ -172,7 +170,7 @@ pub(super) fn track_loop<P: Projector>(
                 *was = n;
             }
             drop(sample);
-            out.send().map_err(ice("send tracks"))?;
+            out.send().ice("send tracks")?;
             m.handed_on(Stage::Tracker as usize);
             seq = seq.wrapping_add(1);
             let dt = t0.elapsed().as_secs_f64();
@@ -188,7 +186,7 @@ pub(super) fn track_loop<P: Projector>(
     }
     drop(subscriber);
     let end = TrackBatch { header: BatchHeader::end(end.frame, end.stream, end.flags, seq), ..TrackBatch::default() };
-    publisher.send_copy(end).map_err(ice("send the end marker"))?;
+    publisher.send_copy(end).ice("send the end marker")?;
     linger(ctx, &node, || tracks.dynamic_config().number_of_subscribers());
     Ok(())
 }

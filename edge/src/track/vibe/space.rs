@@ -23,7 +23,7 @@ pub trait Projector {
     /// A box of `last`'s size placed where `position` (tracking units) is seen in the image:
     /// where stage 2 expects the object of a track predicted at `position`.
     fn place(&self, last: &BBox, position: [f64; 2], class: Option<RoadUserClass>) -> BBox;
-    /// Whether positions are ground-plane metres (then reported in [`Track::ground`]).
+    /// Whether positions are ground-plane metres (then reported in [`crate::track::Track::ground`]).
     fn on_ground(&self) -> bool;
 }
 

@@ -2,33 +2,9 @@
 //! camera as a detector would report them — MOTChallenge detections with realistic, seeded faults
 //! — together with the matching image-space ground truth, so that the edge tracker can be judged
 //! end to end, in metres, against the trajectories that made the detections.
-//!
-//! **The box of an agent.** Its footprint (length along the heading × width, centred on `x, y`)
-//! extruded from the ground to the class height ([`RoadUserClass::height_m`]); the eight corners
-//! are projected through the camera (lens distortion included) and the image box is their
-//! bounding box, clipped to the image. An agent is not seen when any corner is behind the camera
-//! (or beyond the radius where the lens model is monotonic, where the projection folds over), when
-//! less than [`VcamConfig::min_visible`] of its unclipped box lies inside the image, or when its
-//! clipped box is thinner than [`VcamConfig::min_box_px`]. The agents that are seen are the
-//! ground truth (written with the true track ids, visibility in column 9).
-//!
-//! **The faults** ([`Faults`], every one seeded and documented with its default):
-//! - *occlusion*: an agent whose box is covered by more than [`Faults::occlusion`] of its area by
-//!   the boxes of nearer agents (nearer = a smaller ground distance from the camera's foot point)
-//!   is missed; the covered fraction is the exact area of the union of the overlaps;
-//! - *random misses* at [`Faults::miss_rate`];
-//! - *box jitter*: every edge moves by a normal draw with a standard deviation of
-//!   [`Faults::jitter`] times the box's width (left, right) or height (top, bottom), then the box
-//!   is clipped to the image again;
-//! - *class confusion* at [`Faults::confusion`]: car ↔ truck, bus → truck, pedestrian ↔ bicycle;
-//! - *false positives*: a Poisson number per frame with mean [`Faults::false_positives`], each the
-//!   projected box of a plausible road user (pedestrian, car, bicycle or truck with its class
-//!   footprint and a random heading) standing where a random pixel of the image's lower 70 % meets
-//!   the ground within [`FP_MAX_RANGE_M`] of the camera, with a lower score than true detections.
-//!
-//! Each fault draws from its own stream of the seed, and every agent draws the same numbers
-//! whatever happens to it, so the same seed gives the same output, and changing one fault's
-//! rate leaves the others' draws alone. Detections within a frame are ordered left to right.
+//! The rules (the box of an agent, the faults, the seeding) are `docs/virtual-camera.md`,
+//! included below.
+#![doc = include_str!("../../../../docs/virtual-camera.md")]
 
 use anyhow::{bail, Context as _, Result};
 use nalgebra::{Vector2, Vector3};
