@@ -299,7 +299,7 @@ pub fn format_camera(camera: &CameraFile) -> Result<String> {
 /// Validate and write a camera file (through a temporary file renamed into place).
 pub fn write_camera(path: &Path, camera: &CameraFile) -> Result<()> {
     camera.validate(path)?;
-    config::write_text_atomic(path, &render(camera))
+    super::text::write_text(path, &render(camera))
 }
 
 /// A TOML float that reads back to exactly `v`.

@@ -33,6 +33,7 @@
 //! assert_eq!(err.location.field.as_deref(), Some("gate_m"));
 //! ```
 
+use super::text::{line_at, read_text, strip_bom, write_text};
 use crate::error::{FormatError, Result};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
@@ -87,7 +88,7 @@ pub fn format_toml<T: Serialize + ?Sized>(value: &T) -> Result<String> {
 /// Write `value` as pretty TOML to `path` (through a temporary file renamed into place).
 pub fn write_toml<T: Serialize + ?Sized>(path: &Path, value: &T) -> Result<()> {
     let text = format_toml(value).map_err(|e| FormatError { location: relocate(e.location, path), ..e })?;
-    write_text_atomic(path, &text)
+    write_text(path, &text)
 }
 
 /// `value` if it is finite, else an error naming `key` (TOML allows `nan`, `inf`).
@@ -144,33 +145,6 @@ pub fn add_line(mut err: FormatError, text: &str) -> FormatError {
         }
     }
     err
-}
-
-/// The 1-based line that byte `offset` of `text` is on (offsets past the end count as the end).
-pub fn line_at(text: &str, offset: usize) -> usize {
-    let end = offset.min(text.len());
-    1 + text.as_bytes().get(..end).map_or(0, |b| b.iter().filter(|&&c| c == b'\n').count())
-}
-
-/// Read a whole text file, with an error that names it.
-pub(crate) fn read_text(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|e| FormatError::io(path, &e))?;
-    String::from_utf8(bytes).map_err(|e| {
-        let offset = e.utf8_error().valid_up_to();
-        let line = 1 + e.as_bytes().get(..offset).map_or(0, |b| b.iter().filter(|&&c| c == b'\n').count());
-        FormatError::line(path, line, "not valid UTF-8")
-    })
-}
-
-/// Write `text` to `path` safely ([`crate::output::write_atomic`]): a reader never sees a
-/// half-written file, and a device, directory or FIFO at `path` is refused, not replaced.
-pub(crate) fn write_text_atomic(path: &Path, text: &str) -> Result<()> {
-    crate::output::write_atomic(path, text.as_bytes())
-}
-
-/// Text without a leading UTF-8 byte-order mark (some Windows editors write one).
-pub(crate) fn strip_bom(text: &str) -> &str {
-    text.strip_prefix('\u{feff}').unwrap_or(text)
 }
 
 fn relocate(mut location: crate::error::Location, path: &Path) -> crate::error::Location {

@@ -1,5 +1,5 @@
 //! The small helpers every CSV-like reader and writer of this folder shares (trajectories,
-//! MOT text, landmarks, crops): whole-file text IO, the CSV reader that knows each record's true
+//! MOT text, landmarks, crops): whole-file text IO (from [`super::text`]), the CSV reader that knows each record's true
 //! line, header checks, duplicate keys, number fields, field quoting; and the strategies their
 //! property tests draw from.
 
@@ -9,15 +9,7 @@ use std::fmt::{Display, Write as _};
 use std::hash::Hash;
 use std::path::Path;
 
-/// Read a whole text file, with an error naming it.
-pub(crate) fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| FormatError::io(path, &e))
-}
-
-/// Write a whole text file safely ([`crate::output::write_atomic`]), with an error naming it.
-pub(crate) fn write_text(path: &Path, text: &str) -> Result<()> {
-    crate::output::write_atomic(path, text.as_bytes())
-}
+pub(crate) use super::text::{read_text, write_text};
 
 /// Remembers the line on which each key was first seen, so that a duplicate names both lines.
 pub(crate) struct FirstSeen<K> {

@@ -11,4 +11,5 @@ pub mod landmarks;
 pub mod lanelet2;
 pub mod mot;
 pub mod scene;
+mod text;
 pub mod trajectory;

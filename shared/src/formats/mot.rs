@@ -108,7 +108,7 @@ pub fn parse_mot(text: &str, source: &Path, kind: MotKind) -> Result<Vec<MotRow>
 
 /// As [`parse_mot`], but text without rows is valid (no rows).
 pub fn parse_mot_rows(text: &str, source: &Path, kind: MotKind) -> Result<Vec<MotRow>> {
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let text = super::text::strip_bom(text);
     let mut rows = Vec::new();
     let mut seen = FirstSeen::new();
     for (index, raw) in text.lines().enumerate() {

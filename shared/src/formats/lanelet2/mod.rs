@@ -150,13 +150,7 @@ pub struct Imported {
 
 /// Read a Lanelet2 OSM file into a scene.
 pub fn read_lanelet2(path: &Path, options: &ImportOptions) -> Result<Imported> {
-    let bytes = std::fs::read(path).map_err(|e| FormatError::io(path, &e))?;
-    let text = String::from_utf8(bytes).map_err(|e| {
-        let offset = e.utf8_error().valid_up_to();
-        let line = 1 + e.as_bytes().get(..offset).map_or(0, |b| b.iter().filter(|&&c| c == b'\n').count());
-        FormatError::line(path, line, "not UTF-8 text")
-    })?;
-    parse_lanelet2(&text, path, options)
+    parse_lanelet2(&crate::formats::text::read_text(path)?, path, options)
 }
 
 /// Parse Lanelet2 OSM text into a scene; `source` is the name used in errors.

@@ -71,7 +71,7 @@ pub(super) fn parse_number(source: &Path, line: usize, field: String, text: &str
 
 impl OsmMap {
     pub(super) fn parse(text: &str, source: &Path) -> Result<Self> {
-        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        let text = crate::formats::text::strip_bom(text);
         let doc = roxmltree::Document::parse(text)
             .map_err(|e| FormatError::line(source, e.pos().row as usize, format!("invalid XML: {e}")))?;
         let root = doc.root_element();

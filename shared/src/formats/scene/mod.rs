@@ -27,7 +27,8 @@
 //! ``scene.geojson:14: field `features[3].properties.kind`: unknown kind "lane"``.
 
 use crate::error::{FormatError, Location, Result};
-use crate::formats::config::{line_at, read_text, strip_bom, write_text_atomic, MEMORY};
+use crate::formats::config::MEMORY;
+use crate::formats::text::{line_at, read_text, strip_bom, write_text};
 use crate::GroundPoint;
 use serde_json::{Map, Value};
 use std::collections::HashMap;

@@ -100,5 +100,5 @@ pub fn format_scene(scene: &Scene) -> Result<String> {
 /// Validate and write a scene file (through a temporary file renamed into place).
 pub fn write_scene(path: &Path, scene: &Scene) -> Result<()> {
     scene.validate(path)?;
-    write_text_atomic(path, &render(scene))
+    write_text(path, &render(scene))
 }
