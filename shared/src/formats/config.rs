@@ -33,6 +33,7 @@
 //! assert_eq!(err.location.field.as_deref(), Some("gate_m"));
 //! ```
 
+use super::key_path::render as render_path;
 use super::text::{line_at, read_text, strip_bom, write_text};
 use crate::error::{FormatError, Result};
 use serde::de::DeserializeOwned;
@@ -152,40 +153,7 @@ fn relocate(mut location: crate::error::Location, path: &Path) -> crate::error::
     location
 }
 
-/// One step of a key path.
-#[derive(Debug, Clone, PartialEq, Eq)]
-enum Seg {
-    Key(String),
-    Index(usize),
-}
-
-/// Render a key path as `a.b[2].c`, quoting keys that are not bare TOML keys.
-fn render_path(segs: &[Seg]) -> String {
-    let mut out = String::new();
-    for seg in segs {
-        match seg {
-            Seg::Key(k) => {
-                if !out.is_empty() {
-                    out.push('.');
-                }
-                let bare = !k.is_empty() && k.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-                if bare {
-                    out.push_str(k);
-                } else {
-                    out.push('"');
-                    out.push_str(&k.replace('\\', "\\\\").replace('"', "\\\""));
-                    out.push('"');
-                }
-            }
-            Seg::Index(i) => {
-                out.push('[');
-                out.push_str(&i.to_string());
-                out.push(']');
-            }
-        }
-    }
-    out
-}
+type Seg = super::key_path::Seg<String>;
 
 /// Parse a path rendered by [`render_path`]; `None` if it is malformed.
 fn parse_key_path(path: &str) -> Option<Vec<Seg>> {

@@ -7,6 +7,7 @@ pub mod camera;
 pub mod config;
 pub mod crops;
 mod csv_text;
+mod key_path;
 pub mod landmarks;
 pub mod lanelet2;
 pub mod mot;

@@ -2,12 +2,7 @@
 
 use super::*;
 
-/// One step of a JSON path.
-#[derive(Debug, Clone)]
-pub(super) enum Seg {
-    Key(&'static str),
-    Index(usize),
-}
+pub(super) type Seg = crate::formats::key_path::Seg<&'static str>;
 
 /// A JSON path such as `features[3].geometry.coordinates[0]`.
 #[derive(Debug, Clone, Default)]
@@ -27,23 +22,7 @@ impl JPath {
     }
 
     pub(super) fn render(&self) -> String {
-        let mut s = String::new();
-        for seg in &self.0 {
-            match seg {
-                Seg::Key(k) => {
-                    if !s.is_empty() {
-                        s.push('.');
-                    }
-                    s.push_str(k);
-                }
-                Seg::Index(i) => {
-                    s.push('[');
-                    s.push_str(&i.to_string());
-                    s.push(']');
-                }
-            }
-        }
-        s
+        crate::formats::key_path::render(&self.0)
     }
 }
 
