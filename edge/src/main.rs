@@ -1,5 +1,5 @@
 //! `vibe-edge`: the roadside binary's command line. Thin: it parses, dispatches to the library
-//! (`vibe_edge::cli` for the offline commands, `supervisor::cli` for the runtime) and prints the
+//! (`vibe_edge::cli`, one file per command) and prints the
 //! one error line.
 
 use std::process::ExitCode;
@@ -46,32 +46,32 @@ enum Command {
     ///
     /// Runs scripts/python/quantize.py (ONNX Runtime's quantisation tools) with the project
     /// venv's Python ($VIBE_PYTHON). Exits 1 when the agreement F1 is below --min-f1.
-    Quantize(vibe_edge::detect::cli::QuantizeArgs),
+    Quantize(vibe_edge::cli::quantize::QuantizeArgs),
     /// Compare a candidate model (int8) with its reference (fp32) on frames of a video: F1,
     /// precision and recall of the candidate's boxes against the reference's (same class,
     /// IoU ≥ 0.5), and both models' inference times per frame, measured interleaved.
-    Agree(vibe_edge::detect::cli::AgreeArgs),
+    Agree(vibe_edge::cli::quantize::AgreeArgs),
     /// Run the edge pipeline from one configuration file: source → detector → tracker →
     /// exporter joined by iceoryx2 shared memory (frames zero-copy), as threads of this process
     /// (default) or as supervised stage processes (--processes). Exports crash-safe hourly
     /// trajectory CSV; serves Prometheus metrics and /healthz on metrics.port (loopback).
-    Run(vibe_edge::supervisor::cli::RunArgs),
+    Run(vibe_edge::cli::run::RunArgs),
     /// Ship the export folder's completed hour files to the trainer (`[ship] dest`: rsync over
     /// ssh to user@host:/folder, or a local folder): each verified by size and SHA-256 before its
     /// `.shipped` marker is written; retried with back-off; the open hour is never shipped.
     Ship(vibe_edge::cli::ship::ShipArgs),
     /// Run one stage of the pipeline as this process (what `run --processes` starts).
-    Stage(vibe_edge::supervisor::cli::StageArgs),
+    Stage(vibe_edge::cli::run::StageArgs),
     /// Print the commented default configuration (--example) or check a file (--check).
-    Config(vibe_edge::supervisor::cli::ConfigArgs),
+    Config(vibe_edge::cli::config::ConfigArgs),
     /// Benchmarks of the runtime (`bench ipc`: zero-copy frame hand-off vs a Unix socket;
     /// `bench embed`: the appearance embedder's time per frame).
-    Bench(vibe_edge::supervisor::cli::BenchArgs),
+    Bench(vibe_edge::cli::bench::BenchArgs),
     /// Cut training crops for the appearance model (`vibe-train appearance`): runs the IOU
     /// tracker over the detections, cuts every tracked detection's crop out of the video (video
     /// frame n = MOT frame n + 1) and writes a crops directory: crops.json, crops.csv,
     /// person.u8 / vehicle.u8 and contact_sheet.jpg (a few crops per tracklet, to look at).
-    Crops(vibe_edge::appearance::cli::CropsArgs),
+    Crops(vibe_edge::appearance::crops::CropsArgs),
 }
 
 fn main() -> ExitCode {
@@ -93,13 +93,13 @@ fn main() -> ExitCode {
         },
         Command::Track(args) => exit(vibe_edge::cli::track::run(&args)),
         Command::Detect(args) => exit(vibe_edge::cli::detect::run(&args)),
-        Command::Quantize(args) => exit(vibe_edge::detect::cli::quantize(&args)),
-        Command::Agree(args) => exit(vibe_edge::detect::cli::agree(&args)),
-        Command::Run(args) => exit(vibe_edge::supervisor::cli::run(&args)),
-        Command::Stage(args) => exit(vibe_edge::supervisor::cli::stage(&args)),
+        Command::Quantize(args) => exit(vibe_edge::cli::quantize::quantize(&args)),
+        Command::Agree(args) => exit(vibe_edge::cli::quantize::agree(&args)),
+        Command::Run(args) => exit(vibe_edge::cli::run::run(&args)),
+        Command::Stage(args) => exit(vibe_edge::cli::run::stage(&args)),
         Command::Ship(args) => exit(vibe_edge::cli::ship::run(&args)),
-        Command::Config(args) => exit(vibe_edge::supervisor::cli::config(&args)),
-        Command::Bench(args) => exit(vibe_edge::supervisor::cli::bench(&args)),
+        Command::Config(args) => exit(vibe_edge::cli::config::run(&args)),
+        Command::Bench(args) => exit(vibe_edge::cli::bench::run(&args)),
         Command::Crops(args) => exit(vibe_edge::cli::crops::run(&args)),
     }
 }

@@ -6,7 +6,6 @@
 #![warn(missing_docs)]
 
 pub mod checks;
-pub mod cli;
 pub mod filter;
 pub mod uncertainty;
 

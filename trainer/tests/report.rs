@@ -37,10 +37,10 @@ fn train_run(args: &[&str]) {
     #[derive(clap::Parser)]
     struct W {
         #[command(flatten)]
-        a: vibe_trainer::learn::cli::TrainArgs,
+        a: vibe_trainer::cli::train::TrainArgs,
     }
     let w = <W as clap::Parser>::try_parse_from(std::iter::once("train").chain(args.iter().copied())).unwrap();
-    vibe_trainer::learn::cli::run_train(&w.a).unwrap();
+    vibe_trainer::cli::train::run_train(&w.a).unwrap();
 }
 
 fn fixture() -> &'static Fixture {

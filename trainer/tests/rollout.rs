@@ -3,7 +3,7 @@
 
 use std::collections::BTreeSet;
 use vibe_shared::formats::trajectory::{read_trajectories, write_trajectories, TrajectoryTable};
-use vibe_trainer::eval::cli::{run_rollout, RolloutArgs};
+use vibe_trainer::cli::eval::{run_rollout, RolloutArgs};
 use vibe_trainer::eval::protocol::AfterGoal;
 use vibe_trainer::synth::expert::{simulate, ExpertConfig};
 

@@ -9,7 +9,7 @@
 //! takes `crops`: uint8 `[batch, H, W, 3]` (exactly a crops file's bytes) and gives
 //! `embedding`: float32 `[batch, D]`, unit length; its metadata names the family and sizes.
 
-pub mod cli;
+pub mod crops;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};

@@ -6,10 +6,10 @@ use std::time::Instant;
 use super::progress_bar;
 
 /// `vibe-edge crops`: cut, write, summarise (a progress bar on a terminal).
-pub fn run(args: &crate::appearance::cli::CropsArgs) -> anyhow::Result<()> {
+pub fn run(args: &crate::appearance::crops::CropsArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     let bar = progress_bar(std::io::stderr().is_terminal());
-    let report = crate::appearance::cli::make_crops(args, |read, declared| {
+    let report = crate::appearance::crops::make_crops(args, |read, declared| {
         if declared > 0 && bar.length() != Some(declared) {
             bar.set_length(declared);
         }

@@ -51,7 +51,7 @@ pub struct DetectArgs {
     /// How the frame is resampled to the model input (default: bilinear; `area` is what
     /// FastestDet's own demo uses, a little more precise and several ms slower per frame).
     #[arg(long, value_enum)]
-    resample: Option<crate::detect::cli::ResampleArg>,
+    resample: Option<super::quantize::ResampleArg>,
     /// Also merge overlapping boxes of different vehicle classes (one vehicle called both car
     /// and truck) above this IoU, keeping the higher score; off by default.
     #[arg(long, value_name = "IOU")]

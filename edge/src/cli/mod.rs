@@ -1,9 +1,12 @@
-//! The commands of the `vibe-edge` binary that are not a stage of the runtime: each file holds a
-//! command's arguments and its `run` (the binary only parses and dispatches). The runtime's
-//! commands live beside what they drive (`supervisor::cli`, `detect::cli`, `appearance::cli`).
+//! The commands of the `vibe-edge` binary: each file holds a command's arguments and what it
+//! runs (the binary only parses and dispatches; the work is in the library modules).
 
+pub mod bench;
+pub mod config;
 pub mod crops;
 pub mod detect;
+pub mod quantize;
+pub mod run;
 pub mod ship;
 pub mod track;
 

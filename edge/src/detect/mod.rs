@@ -6,7 +6,6 @@
 //! Buffers (resized frame, input tensor, box list) are made once in [`Detector::new`].
 
 pub mod agree;
-pub mod cli;
 pub mod decode;
 pub mod eval;
 pub mod overlay;

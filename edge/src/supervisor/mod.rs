@@ -15,8 +15,6 @@
 //! The supervisor prints one line per (re)start on stderr, `supervisor: <stage> started, pid
 //! <N>`, which the fault tests read.
 
-pub mod cli;
-
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -17,7 +17,6 @@
 #![doc = include_str!("../../../docs/appearance-model.md")]
 
 pub mod baseline;
-pub mod cli;
 pub mod data;
 pub mod export;
 pub mod net;

@@ -6,7 +6,6 @@
 //! Nothing here schedules beyond one machine: on a cluster that is Slurm's work.
 
 pub mod bench;
-pub mod cli;
 pub mod graph;
 pub mod local;
 pub mod plan;

@@ -1,11 +1,16 @@
 //! The `vibe-train` command line: [`Cli`] and [`dispatch`], which `main` calls after parsing.
-//! Commands whose arguments do not live beside the library code they drive have a file here
-//! (its arguments and its `run`); the others are beside what they drive (`prepare::cli`, `learn::cli`,
-//! `eval::cli`, `appearance::cli`, `synth::vcam`, `report`, `score`).
+//! Each command has a file here with its arguments and its `run` over a library entry point
+//! (`train` holds `export` too, `eval` holds `rollout`); `score`, `vcam` and `report` keep their
+//! few arguments beside their code.
 
+pub mod appearance;
+pub mod batch;
 pub mod bench;
 pub mod calibrate;
+pub mod eval;
+pub mod prepare;
 pub mod scene;
+pub mod train;
 
 use std::process::ExitCode;
 
@@ -71,16 +76,16 @@ pub enum Command {
     /// collide, jump or move implausibly for their class (and leave the road, with --scene),
     /// optionally smooth and resample, split by time into train / validation / test, and report
     /// what was dropped and why.
-    Prepare(crate::prepare::cli::PrepareArgs),
+    Prepare(crate::cli::prepare::PrepareArgs),
 
     /// The virtual camera: project ground-truth trajectories through a camera into MOTChallenge
     /// detections with seeded, realistic faults (box jitter, occlusion by nearer agents, random
     /// misses, false positives, class confusion), and optionally the image-space ground truth.
     Vcam(crate::synth::vcam::VcamArgs),
     /// Train a driving policy (BC, GAIL, PS-GAIL or Horizon GAIL) from trajectories in a scene.
-    Train(crate::learn::cli::TrainArgs),
+    Train(crate::cli::train::TrainArgs),
     /// Export a trained policy as ONNX (observation normalisation inside) with a JSON sidecar.
-    Export(crate::learn::cli::ExportArgs),
+    Export(crate::cli::train::ExportArgs),
     /// Build the HTML report (report.html and PNG figures beside it) of training runs and,
     /// optionally, their evaluation, a tracking table and a calibration map.
     Report(crate::report::ReportArgs),
@@ -89,19 +94,19 @@ pub enum Command {
     /// velocity-occupancy KDEs against the data, WOSAC-style realism, collision / off-road /
     /// goal-failure rates, the real-data floor; model selection on --val. Writes eval.json,
     /// eval.md and every rollout as trajectory CSV.
-    Eval(crate::eval::cli::EvalArgs),
+    Eval(crate::cli::eval::EvalArgs),
     /// Simulate one recorded window (trajectory CSV) with a policy: every vehicle enters at its
     /// first recorded state and leaves after its last recorded frame, same track ids.
-    Rollout(crate::eval::cli::RolloutArgs),
+    Rollout(crate::cli::eval::RolloutArgs),
     /// Train per-scene appearance embedders (one per class family) from crops directories
     /// (`vibe-edge crops`): Siamese CNN on tracklet pairs, contrastive loss; writes
     /// `<family>.onnx` for the edge's --appearance, appearance.json (held-out AUC, threshold at 1 %
     /// false matches), report.md, metrics.jsonl and roc.png.
-    Appearance(crate::appearance::cli::AppearanceArgs),
+    Appearance(crate::cli::appearance::AppearanceArgs),
     /// The nightly batch: a plan file (scenes, algorithms, seeds, budget) run as a dependency
     /// graph of content-addressed steps, on this machine or as Slurm jobs; only scenes with new
     /// trajectory files are trained again.
-    Batch(crate::batch::cli::BatchArgs),
+    Batch(crate::cli::batch::BatchArgs),
 }
 
 /// Run one command; a failure is printed as one line and exits 1.
@@ -113,18 +118,18 @@ pub fn dispatch(command: Command) -> ExitCode {
             Err(e) => one_line(Err(e.into())),
         },
         Command::Calibrate(a) => one_line(crate::cli::calibrate::run(a)),
-        Command::Prepare(a) => one_line(crate::prepare::cli::run_prepare(&a)),
+        Command::Prepare(a) => one_line(crate::cli::prepare::run_prepare(&a)),
         Command::Vcam(a) => one_line(crate::synth::vcam::run_cli(&a)),
-        Command::Train(a) => one_line(crate::learn::cli::run_train(&a)),
-        Command::Export(a) => one_line(crate::learn::cli::run_export(&a)),
+        Command::Train(a) => one_line(crate::cli::train::run_train(&a)),
+        Command::Export(a) => one_line(crate::cli::train::run_export(&a)),
         Command::Report(a) => one_line(crate::report::run(&a)),
-        Command::Eval(a) => one_line(crate::eval::cli::run_eval(&a)),
-        Command::Rollout(a) => one_line(crate::eval::cli::run_rollout(&a)),
-        Command::Appearance(a) => one_line(crate::appearance::cli::run(&a)),
+        Command::Eval(a) => one_line(crate::cli::eval::run_eval(&a)),
+        Command::Rollout(a) => one_line(crate::cli::eval::run_rollout(&a)),
+        Command::Appearance(a) => one_line(crate::cli::appearance::run(&a)),
         Command::Score(a) => one_line(crate::score::run(&a)),
         Command::Scene(c) => one_line(crate::cli::scene::run(c)),
         Command::Bench(c) => one_line(crate::cli::bench::run(c)),
-        Command::Batch(a) => one_line(crate::batch::cli::run(a)),
+        Command::Batch(a) => one_line(crate::cli::batch::run(a)),
     }
 }
 

@@ -10,7 +10,7 @@ pub enum SceneCommand {
     /// Import a Lanelet2 map (OSM XML: INTERACTION, inD, rounD) as a scene GeoJSON: road lanelets
     /// and areas become road, crosswalk lanelets and pedestrian-marking pairs crosswalks, islands
     /// and keepout areas obstacles, lanelets that leave the map numbered exits.
-    ImportLanelet2(crate::prepare::cli::ImportLanelet2Args),
+    ImportLanelet2(crate::cli::prepare::ImportLanelet2Args),
     /// The built-in four-arm roundabout: writes scene.geojson, camera.toml (the true camera),
     /// landmarks.csv (true positions) and trajectories.csv (rule-based expert traffic at 15 Hz),
     /// then prints the traffic's speed and time-gap distributions.
@@ -47,7 +47,7 @@ pub struct BuiltinArgs {
 /// Run `vibe-train scene …`.
 pub fn run(c: SceneCommand) -> anyhow::Result<()> {
     match c {
-        SceneCommand::ImportLanelet2(a) => crate::prepare::cli::run_import_lanelet2(&a),
+        SceneCommand::ImportLanelet2(a) => crate::cli::prepare::run_import_lanelet2(&a),
         SceneCommand::Builtin(a) => {
             let traffic = ExpertConfig {
                 seed: a.seed,

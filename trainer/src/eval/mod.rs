@@ -14,7 +14,6 @@
 
 #![warn(missing_docs)]
 
-pub mod cli;
 pub mod kde;
 pub mod metrics;
 pub mod protocol;

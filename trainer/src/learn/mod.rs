@@ -16,7 +16,6 @@
 pub mod adam;
 pub mod check;
 pub mod checkpoint;
-pub mod cli;
 pub mod config;
 pub mod env;
 pub mod export;

@@ -1,12 +1,12 @@
 //! `vibe-train appearance`: one embedder per class family from crops directories, exported as
 //! ONNX, with held-out and cross-sequence verification numbers, a loss log and ROC curves.
 
-use super::data::{read_dir, FamilyCrops};
-use super::export::{embedder_onnx, ExportInfo};
-use super::net::EmbedConfig;
-use super::pairs::{Augment, PairRule, DEFAULT_NEGATIVE_GAP};
-use super::train::{evaluate, train, Evaluation, Scored, TrainConfig, Trained, DEFAULT_MARGIN, TARGET_FMR};
-use super::verification::verify;
+use crate::appearance::data::{read_dir, FamilyCrops};
+use crate::appearance::export::{embedder_onnx, ExportInfo};
+use crate::appearance::net::EmbedConfig;
+use crate::appearance::pairs::{Augment, PairRule, DEFAULT_NEGATIVE_GAP};
+use crate::appearance::train::{evaluate, train, Evaluation, Scored, TrainConfig, Trained, DEFAULT_MARGIN, TARGET_FMR};
+use crate::appearance::verification::verify;
 use crate::report::plot::{draw_curves, Band};
 use anyhow::{bail, Context, Result};
 use plotters::style::RGBColor;
@@ -275,7 +275,7 @@ fn curve(label: &str, s: &Scored, colour: usize) -> Band {
     }
 }
 
-fn cell(v: &Option<super::verification::Verification>) -> String {
+fn cell(v: &Option<crate::appearance::verification::Verification>) -> String {
     match v {
         Some(v) => format!("{:.3} | {:.3} | {:.3}", v.auc, v.threshold, v.tmr),
         None => "– | – | –".to_owned(),
@@ -286,7 +286,7 @@ fn report_section(
     family: CropFamily,
     t: &Trained,
     evaluations: &[Evaluation],
-    pooled: Option<&super::verification::Verification>,
+    pooled: Option<&crate::appearance::verification::Verification>,
     cfg: &TrainConfig,
     info: &ExportInfo,
 ) -> String {
@@ -320,8 +320,8 @@ fn report_section(
             e.frames.0,
             e.frames.1,
             match e.labels {
-                super::train::Labels::GtId => "gt_id",
-                super::train::Labels::Tracklet => "tracklet",
+                crate::appearance::train::Labels::GtId => "gt_id",
+                crate::appearance::train::Labels::Tracklet => "tracklet",
             },
             e.crops,
             e.positives,

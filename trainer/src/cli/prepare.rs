@@ -1,7 +1,7 @@
 //! The command-line arguments of `vibe-train prepare` and `vibe-train scene import-lanelet2`,
 //! and what each runs.
 
-use super::{parse_fractions, ClassLimits, CollisionScope, PrepareConfig, Smoothing};
+use crate::prepare::{parse_fractions, ClassLimits, CollisionScope, PrepareConfig, Smoothing};
 use anyhow::{bail, Context as _, Result};
 use std::path::PathBuf;
 use vibe_shared::formats::lanelet2::{self, GeoOrigin, ImportOptions, Projection};
@@ -107,7 +107,7 @@ pub fn run_prepare(args: &PrepareArgs) -> Result<()> {
     let cfg = args.config()?;
     let inputs: Vec<&std::path::Path> = args.tracks.iter().map(PathBuf::as_path).collect();
     vibe_shared::output::refuse_duplicate_inputs(&inputs)?;
-    let s = super::run(&args.tracks, args.scene.as_deref(), &args.out, &cfg)?;
+    let s = crate::prepare::run(&args.tracks, args.scene.as_deref(), &args.out, &cfg)?;
     vibe_shared::outln!(
         "dropped {} of {} tracks ({:.2} %), {:.2} % of the rows; {} tracks cut at split boundaries",
         s.tracks_dropped,

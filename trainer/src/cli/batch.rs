@@ -5,10 +5,10 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 
-use super::graph::{self, Graph};
-use super::plan::{Plan, EXAMPLE_PLAN};
-use super::store::HashCache;
-use super::{local, slurm, step, summary};
+use crate::batch::graph::{self, Graph};
+use crate::batch::plan::{Plan, EXAMPLE_PLAN};
+use crate::batch::store::HashCache;
+use crate::batch::{local, slurm, step, summary};
 
 /// Arguments of `vibe-train batch`.
 #[derive(clap::Args, Debug)]
@@ -140,13 +140,13 @@ fn run_plan(a: &RunArgs) -> Result<()> {
         return Ok(());
     }
     // each run's graph is kept; graph.json is the latest (what status reads)
-    let stamp = format!("{}-{}", super::store::now(), std::process::id());
+    let stamp = format!("{}-{}", crate::batch::store::now(), std::process::id());
     let kept = out.join("batch").join("runs").join(format!("{stamp}.json"));
     graph.write(&kept)?;
     let latest = Graph::path_in(&out);
     graph.write(&latest)?;
     if graph.steps.is_empty() {
-        summary::write_index(&graph, &super::store::pid_alive)?;
+        summary::write_index(&graph, &crate::batch::store::pid_alive)?;
         println!("batch: nothing to do");
         return Ok(());
     }
@@ -161,7 +161,7 @@ fn run_plan(a: &RunArgs) -> Result<()> {
             );
             let t0 = std::time::Instant::now();
             let s = local::run(&graph, jobs, std::io::IsTerminal::is_terminal(&std::io::stderr()))?;
-            let index = summary::write_index(&graph, &super::store::pid_alive)?;
+            let index = summary::write_index(&graph, &crate::batch::store::pid_alive)?;
             println!(
                 "batch: {} ran, {} done before, {} failed, {} not started (upstream failed) in {:.1} s; summary {}",
                 s.ran,
@@ -187,7 +187,7 @@ fn run_plan(a: &RunArgs) -> Result<()> {
             let index = summary::write_index(&graph, &alive)?;
             let bad: Vec<String> = summary::states(&graph, &alive)
                 .into_iter()
-                .filter(|(_, st)| !matches!(st, super::store::State::Done(_)))
+                .filter(|(_, st)| !matches!(st, crate::batch::store::State::Done(_)))
                 .map(|(id, st)| format!("{id} ({})", st.word()))
                 .collect();
             println!("batch: Slurm jobs finished; summary {}", index.display());

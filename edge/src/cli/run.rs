@@ -1,5 +1,5 @@
-//! The runtime's subcommands (`run`, `stage`, `config`, `bench`), kept here so `main.rs` only
-//! dispatches.
+//! `vibe-edge run` (the pipeline, as threads or supervised stage processes) and `vibe-edge
+//! stage` (one stage process, started by `run --processes`).
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -57,36 +57,6 @@ pub struct StageArgs {
     /// stage passes the end of the stream on at once.
     #[arg(long, hide = true)]
     pub upstream_done: bool,
-}
-
-/// Arguments of `vibe-edge config`.
-#[derive(clap::Args, Debug)]
-#[command(group(clap::ArgGroup::new("what").required(true)))]
-pub struct ConfigArgs {
-    /// Print the commented default configuration (every key documented).
-    #[arg(long, group = "what")]
-    pub example: bool,
-    /// Check a configuration file and print it resolved, or one line naming the bad key.
-    #[arg(long, value_name = "edge.toml", group = "what")]
-    pub check: Option<PathBuf>,
-}
-
-/// Arguments of `vibe-edge bench`.
-#[derive(clap::Args, Debug)]
-pub struct BenchArgs {
-    #[command(subcommand)]
-    pub what: BenchWhat,
-}
-
-/// The benchmarks.
-#[derive(clap::Subcommand, Debug)]
-pub enum BenchWhat {
-    /// Hand-off of one frame: iceoryx2 zero-copy (loan, write header, send, receive, read one
-    /// byte) vs copying the same frame through a Unix socket; prints a Markdown table.
-    Ipc(crate::pipeline::bench::IpcArgs),
-    /// The appearance embedder per frame (cutting the crops + one batched ONNX Runtime run) at
-    /// 10 and 30 detections per frame on real frames; p50 / p99 as a Markdown table.
-    Embed(crate::appearance::cli::EmbedBenchArgs),
 }
 
 /// `vibe-edge run`.
@@ -217,44 +187,4 @@ pub fn stage(args: &StageArgs) -> anyhow::Result<()> {
         tracing::info!("{}", s.trim_end());
     }
     Ok(())
-}
-
-/// `vibe-edge config`.
-pub fn config(args: &ConfigArgs) -> anyhow::Result<()> {
-    if args.example {
-        vibe_shared::out!("{}", config::EXAMPLE)?;
-        return Ok(());
-    }
-    if let Some(path) = &args.check {
-        let l = config::load(path)?;
-        // What `run` would check before starting: the files must be there now, not at 3 a.m.
-        let appearance = crate::pipeline::preflight(&l)?;
-        vibe_shared::outln!("{}: ok", path.display())?;
-        vibe_shared::outln!("source: {}", l.source_spec().name().display())?;
-        vibe_shared::outln!("export folder: {}", l.export_dir().display())?;
-        vibe_shared::outln!(
-            "camera: {}",
-            l.camera_path().map_or_else(|| "none (image space)".into(), |p| p.display().to_string())
-        )?;
-        match appearance {
-            Some(a) => vibe_shared::outln!(
-                "appearance: {} ({}; {} floats; max cosine {} from {})",
-                a.model.display(),
-                a.families.join(", "),
-                a.dim,
-                a.max_cosine,
-                a.max_cosine_from
-            )?,
-            None => vibe_shared::outln!("appearance: off")?,
-        }
-    }
-    Ok(())
-}
-
-/// `vibe-edge bench`.
-pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
-    match &args.what {
-        BenchWhat::Ipc(a) => crate::pipeline::bench::ipc(a),
-        BenchWhat::Embed(a) => crate::appearance::cli::bench_embed(a),
-    }
 }

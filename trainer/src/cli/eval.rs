@@ -1,11 +1,11 @@
-//! `vibe-train eval` and `vibe-train rollout`: the command-line faces of [`super::run`] and
-//! [`super::protocol`]. A `--run` / `--policy` is a training output folder, a `.ot` inside one,
-//! or a `builtin:…` baseline ([`super::run::RunSource`]); what `eval` writes is described in
-//! [`super::run`].
+//! `vibe-train eval` and `vibe-train rollout`: the command-line faces of [`crate::eval::run`] and
+//! [`crate::eval::protocol`]. A `--run` / `--policy` is a training output folder, a `.ot` inside one,
+//! or a `builtin:…` baseline ([`crate::eval::run::RunSource`]); what `eval` writes is described in
+//! [`crate::eval::run`].
 
-use super::metrics::{compare, samples};
-use super::protocol::{score_rows, simulate, write_rollout, AfterGoal, DEFAULT_WINDOW};
-use super::run::{check_layout, evaluate, markdown, read_scene_index, recording, EvalRequest, RunSource, Select};
+use crate::eval::metrics::{compare, samples};
+use crate::eval::protocol::{score_rows, simulate, write_rollout, AfterGoal, DEFAULT_WINDOW};
+use crate::eval::run::{check_layout, evaluate, markdown, read_scene_index, recording, EvalRequest, RunSource, Select};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 
@@ -156,9 +156,9 @@ pub fn run_rollout(a: &RolloutArgs) -> Result<()> {
             rolled
         }
     };
-    let data = samples(&super::protocol::data_points(&rec, rec.first_frame, rec.frames()), &scene, rec.dt);
+    let data = samples(&crate::eval::protocol::data_points(&rec, rec.first_frame, rec.frames()), &scene, rec.dt);
     let sim = samples(&rolled.points, &scene, rec.dt);
-    let m = compare(&data, &sim, &super::metrics::Grids::of(&scene));
+    let m = compare(&data, &sim, &crate::eval::metrics::Grids::of(&scene));
     let f = |k: &str| m.get(k).copied().flatten().unwrap_or(f64::NAN);
     vibe_shared::outln!(
         "{label}: {} frames from {}, {} vehicles driven; JSD speed {:.4}, occupancy {:.4}, vel-occ {:.4}; \

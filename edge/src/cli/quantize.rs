@@ -3,10 +3,10 @@
 
 use std::path::{Path, PathBuf};
 
-use super::agree::{agree_video, Agreement};
-use super::eval::MATCH_IOU;
-use super::quantize::{self, FrameSelection};
-use super::{Detector, DetectorConfig, ModelKind, OptLevel, ScoreThresholds, SessionOptions};
+use crate::detect::agree::{agree_video, Agreement};
+use crate::detect::eval::MATCH_IOU;
+use crate::detect::quantize::{self, FrameSelection};
+use crate::detect::{Detector, DetectorConfig, ModelKind, OptLevel, ScoreThresholds, SessionOptions};
 
 /// The model families on the command line.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -35,11 +35,11 @@ pub enum ResampleArg {
     Area,
 }
 
-impl From<ResampleArg> for super::Resample {
+impl From<ResampleArg> for crate::detect::Resample {
     fn from(r: ResampleArg) -> Self {
         match r {
-            ResampleArg::Linear => super::Resample::Linear,
-            ResampleArg::Area => super::Resample::Area,
+            ResampleArg::Linear => crate::detect::Resample::Linear,
+            ResampleArg::Area => crate::detect::Resample::Area,
         }
     }
 }
@@ -84,7 +84,7 @@ pub struct CompareArgs {
     #[arg(long, value_enum, default_value_t = KindArg::Yolox)]
     pub kind: KindArg,
     /// ONNX Runtime intra-op threads of both sessions.
-    #[arg(long, value_name = "N", default_value_t = super::DEFAULT_THREADS)]
+    #[arg(long, value_name = "N", default_value_t = crate::detect::DEFAULT_THREADS)]
     pub threads: usize,
     /// Minimum score of the boxes compared (every class).
     #[arg(long, value_name = "T", default_value_t = 0.3)]
@@ -269,7 +269,7 @@ pub fn agree(args: &AgreeArgs) -> anyhow::Result<()> {
 /// `vibe-edge quantize`: calibration frames → .npy → quantize.py → agreement check.
 pub fn quantize(args: &QuantizeArgs) -> anyhow::Result<()> {
     let kind: ModelKind = args.compare.kind.into();
-    let fp32 = super::resolve_model(kind, args.model.as_deref())?;
+    let fp32 = crate::detect::resolve_model(kind, args.model.as_deref())?;
     if args.frames == 0 {
         anyhow::bail!("--frames must be at least 1");
     }

@@ -1,9 +1,9 @@
-//! `vibe-train train`: the command-line face of [`super::train`].
+//! `vibe-train train`: the command-line face of [`crate::learn::train`].
 
-use super::check::{closed_loop, TIMES_S};
-use super::config::{Algorithm, TrainConfig, EXAMPLE};
-use super::ppo::parse_device;
-use super::train::{train, TrainRequest};
+use crate::learn::check::{closed_loop, TIMES_S};
+use crate::learn::config::{Algorithm, TrainConfig, EXAMPLE};
+use crate::learn::ppo::parse_device;
+use crate::learn::train::{train, TrainRequest};
 use crate::sim::record::Recording;
 use crate::sim::world::SceneIndex;
 use anyhow::{Context, Result};
@@ -237,7 +237,7 @@ fn export_run(
     let text = std::fs::read_to_string(&layout_path).with_context(|| format!("reading {}", layout_path.display()))?;
     let layout: crate::sim::obs::ObsLayout =
         serde_json::from_str(&text).with_context(|| format!("{}: not a layout file", layout_path.display()))?;
-    let mut policy = super::net::Policy::new(super::net::Shape::of(&layout), &cfg.net, tch::Device::Cpu);
+    let mut policy = crate::learn::net::Policy::new(crate::learn::net::Shape::of(&layout), &cfg.net, tch::Device::Cpu);
     let weights = weights.map_or_else(|| run.join("policy.ot"), |w| w.to_path_buf());
     policy.vs.load(&weights).with_context(|| format!("loading {}", weights.display()))?;
     let summary: serde_json::Value = std::fs::read_to_string(run.join("summary.json"))
@@ -248,8 +248,8 @@ fn export_run(
     let seed = summary["seed"].as_u64().unwrap_or(0);
     let epochs = epoch.or(summary["epochs"].as_u64()).unwrap_or(0) as usize;
     let routes = crate::sim::routes::Routes::of_run(run, &layout)?;
-    let from = super::export::Provenance { algorithm: alg, seed, epochs };
-    super::export::write(&policy, &layout, &routes, cfg.sim.rules(), out, from)?;
+    let from = crate::learn::export::Provenance { algorithm: alg, seed, epochs };
+    crate::learn::export::write(&policy, &layout, &routes, cfg.sim.rules(), out, from)?;
     vibe_shared::outln!(
         "wrote {} and {} (from {})",
         out.display(),
