@@ -17,7 +17,7 @@
 //!   [`service`]: systemd's notify protocol (readiness, watchdog, status); [`logging`]: events
 //!   to standard error or the journal; [`ship`]: completed hour files to the trainer (rsync over
 //!   ssh, verified, marked).
-//! - [`cli`]: the offline commands of the binary (`track`, `detect`, `crops`).
+//! - [`cli`]: the binary's commands, one file each (arguments and what they run).
 
 pub mod appearance;
 pub mod cli;

@@ -4,7 +4,7 @@
 //! - [`appearance`]: `vibe-train appearance`, the per-scene Siamese appearance embedder learnt
 //!   from IOU-tracker tracklets, exported as ONNX for the edge's tracker.
 //! - [`doctor`]: a self-check of the trainer's native stack (libtorch through tch, clarabel).
-//! - [`cli`]: the `vibe-train` command line (parsing and dispatch; `calibrate`, `scene`, `bench`).
+//! - [`cli`]: the `vibe-train` command line (parsing and dispatch; one file per command).
 //! - [`calibrate`]: the camera calibration command (solve, camera TOML, residual table, map PNG)
 //!   and its benchmark.
 //! - [`eval`]: `vibe-train eval` and `vibe-train rollout`: held-out windows simulated with a policy,

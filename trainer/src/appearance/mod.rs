@@ -11,7 +11,7 @@
 //! - [`verification`]: ROC AUC by the rank statistic, the ROC curve, the threshold at 1 % false matches.
 //! - [`baseline`]: a colour histogram, the trivial embedding to beat.
 //! - [`synthetic`]: seeded synthetic identities for tests.
-//! - [`cli`]: the command.
+//! - the command: [`crate::cli::appearance`].
 //! The network, its cost, and how pairs are made and scored are `docs/appearance-model.md`,
 //! included below.
 #![doc = include_str!("../../../docs/appearance-model.md")]

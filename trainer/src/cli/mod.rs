@@ -4,6 +4,7 @@
 //! few arguments beside their code.
 
 pub mod appearance;
+pub mod average;
 pub mod batch;
 pub mod bench;
 pub mod calibrate;
@@ -84,6 +85,9 @@ pub enum Command {
     Vcam(crate::synth::vcam::VcamArgs),
     /// Train a driving policy (BC, GAIL, PS-GAIL or Horizon GAIL) from trajectories in a scene.
     Train(crate::cli::train::TrainArgs),
+    /// Average a run's policy snapshots (stochastic weight averaging) into one weights file that
+    /// eval and export take like a snapshot.
+    Average(crate::cli::average::AverageArgs),
     /// Export a trained policy as ONNX (observation normalisation inside) with a JSON sidecar.
     Export(crate::cli::train::ExportArgs),
     /// Build the HTML report (report.html and PNG figures beside it) of training runs and,
@@ -121,6 +125,7 @@ pub fn dispatch(command: Command) -> ExitCode {
         Command::Prepare(a) => one_line(crate::cli::prepare::run_prepare(&a)),
         Command::Vcam(a) => one_line(crate::synth::vcam::run_cli(&a)),
         Command::Train(a) => one_line(crate::cli::train::run_train(&a)),
+        Command::Average(a) => one_line(crate::cli::average::run(&a)),
         Command::Export(a) => one_line(crate::cli::train::run_export(&a)),
         Command::Report(a) => one_line(crate::report::run(&a)),
         Command::Eval(a) => one_line(crate::cli::eval::run_eval(&a)),

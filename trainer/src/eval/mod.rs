@@ -10,7 +10,7 @@
 //!   the real-data floor, statistics over windows and seeds.
 //! - [`run`]: [`run::evaluate`] an [`run::EvalRequest`]: model selection on the validation split,
 //!   the test windows, eval.json and eval.md.
-//! - [`cli`]: `vibe-train eval` and `vibe-train rollout` (one given window).
+//! - the commands: [`crate::cli::eval`] (`vibe-train eval` and `vibe-train rollout`).
 
 #![warn(missing_docs)]
 
