@@ -30,6 +30,27 @@ fn corner_error(m: &ImageMotion, truth: &ImageMotion, w: f64, h: f64) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// Still frame `frame` as the moving camera of `path` films it at MOT frame `f`.
+fn warp_to_moving(path: &CameraPath, f: u32, frame: &Mat, warped: &mut Mat) {
+    // the path's map of a still frame into the moving camera's frame f: a box at the origin of
+    // size 1 goes to (x, y, s, s), so p ↦ s p + (x, y)
+    let a = path.apply(f, &vibe_shared::BBox::new(0.0, 0.0, 1.0, 1.0));
+    let m = Mat::from_slice_2d(&[[a.w, 0.0, a.x], [0.0, a.w, a.y]]).unwrap();
+    let mut m64 = Mat::default();
+    m.convert_to(&mut m64, CV_64F, 1.0, 0.0).unwrap();
+    let size = frame.size().unwrap();
+    opencv::imgproc::warp_affine(
+        frame,
+        warped,
+        &m64,
+        Size::new(size.width, size.height),
+        opencv::imgproc::INTER_LINEAR,
+        BORDER_CONSTANT,
+        Scalar::default(),
+    )
+    .unwrap();
+}
+
 #[test]
 fn global_motion_from_warped_real_frames_drives_the_tracker_like_the_true_motion() {
     let name = "global_motion_from_warped_real_frames_drives_the_tracker_like_the_true_motion";
@@ -56,26 +77,7 @@ fn global_motion_from_warped_real_frames_drives_the_tracker_like_the_true_motion
         if f > frames {
             break;
         }
-        // the path's map of a still frame into the moving camera's frame f
-        let to_moving = |f: u32| {
-            let a = path.apply(f, &vibe_shared::BBox::new(0.0, 0.0, 1.0, 1.0));
-            // a box at the origin of size 1 goes to (x, y, s, s): p ↦ s p + (x, y)
-            (a.w, a.x, a.y)
-        };
-        let (s, tx, ty) = to_moving(f);
-        let m = Mat::from_slice_2d(&[[s, 0.0, tx], [0.0, s, ty]]).unwrap();
-        let mut m64 = Mat::default();
-        m.convert_to(&mut m64, CV_64F, 1.0, 0.0).unwrap();
-        opencv::imgproc::warp_affine(
-            &frame,
-            &mut warped,
-            &m64,
-            Size::new(w as i32, h as i32),
-            opencv::imgproc::INTER_LINEAR,
-            BORDER_CONSTANT,
-            Scalar::default(),
-        )
-        .unwrap();
+        warp_to_moving(&path, f, &frame, &mut warped);
         let still_est = still_gmc.next(&frame).unwrap();
         if let Some(m) = still_est {
             still_shift.push(corner_error(&m, &ImageMotion::IDENTITY, w, h));
@@ -115,4 +117,84 @@ fn global_motion_from_warped_real_frames_drives_the_tracker_like_the_true_motion
     assert!(still_est >= still_none - 0.5, "compensating a still camera costs {:.1} points", still_none - still_est);
     assert!(est > none, "the estimated motion does not help: {est:.1} vs {none:.1}");
     assert!(est >= truth - 1.0, "the estimated motion is more than 1 point below the true one: {est:.1} vs {truth:.1}");
+}
+
+/// The unseen sequences are scored with `vibe-edge track --detections <seq>/det/det.txt` and its
+/// defaults. A MOTChallenge sequence carries its frames (`<seq>/img1/000001.jpg` …): laid out so,
+/// with TUD-Stadtmitte's frames warped along the moving-camera path as JPEG, the default run
+/// finds them and compensates, and scores as the library with the estimated motion does; with
+/// `--no-compensate` it scores as without.
+#[test]
+fn a_moving_sequence_laid_out_as_motchallenge_is_compensated_by_default() {
+    let name = "a_moving_sequence_laid_out_as_motchallenge_is_compensated_by_default";
+    let (Some(video), Some(det), Some(gt)) = (
+        require(&format!("{SEQ}/TUD-Stadtmitte.mp4"), name),
+        require(&format!("{SEQ}/det/det.txt"), name),
+        require(&format!("{SEQ}/gt/gt.txt"), name),
+    ) else {
+        return;
+    };
+    let (det, gt) = (read_mot(&det, MotKind::Detections).unwrap(), read_mot(&gt, MotKind::Tracks).unwrap());
+    let frames = gt.iter().chain(&det).map(|r| r.frame).max().unwrap();
+    let path = CameraPath::new(&CameraMotion::default(), FPS, frames, extent_centre(&gt));
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("TUD-moving");
+    for sub in ["img1", "det"] {
+        std::fs::create_dir_all(seq.join(sub)).unwrap();
+    }
+    let mut source = VideoSource::open(&video).unwrap();
+    let (mut frame, mut warped) = (Mat::default(), Mat::default());
+    let mut written = 0;
+    while let Some(info) = source.read_into(&mut frame).unwrap() {
+        let f = info.index as u32 + 1;
+        if f > frames {
+            break;
+        }
+        warp_to_moving(&path, f, &frame, &mut warped);
+        let file = seq.join("img1").join(format!("{f:06}.jpg"));
+        let params = opencv::core::Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 95]);
+        assert!(opencv::imgcodecs::imwrite(file.to_str().unwrap(), &warped, &params).unwrap());
+        written += 1;
+    }
+    let (moved_det, moved_gt) = (path.apply_rows(&det), path.apply_rows(&gt));
+    vibe_shared::formats::mot::write_mot(&seq.join("det/det.txt"), &moved_det).unwrap();
+    std::fs::write(seq.join("seqinfo.ini"), "[Sequence]\nname=TUD-moving\nframeRate=25\n").unwrap();
+
+    // the folder reads as a video of its frames
+    let mut folder = VideoSource::open(&seq.join("img1")).unwrap();
+    let mut n = 0;
+    while folder.read_into(&mut frame).unwrap().is_some() {
+        n += 1;
+    }
+    assert_eq!((n, folder.size()), (written, source.size()), "the frames of the folder");
+
+    let run = |extra: &[&str]| {
+        let out = dir.path().join(format!("tracks{}.txt", extra.len()));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_vibe-edge"))
+            .args(["track", "--detections"])
+            .arg(seq.join("det/det.txt"))
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(o.status.success(), "{stderr}");
+        let hyp = read_mot(&out, MotKind::Tracks).unwrap();
+        let c = evaluate(&IouMatcher::MOTCHALLENGE, &boxes(&moved_gt, Some(1.0)), &boxes(&hyp, None)).unwrap();
+        (100.0 * Metrics::from_counts(&c).idf1, stderr)
+    };
+    let (default, said) = run(&[]);
+    let (without, said_without) = run(&["--no-compensate"]);
+    println!("TUD-Stadtmitte moving, laid out as MOTChallenge (JPEG frames), IDF1: default {default:.1}, --no-compensate {without:.1}");
+    assert!(said.contains("camera motion: from the sequence's frames") && said.contains("img1"), "{said}");
+    assert!(said.contains("frame rate: 25 Hz"), "{said}");
+    assert!(!said_without.contains("camera motion"), "{said_without}");
+    assert!(default > without + 2.0, "compensating from the sequence's frames: {default:.1} vs {without:.1}");
+
+    // a folder of frames that are not images named alike is a warning, and the run goes on
+    std::fs::write(seq.join("img1").join("copy000002.png"), b"not an image").unwrap();
+    let (broken, said) = run(&[]);
+    assert!(said.contains("warning: camera motion") && said.contains("named alike"), "{said}");
+    assert!((broken - without).abs() < 1e-9, "without compensation: {broken:.1} vs {without:.1}");
 }

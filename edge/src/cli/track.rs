@@ -63,9 +63,15 @@ pub struct TrackArgs {
     /// Camera-motion compensation: estimate how the image moves between frames from the
     /// --video's pixels (sparse optical flow and a RANSAC similarity, as BoT-SORT does) and move
     /// the ViBe tracker's predictions with it, for a panning, swaying or zooming camera. Image
-    /// space only (not with --camera); the baselines ignore it, as published.
+    /// space only (not with --camera); the baselines ignore it, as published. Without --video,
+    /// the ViBe tracker in image space compensates by default when the detections sit in a
+    /// MOTChallenge sequence with its frames (`<seq>/det/det.txt` beside `<seq>/img1/`).
     #[arg(long, requires = "video")]
     compensate: bool,
+    /// Do not look for the sequence's frames (`<seq>/img1/`): no camera-motion compensation
+    /// unless --video and --compensate ask for it.
+    #[arg(long, conflicts_with = "compensate")]
+    no_compensate: bool,
     /// Maximum cosine distance of an appearance match (with --appearance). Default: the
     /// model's `vibe.max_cosine` (its threshold at 1 % false matches; the person model's when a
     /// directory holds several), else 0.2.
@@ -132,6 +138,18 @@ fn track_rate(args: &TrackArgs) -> anyhow::Result<(f64, String)> {
         }
     }
     Ok((15.0, "default; pass --fps for the detections' real rate".into()))
+}
+
+/// The frames of a MOTChallenge sequence, when the detections sit in one (`<seq>/det/det.txt`
+/// beside `<seq>/img1/`) and the run could use them: the ViBe tracker in image space, no
+/// --video given, compensation not turned off.
+fn sequence_frames(args: &TrackArgs) -> Option<PathBuf> {
+    if args.video.is_some() || args.camera.is_some() || args.no_compensate || !matches!(args.tracker, TrackerArg::Vibe)
+    {
+        return None;
+    }
+    let img1 = args.detections.parent()?.parent()?.join("img1");
+    img1.is_dir().then_some(img1)
 }
 
 /// The frame rates `vibe-edge track` accepts, frames per second.
@@ -221,7 +239,19 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     if args.video.is_some() && args.appearance.is_none() && !args.compensate {
         anyhow::bail!("--video is read for --appearance or --compensate; give one of them (or leave --video out)");
     }
-    let motion = match (&args.video, args.compensate) {
+    let found = sequence_frames(args);
+    let (motion_video, compensate) = match (&args.video, &found) {
+        (Some(v), _) => (Some(v.as_path()), args.compensate),
+        (None, Some(frames)) => {
+            eprintln!(
+                "camera motion: from the sequence's frames {} (--no-compensate to track without)",
+                frames.display()
+            );
+            (Some(frames.as_path()), true)
+        }
+        _ => (None, false),
+    };
+    let motion = match (motion_video, compensate) {
         (Some(video), true) => {
             if kind != TrackerKind::ViBe {
                 eprintln!("warning: --compensate: only the ViBe tracker compensates camera motion; {kind:?} tracks without it");
@@ -230,7 +260,16 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
             let bar = progress_bar(terminal);
             bar.set_length(u64::from(last));
             bar.set_message("camera motion");
-            let m = crate::source::gmc::video_motions(video, last, |f| bar.set_position(u64::from(f)))?;
+            let m = match crate::source::gmc::video_motions(video, last, |f| bar.set_position(u64::from(f))) {
+                Ok(m) => m,
+                // frames nobody asked for: a folder that cannot be read is not worth the run
+                Err(e) if args.video.is_none() => {
+                    bar.finish_and_clear();
+                    eprintln!("warning: camera motion: {e:#}; tracking without compensation");
+                    Vec::new()
+                }
+                Err(e) => return Err(e),
+            };
             bar.finish_and_clear();
             let known = m.iter().filter(|m| m.is_some()).count();
             eprintln!(

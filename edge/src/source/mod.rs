@@ -75,7 +75,7 @@ pub enum SourceError {
 /// Where frames come from.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum SourceSpec {
-    /// A video file (anything OpenCV's FFmpeg backend opens).
+    /// A video file (anything OpenCV's FFmpeg backend opens), or a folder of numbered images.
     File(PathBuf),
     /// A network stream URL (`rtsp://`, `rtsps://`, `http://`, `https://`, `udp://`, `tcp://`).
     Stream(String),
@@ -170,6 +170,13 @@ pub struct VideoSource {
 fn open_capture(spec: &SourceSpec, path: &Path) -> Result<videoio::VideoCapture, SourceError> {
     let open_err = |reason: String| SourceError::Open { path: path.to_path_buf(), reason };
     let (capture, backend) = match spec {
+        SourceSpec::File(p) if p.is_dir() => {
+            let first = first_image(p).map_err(open_err)?;
+            let name = first.to_str().ok_or_else(|| open_err("the path is not valid UTF-8".into()))?;
+            // OpenCV reads the number in the first file's name as the sequence's start and its
+            // digits as the pattern (`000001.jpg` → `%06d.jpg` from 1)
+            (videoio::VideoCapture::from_file(name, videoio::CAP_IMAGES), "OpenCV image-sequence backend")
+        }
         SourceSpec::File(p) => {
             let name = p.to_str().ok_or_else(|| open_err("the path is not valid UTF-8".into()))?;
             (videoio::VideoCapture::from_file(name, videoio::CAP_FFMPEG), "OpenCV FFmpeg backend")
@@ -186,8 +193,46 @@ fn open_capture(spec: &SourceSpec, path: &Path) -> Result<videoio::VideoCapture,
     Ok(capture)
 }
 
+/// Image files a folder of frames may hold (lower case).
+const IMAGE_EXTENSIONS: [&str; 4] = ["jpg", "jpeg", "png", "bmp"];
+
+/// The first frame of a folder of numbered images (`img1/000001.jpg`, MOTChallenge's layout):
+/// the image file whose name ends in the lowest number, all of them named alike.
+fn first_image(dir: &Path) -> Result<PathBuf, String> {
+    let entries = std::fs::read_dir(dir).map_err(|e| format!("cannot read the folder: {e}"))?;
+    // (path, name before the number, digits, extension, number), in name order
+    let mut frames: Vec<(PathBuf, String, usize, String, u64)> = entries
+        .flatten()
+        .filter_map(|entry| {
+            let path = entry.path();
+            let stem = path.file_stem()?.to_str()?.to_string();
+            let ext = path.extension()?.to_str()?.to_string();
+            if !IMAGE_EXTENSIONS.contains(&ext.to_ascii_lowercase().as_str()) {
+                return None;
+            }
+            let digits = stem.len() - stem.trim_end_matches(|c: char| c.is_ascii_digit()).len();
+            let n = stem.get(stem.len() - digits..)?.parse::<u64>().ok()?;
+            Some((path, stem[..stem.len() - digits].to_string(), digits, ext, n))
+        })
+        .collect();
+    frames.sort();
+    let first =
+        frames.first().ok_or_else(|| format!("no numbered images ({}) in the folder", IMAGE_EXTENSIONS.join(", ")))?;
+    if let Some(odd) = frames.iter().find(|f| (&f.1, f.2, &f.3) != (&first.1, first.2, &first.3)) {
+        return Err(format!(
+            "a folder of frames holds images named alike (e.g. 000001.jpg, 000002.jpg); {} does not match {}{}.{}",
+            odd.0.display(),
+            first.1,
+            "N".repeat(first.2),
+            first.3
+        ));
+    }
+    Ok(frames.iter().min_by_key(|f| f.4).map(|f| f.0.clone()).unwrap_or_else(|| first.0.clone()))
+}
+
 impl VideoSource {
-    /// Opens a video file through OpenCV's FFmpeg backend.
+    /// Opens a video file through OpenCV's FFmpeg backend, or a folder of numbered images
+    /// (`img1/000001.jpg` …, MOTChallenge's layout) through its image-sequence backend.
     pub fn open(path: &Path) -> Result<Self, SourceError> {
         Self::open_spec(&SourceSpec::File(path.to_path_buf()))
     }
@@ -196,7 +241,7 @@ impl VideoSource {
     pub fn open_spec(spec: &SourceSpec) -> Result<Self, SourceError> {
         let path = spec.name();
         if let SourceSpec::File(p) = spec {
-            if !p.is_file() {
+            if !p.is_file() && !p.is_dir() {
                 return Err(SourceError::NotFound { path });
             }
         }
@@ -383,5 +428,21 @@ mod tests {
         let waits: Vec<u64> = (0..6).map(|n| b.delay(n).as_millis() as u64).collect();
         assert_eq!(waits, vec![500, 1000, 2000, 4000, 8000, 8000]);
         assert_eq!(b.delay(u32::MAX), b.max);
+    }
+
+    #[test]
+    fn a_folder_of_frames_starts_at_its_lowest_number_and_is_named_alike() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in ["000003.jpg", "000001.jpg", "000002.jpg", "README.txt", "thumbs.db"] {
+            std::fs::write(dir.path().join(name), b"").unwrap();
+        }
+        assert_eq!(first_image(dir.path()).unwrap(), dir.path().join("000001.jpg"));
+        std::fs::write(dir.path().join("frame0007.png"), b"").unwrap();
+        let e = first_image(dir.path()).unwrap_err();
+        assert!(e.contains("named alike") && e.contains("NNNNNN.jpg"), "{e}");
+        let empty = tempfile::tempdir().unwrap();
+        assert!(first_image(empty.path()).unwrap_err().contains("no numbered images"));
+        let e = VideoSource::open(empty.path()).err().unwrap().to_string();
+        assert!(e.contains(&empty.path().display().to_string()) && e.contains("no numbered images"), "{e}");
     }
 }
