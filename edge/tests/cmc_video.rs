@@ -30,6 +30,25 @@ fn corner_error(m: &ImageMotion, truth: &ImageMotion, w: f64, h: f64) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// TUD-Stadtmitte's video, detections and ground truth, its last frame and the moving-camera
+/// path of the development variant over it; `None` (skipped) without the reference data.
+struct Sequence {
+    video: std::path::PathBuf,
+    det: Vec<MotRow>,
+    gt: Vec<MotRow>,
+    frames: u32,
+    path: CameraPath,
+}
+
+fn sequence(test: &str) -> Option<Sequence> {
+    let video = require(&format!("{SEQ}/TUD-Stadtmitte.mp4"), test)?;
+    let det = read_mot(&require(&format!("{SEQ}/det/det.txt"), test)?, MotKind::Detections).unwrap();
+    let gt = read_mot(&require(&format!("{SEQ}/gt/gt.txt"), test)?, MotKind::Tracks).unwrap();
+    let frames = gt.iter().chain(&det).map(|r| r.frame).max().unwrap();
+    let path = CameraPath::new(&CameraMotion::default(), FPS, frames, extent_centre(&gt));
+    Some(Sequence { video, det, gt, frames, path })
+}
+
 /// Still frame `frame` as the moving camera of `path` films it at MOT frame `f`.
 fn warp_to_moving(path: &CameraPath, f: u32, frame: &Mat, warped: &mut Mat) {
     // the path's map of a still frame into the moving camera's frame f: a box at the origin of
@@ -53,17 +72,11 @@ fn warp_to_moving(path: &CameraPath, f: u32, frame: &Mat, warped: &mut Mat) {
 
 #[test]
 fn global_motion_from_warped_real_frames_drives_the_tracker_like_the_true_motion() {
-    let name = "global_motion_from_warped_real_frames_drives_the_tracker_like_the_true_motion";
-    let (Some(video), Some(det), Some(gt)) = (
-        require(&format!("{SEQ}/TUD-Stadtmitte.mp4"), name),
-        require(&format!("{SEQ}/det/det.txt"), name),
-        require(&format!("{SEQ}/gt/gt.txt"), name),
-    ) else {
+    let Some(Sequence { video, det, gt, frames, path }) =
+        sequence("global_motion_from_warped_real_frames_drives_the_tracker_like_the_true_motion")
+    else {
         return;
     };
-    let (det, gt) = (read_mot(&det, MotKind::Detections).unwrap(), read_mot(&gt, MotKind::Tracks).unwrap());
-    let frames = gt.iter().chain(&det).map(|r| r.frame).max().unwrap();
-    let path = CameraPath::new(&CameraMotion::default(), FPS, frames, extent_centre(&gt));
 
     // the still video as it is, and warped along the path: frame f (MOT) = video frame f − 1
     let mut source = VideoSource::open(&video).unwrap();
@@ -126,17 +139,11 @@ fn global_motion_from_warped_real_frames_drives_the_tracker_like_the_true_motion
 /// `--no-compensate` it scores as without.
 #[test]
 fn a_moving_sequence_laid_out_as_motchallenge_is_compensated_by_default() {
-    let name = "a_moving_sequence_laid_out_as_motchallenge_is_compensated_by_default";
-    let (Some(video), Some(det), Some(gt)) = (
-        require(&format!("{SEQ}/TUD-Stadtmitte.mp4"), name),
-        require(&format!("{SEQ}/det/det.txt"), name),
-        require(&format!("{SEQ}/gt/gt.txt"), name),
-    ) else {
+    let Some(Sequence { video, det, gt, frames, path }) =
+        sequence("a_moving_sequence_laid_out_as_motchallenge_is_compensated_by_default")
+    else {
         return;
     };
-    let (det, gt) = (read_mot(&det, MotKind::Detections).unwrap(), read_mot(&gt, MotKind::Tracks).unwrap());
-    let frames = gt.iter().chain(&det).map(|r| r.frame).max().unwrap();
-    let path = CameraPath::new(&CameraMotion::default(), FPS, frames, extent_centre(&gt));
     let dir = tempfile::tempdir().unwrap();
     let seq = dir.path().join("TUD-moving");
     for sub in ["img1", "det"] {
