@@ -217,19 +217,44 @@ pub fn build(req: &ReportRequest) -> Result<ReportOutput> {
     let mut images = Vec::new();
     let mut body = String::new();
 
-    // Header -------------------------------------------------------------------------------------
+    header_section(req, &runs, &groups, eval.is_some(), &mut body);
+    curves_section(&groups, eval.as_ref(), window, out, &mut images, &mut body)?;
+    traces_section(req, eval.as_ref(), scene.as_ref(), data_path.as_deref(), &mut notes, out, &mut images, &mut body)?;
+    metrics_section(&groups, eval.as_ref(), out, &mut images, &mut body)?;
+    tracking_and_calibration(req, tracking.as_deref(), out, &mut images, &mut body)?;
+
+    if !notes.is_empty() {
+        body.push_str("<h2>Notes</h2>\n<ul>\n");
+        for n in &notes {
+            let _ = writeln!(body, "<li class=\"note\">{}</li>", escape(n));
+        }
+        body.push_str("</ul>\n");
+    }
+    let html_path = out.join("report.html");
+    vibe_shared::output::write_atomic(&html_path, html::page("vibe report", &body).as_bytes())?;
+    Ok(ReportOutput { html: html_path, images, notes })
+}
+
+/// The report's header: what it covers, the command, the runs table.
+fn header_section(
+    req: &ReportRequest,
+    runs: &[Run],
+    groups: &[(String, Vec<&Run>)],
+    evaluated: bool,
+    body: &mut String,
+) {
     let _ = writeln!(body, "<h1>vibe report</h1>");
     let _ = writeln!(
         body,
         "<p>{} training runs of {} algorithms{}. Generated {} by:</p>\n<pre>{}</pre>",
         runs.len(),
         groups.len(),
-        if eval.is_some() { ", with their evaluation on held-out test windows" } else { "" },
+        if evaluated { ", with their evaluation on held-out test windows" } else { "" },
         utc_now(),
         escape(&req.command)
     );
     body.push_str("<h2>Runs</h2>\n<table><thead><tr><th>algorithm</th><th>seeds</th><th>epochs</th><th>interactions (mean)</th><th>folders</th></tr></thead><tbody>\n");
-    for (alg, rs) in &groups {
+    for (alg, rs) in groups {
         let epochs: Vec<String> = rs.iter().map(|r| r.epochs.len().to_string()).collect();
         let inter = rs.iter().map(|r| r.interactions as f64).sum::<f64>() / rs.len().max(1) as f64;
         let folders: Vec<String> = rs.iter().map(|r| escape(&r.dir.display().to_string())).collect();
@@ -243,8 +268,17 @@ pub fn build(req: &ReportRequest) -> Result<ReportOutput> {
         );
     }
     body.push_str("</tbody></table>\n");
+}
 
-    // Training curves ------------------------------------------------------------------------------
+/// Training curves (stability over seeds), with the evaluation's per-snapshot JSDs first.
+fn curves_section(
+    groups: &[(String, Vec<&Run>)],
+    eval: Option<&Eval>,
+    window: usize,
+    out: &Path,
+    images: &mut Vec<String>,
+    body: &mut String,
+) -> Result<()> {
     body.push_str("<h2>Training curves (stability over seeds)</h2>\n");
     let smoothing = if window == 1 {
         "Per-epoch values are drawn as logged (no smoothing).".to_string()
@@ -257,8 +291,8 @@ pub fn build(req: &ReportRequest) -> Result<ReportOutput> {
          to the largest seed. {smoothing} A quantity that is identically zero for an algorithm (it does not apply, \
          e.g. the reward of BC) is left out of its figure.</p>"
     );
-    if let Some(ev) = &eval {
-        jsd_curves(ev, out, &mut images, &mut body)?;
+    if let Some(ev) = eval {
+        jsd_curves(ev, out, images, body)?;
     }
     body.push_str("<div class=\"grid\">\n");
     for (field, title, unit, text) in CURVES {
@@ -267,7 +301,7 @@ pub fn build(req: &ReportRequest) -> Result<ReportOutput> {
         if bands.is_empty() {
             continue;
         }
-        let name = push_png(&mut images, &format!("curve_{field}.png"));
+        let name = push_png(images, &format!("curve_{field}.png"));
         plot::draw_curves(&out.join(&name), title, "epoch", unit, &bands)?;
         let _ = write!(
             body,
@@ -277,12 +311,26 @@ pub fn build(req: &ReportRequest) -> Result<ReportOutput> {
     }
     body.push_str("</div>\n");
 
-    // Traces ------------------------------------------------------------------------------------
-    let traces = trace_panels(req, eval.as_ref(), data_path.as_deref(), &mut notes)?;
+    Ok(())
+}
+
+/// Top-down traces of the simulated windows and/or the data, on the scene map.
+#[allow(clippy::too_many_arguments)]
+fn traces_section(
+    req: &ReportRequest,
+    eval: Option<&Eval>,
+    scene: Option<&vibe_shared::formats::scene::Scene>,
+    data_path: Option<&Path>,
+    notes: &mut Vec<String>,
+    out: &Path,
+    images: &mut Vec<String>,
+    body: &mut String,
+) -> Result<()> {
+    let traces = trace_panels(req, eval, data_path, notes)?;
     body.push_str("<h2>Top-down traces</h2>\n");
     if let Some((panels, what)) = traces {
-        let name = push_png(&mut images, "traces.png");
-        plot::draw_traces(&out.join(&name), scene.as_ref(), &panels)?;
+        let name = push_png(images, "traces.png");
+        plot::draw_traces(&out.join(&name), scene, &panels)?;
         let map = if scene.is_some() {
             "on the scene map (road grey, crosswalks yellow, obstacles dark grey, exits green)"
         } else {
@@ -306,24 +354,44 @@ pub fn build(req: &ReportRequest) -> Result<ReportOutput> {
         );
     }
 
-    // Metric bars ---------------------------------------------------------------------------------
+    Ok(())
+}
+
+/// Metrics per algorithm: the evaluation's bars, the closed-loop check's, the eval table.
+fn metrics_section(
+    groups: &[(String, Vec<&Run>)],
+    eval: Option<&Eval>,
+    out: &Path,
+    images: &mut Vec<String>,
+    body: &mut String,
+) -> Result<()> {
     body.push_str("<h2>Metrics per algorithm</h2>\n");
-    if let Some(ev) = &eval {
-        eval_bars(ev, out, &mut images, &mut body)?;
+    if let Some(ev) = eval {
+        eval_bars(ev, out, images, body)?;
     }
-    closed_loop_bars(&groups, out, &mut images, &mut body)?;
-    if let Some(md) = eval.as_ref().and_then(|e| e.markdown.as_ref()) {
+    closed_loop_bars(groups, out, images, body)?;
+    if let Some(md) = eval.and_then(|e| e.markdown.as_ref()) {
         body.push_str("<h3>Evaluation table (eval.md)</h3>\n<p>Per run, then per algorithm (mean ± std over windows and seeds), then the real-data floor.</p>\n");
         body.push_str(&html::markdown_to_html(md));
     }
 
-    // Tracking and calibration ----------------------------------------------------------------------
-    if let Some(t) = &tracking {
+    Ok(())
+}
+
+/// The tracking table and the calibration map, when given.
+fn tracking_and_calibration(
+    req: &ReportRequest,
+    tracking: Option<&str>,
+    out: &Path,
+    images: &mut Vec<String>,
+    body: &mut String,
+) -> Result<()> {
+    if let Some(t) = tracking {
         body.push_str("<h2>Tracking</h2>\n<p>Tracks scored against ground truth by <code>vibe-train score</code>: CLEAR-MOT, IDF1 and HOTA, one row per sequence plus the overall row.</p>\n");
         body.push_str(&html::markdown_to_html(t));
     }
     if let Some(p) = &req.calibration_map {
-        let name = push_png(&mut images, "calibration_map.png");
+        let name = push_png(images, "calibration_map.png");
         std::fs::copy(p, out.join(&name)).with_context(|| format!("copying {} into {}", p.display(), out.display()))?;
         body.push_str("<h2>Calibration</h2>\n");
         let _ = write!(
@@ -339,16 +407,7 @@ pub fn build(req: &ReportRequest) -> Result<ReportOutput> {
         );
     }
 
-    if !notes.is_empty() {
-        body.push_str("<h2>Notes</h2>\n<ul>\n");
-        for n in &notes {
-            let _ = writeln!(body, "<li class=\"note\">{}</li>", escape(n));
-        }
-        body.push_str("</ul>\n");
-    }
-    let html_path = out.join("report.html");
-    vibe_shared::output::write_atomic(&html_path, html::page("vibe report", &body).as_bytes())?;
-    Ok(ReportOutput { html: html_path, images, notes })
+    Ok(())
 }
 
 /// The evaluation's per-snapshot JSDs (model selection on the validation split) over epochs.
