@@ -390,6 +390,7 @@ mod tests {
             pace: true,
             pace_default_mps: Some(4.0),
             path: true,
+            path_priority: false,
         };
         let mut v = serde_json::to_value(layout.sidecar()).unwrap();
         v["layout"] = serde_json::to_value(&layout).unwrap();
@@ -405,6 +406,14 @@ mod tests {
         let s = Sidecar::parse(&sidecar_text(), p).unwrap();
         assert_eq!((s.layout.stack, s.version, s.input.as_str(), s.rules.goal_radius_m), (4, 4, "observation", 3.0));
         let mut v: serde_json::Value = serde_json::from_str(&sidecar_text()).unwrap();
+        // layout version 5: the rule of priority in the path ahead, driven as the trainer drives it
+        let mut v5 = v.clone();
+        v5["layout_version"] = 5.into();
+        v5["layout"]["path_priority"] = true.into();
+        let s5 = Sidecar::parse(&v5.to_string(), p).unwrap();
+        assert!(s5.version == 5 && s5.layout.path_priority && !s.layout.path_priority);
+        let sim = vibe_sim::world::SimConfig::of_policy(&s5.layout, &s5.rules);
+        assert!(sim.path_priority);
         type Edit = Box<dyn Fn(&mut serde_json::Value)>;
         let cases: Vec<(Edit, &str)> = vec![
             (Box::new(|v| drop(v.as_object_mut().unwrap().remove("layout"))), "export it again"),

@@ -43,6 +43,14 @@ pub const SAMPLES: usize = 31;
 pub const MARGIN_M: f64 = 0.5;
 /// The look-ahead times of the `path_gap_Ns` fields, seconds.
 pub const HORIZONS_S: [f64; 3] = [1.0, 2.0, 3.0];
+/// Below this speed the agent's arrival time at a point of its route is taken at this speed, m/s.
+pub const PRIORITY_MIN_SPEED: f64 = 0.1;
+/// With priority: the times at which another vehicle's moved box is tested against the route,
+/// to find when it first comes onto it (every 0.25 s out to the last horizon).
+pub const PRIORITY_STEP_S: f64 = 0.25;
+/// With priority: the agent goes first only when it reaches the point where another vehicle
+/// first comes onto its route at least this much sooner than that vehicle does, seconds.
+pub const PRIORITY_MARGIN_S: f64 = 0.5;
 
 /// Another road user as the path test sees it.
 #[derive(Debug, Clone, Copy)]
@@ -179,11 +187,48 @@ fn first_on(
     })
 }
 
+/// Whether vehicle `o` (its `probe` now) comes onto the path later than the agent gets to that
+/// point (`mine_first(gap, τ)`); a vehicle on the path now (the one ahead) never does.
+fn yields_to_me(
+    path: &[GroundPoint],
+    bounds: &Bounds,
+    step: f64,
+    probe: &Probe,
+    reach: f64,
+    o: &Other,
+    mine_first: &impl Fn(f64, f64) -> bool,
+) -> bool {
+    if first_on(path, bounds, step, probe, reach, f64::INFINITY).is_some() {
+        return false;
+    }
+    let last = HORIZONS_S[HORIZONS_S.len() - 1];
+    let steps = (last / PRIORITY_STEP_S).round() as usize;
+    (1..=steps).map(|k| k as f64 * PRIORITY_STEP_S).find_map(|tau| {
+        first_on(path, bounds, step, &probe.moved(o.vx * tau, o.vy * tau), reach, f64::INFINITY)
+            .map(|(_, along)| mine_first(along, tau))
+    }) == Some(true)
+}
+
 /// The block's values for an agent `me` whose route ahead is `path` (`path[i]` is
 /// `i × range / (len − 1)` metres ahead of its progress; `range` the LiDAR's, which also
 /// normalises the gaps), among `others` (every other road user present; those farther than the
 /// path reaches are skipped cheaply). Allocates nothing.
-pub fn features(me: &Me, path: &[GroundPoint], others: impl IntoIterator<Item = Other>, range: f64) -> [f32; LEN] {
+///
+/// With `priority` (layout version 5) the `path_gap_Ns` leave out a vehicle that is not on the
+/// route now when the agent gets first to where it will come onto the route: its box, moved by
+/// its velocity every [`PRIORITY_STEP_S`], first touches the route at time `τ` and gap `g`; the
+/// agent, at its present speed, brings its front there in `g / speed`; when that is sooner than
+/// `τ` by [`PRIORITY_MARGIN_S`] the point is the agent's and the vehicle no gap. Two vehicles
+/// converging on one point then see it alike (the later one the conflict, the earlier one none;
+/// near ties both), where the plain rule shows both the conflict and leaves who goes first to
+/// chance. Pedestrians and cyclists always count (a replayed one never yields).
+pub fn features(
+    me: &Me,
+    path: &[GroundPoint],
+    others: impl IntoIterator<Item = Other>,
+    range: f64,
+    priority: bool,
+) -> [f32; LEN] {
     let mut out = [1.0, 0.0, 0.0, 1.0, 1.0, 1.0];
     if path.len() < 2 || !(range.is_finite() && range > 0.0) {
         return out;
@@ -192,6 +237,8 @@ pub fn features(me: &Me, path: &[GroundPoint], others: impl IntoIterator<Item = 
     let reach = me.half_width + MARGIN_M;
     let gap = |along: f64| ((along - me.half_length).max(0.0) / range).min(1.0) as f32;
     let bounds = Bounds::of(path);
+    let speed = me.vx.hypot(me.vy).max(PRIORITY_MIN_SPEED);
+    let mine_first = |along: f64, t: f64| (along - me.half_length).max(0.0) / speed + PRIORITY_MARGIN_S < t;
     let mut now: Option<(usize, f64, Other)> = None;
     let mut soon: [Option<f64>; HORIZONS_S.len()] = [None; HORIZONS_S.len()];
     for o in others {
@@ -207,7 +254,10 @@ pub fn features(me: &Me, path: &[GroundPoint], others: impl IntoIterator<Item = 
                 now = Some((i, along, o));
             }
         }
-        for (t, best) in HORIZONS_S.iter().zip(soon.iter_mut()) {
+        if priority && !o.vulnerable && yields_to_me(path, &bounds, step, &probe, reach, &o, &mine_first) {
+            continue;
+        }
+        for (&t, best) in HORIZONS_S.iter().zip(soon.iter_mut()) {
             let later = probe.moved(o.vx * t, o.vy * t);
             if let Some((_, along)) = first_on(path, &bounds, step, &later, reach, best.unwrap_or(f64::INFINITY)) {
                 *best = Some(best.map_or(along, |a: f64| a.min(along)));
@@ -251,18 +301,18 @@ mod tests {
     fn the_car_ahead_gives_its_gap_and_closing_speed_the_one_beside_nothing() {
         let path = straight(31);
         // a car 12 m ahead (its rear 9.75 m ahead of our centre: a gap of 7.5 m), 3 m/s: closing at 5 m/s
-        let f = features(&ME, &path, [car(12.0, 0.3, 0.0, 3.0, 0.0)], 30.0);
+        let f = features(&ME, &path, [car(12.0, 0.3, 0.0, 3.0, 0.0)], 30.0, false);
         assert!((f[0] as f64 - (9.75 - 2.25) / 30.0).abs() < 1e-6, "{f:?}");
         assert!((f[1] + 5.0).abs() < 1e-6, "{f:?}");
         assert_eq!(f[2], 0.0);
         // in the next lane, 3.5 m across, going our way: not on the path now nor soon
-        let f = features(&ME, &path, [car(12.0, 3.5, 0.0, 8.0, 0.0)], 30.0);
+        let f = features(&ME, &path, [car(12.0, 3.5, 0.0, 8.0, 0.0)], 30.0, false);
         assert_eq!(f, [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
         // nothing at all, or no path
-        assert_eq!(features(&ME, &path, [], 30.0), [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
-        assert_eq!(features(&ME, &[], [car(5.0, 0.0, 0.0, 0.0, 0.0)], 30.0), [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
+        assert_eq!(features(&ME, &path, [], 30.0, false), [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
+        assert_eq!(features(&ME, &[], [car(5.0, 0.0, 0.0, 0.0, 0.0)], 30.0, false), [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
         // the nearer of two
-        let f = features(&ME, &path, [car(20.0, 0.0, 0.0, 0.0, 0.0), car(8.0, 0.0, 0.0, 8.0, 0.0)], 30.0);
+        let f = features(&ME, &path, [car(20.0, 0.0, 0.0, 0.0, 0.0), car(8.0, 0.0, 0.0, 8.0, 0.0)], 30.0, false);
         assert!((f[0] as f64 - (5.75 - 2.25) / 30.0).abs() < 1e-6 && f[1].abs() < 1e-6, "{f:?}");
     }
 
@@ -280,7 +330,7 @@ mod tests {
             vy: -1.4,
             vulnerable: true,
         };
-        let f = features(&ME, &path, [ped], 30.0);
+        let f = features(&ME, &path, [ped], 30.0, false);
         // not on it now (3 m across); in 1 s it is 1.6 m across, beside the corridor (1.4 m)
         // but for its near side (1.3 m across, at 15 m); in 2 s 0.2 m across, its near side
         // 14.7 m ahead; in 3 s 1.2 m beyond the centre line, on it at 14.7 m still
@@ -290,7 +340,7 @@ mod tests {
         assert!((f[5] as f64 - (14.7 - 2.25) / 30.0).abs() < 1e-6, "{f:?}");
         // walking away: never on it
         let away = Other { vy: 1.4, ..ped };
-        assert_eq!(features(&ME, &path, [away], 30.0), [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
+        assert_eq!(features(&ME, &path, [away], 30.0, false), [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
         // standing on the crosswalk: on it now, flagged vulnerable
         let standing = Other {
             footprint: OrientedBox { centre: GroundPoint::new(15.0, 0.5), ..ped.footprint },
@@ -298,7 +348,7 @@ mod tests {
             vy: 0.0,
             ..ped
         };
-        let f = features(&ME, &path, [standing], 30.0);
+        let f = features(&ME, &path, [standing], 30.0, false);
         assert!(f[0] < 1.0 && f[2] == 1.0 && (f[1] + 8.0).abs() < 1e-6, "{f:?}");
     }
 
@@ -311,10 +361,35 @@ mod tests {
             .collect();
         let a: f64 = 10.0 / 12.0;
         let on_bend = car(12.0 * a.sin(), 12.0 - 12.0 * a.cos(), a, 0.0, 0.0);
-        let f = features(&ME, &path, [on_bend], 30.0);
+        let f = features(&ME, &path, [on_bend], 30.0, false);
         assert!(f[0] < (10.0 - 2.25) as f32 / 30.0 + 1e-3 && f[0] > 0.1, "{f:?}");
         // the same car straight ahead where the road does not go: not on the path
-        let f = features(&ME, &path, [car(10.0, 0.0, 0.0, 0.0, 0.0)], 30.0);
+        let f = features(&ME, &path, [car(10.0, 0.0, 0.0, 0.0, 0.0)], 30.0, false);
         assert_eq!(f[0], 1.0, "{f:?}");
+    }
+
+    #[test]
+    fn with_priority_the_car_that_gets_there_first_sees_no_conflict_and_the_other_does() {
+        let path = straight(31);
+        // B drives north at 5 m/s towards our route, 14 m south of it, 15 m ahead of us (8 m/s):
+        // we are past its crossing point (front there in 1.5 s) long before it comes (2.1 s)
+        let b = car(15.0, -14.0, std::f64::consts::FRAC_PI_2, 0.0, 5.0);
+        let plain = features(&ME, &path, [b], 30.0, false);
+        assert!(plain[3] == 1.0 && plain[4] == 1.0 && plain[5] < 1.0, "in 3 s B's box is on the route: {plain:?}");
+        assert_eq!(features(&ME, &path, [b], 30.0, true), [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
+        // B's own view (its route north from where it is): we come first, so B sees us
+        let b_route: Vec<GroundPoint> = (0..31).map(|i| GroundPoint::new(15.0, -14.0 + i as f64)).collect();
+        let me_b = Me { half_length: 2.25, half_width: 0.9, vx: 0.0, vy: 5.0 };
+        let us = car(0.0, 0.0, 0.0, 8.0, 0.0);
+        let seen = features(&me_b, &b_route, [us], 30.0, true);
+        assert!(seen[4] < 1.0 && seen == features(&me_b, &b_route, [us], 30.0, false), "{seen:?}");
+        // a near tie (B 2 m nearer: on the route at 1.75 s, we need 1.5 + the margin) counts
+        let near = car(15.0, -12.0, std::f64::consts::FRAC_PI_2, 0.0, 5.0);
+        assert_eq!(features(&ME, &path, [near], 30.0, true), features(&ME, &path, [near], 30.0, false));
+        // the car ahead on the route, and a pedestrian, count as without priority
+        let ahead = car(12.0, 0.3, 0.0, 3.0, 0.0);
+        assert_eq!(features(&ME, &path, [ahead], 30.0, true), features(&ME, &path, [ahead], 30.0, false));
+        let ped = Other { vulnerable: true, ..b };
+        assert_eq!(features(&ME, &path, [ped], 30.0, true), features(&ME, &path, [ped], 30.0, false));
     }
 }

@@ -89,8 +89,9 @@ pub const SCALARS: [(&str, &str); 6] = [
 ];
 
 /// Version of the layout written to sidecars; bump on any change of meaning or order.
-/// Version 2 added the route waypoints, version 3 the pace, version 4 the path ahead.
-pub const LAYOUT_VERSION: u32 = 4;
+/// Version 2 added the route waypoints, version 3 the pace, version 4 the path ahead, version 5
+/// the rule of priority in the path ahead ([`ObsLayout::path_priority`]).
+pub const LAYOUT_VERSION: u32 = 5;
 
 /// The distances ahead along the route of the waypoints in an observation, metres.
 pub const ROUTE_AHEAD_M: [f64; 8] = [1.0, 2.5, 4.5, 7.0, 10.0, 14.0, 19.0, 25.0];
@@ -123,6 +124,11 @@ pub struct ObsLayout {
     /// layout version 4).
     #[serde(default)]
     pub path: bool,
+    /// With the path ahead: its `path_gap_Ns` leave out the vehicles the agent gets ahead of
+    /// ([`super::ahead::features`]' `priority`; layout version 5). Not written when off, so the
+    /// layouts of earlier versions read and write as before.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub path_priority: bool,
 }
 
 impl ObsLayout {
@@ -185,7 +191,8 @@ impl ObsLayout {
     pub fn sidecar(&self) -> Sidecar {
         Sidecar {
             layout_version: match (self.route_ahead_m.is_empty(), self.pace, self.path) {
-                (_, _, true) => LAYOUT_VERSION,
+                (_, _, true) if self.path && self.path_priority => 5,
+                (_, _, true) => 4,
                 (_, true, false) => 3,
                 (false, false, false) => 2,
                 (true, false, false) => 1,
@@ -266,10 +273,22 @@ impl ObsLayout {
                          most the agent's half width + {} m; its gap = distance of P_i along the route + max(0, (Q - P_i) \
                          along the route's direction at P_i) - half the agent's length, clamped to [0, range_m], / range_m; \
                          path_gap is the smallest gap; the path_gap_Ns move every other box by its velocity times each of \
-                         {:?} s first",
+                         {:?} s first{}",
                         super::ahead::SAMPLES,
                         super::ahead::MARGIN_M,
-                        super::ahead::HORIZONS_S
+                        super::ahead::HORIZONS_S,
+                        if self.path_priority {
+                            format!(
+                                "; priority (layout version 5): a vehicle (not a pedestrian or cyclist) not on the route now is \
+                                 left out of the path_gap_Ns when, moved by its velocity every {} s, its box first comes onto \
+                                 the route at time tau and gap g with max(0, g - half the agent's length) / max(speed, {}) + {} < tau",
+                                super::ahead::PRIORITY_STEP_S,
+                                super::ahead::PRIORITY_MIN_SPEED,
+                                super::ahead::PRIORITY_MARGIN_S
+                            )
+                        } else {
+                            String::new()
+                        }
                     )
                 }),
             },

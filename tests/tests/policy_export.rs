@@ -22,6 +22,7 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
         pace: true,
         pace_default_mps: Some(4.2),
         path: true,
+        path_priority: false,
     };
     let shape = Shape::of(&layout);
     let mut policy = seeded(21, || Policy::new(shape, &NetConfig::default(), Device::Cpu));

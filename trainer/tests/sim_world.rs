@@ -121,6 +121,11 @@ fn observations_follow_the_sidecar_layout() {
     assert_eq!(sidecar["observation"]["length"], layout.len());
     assert_eq!(layout.len(), 4 * 4 * 64 + 6 + 4 + 2 * 8 + 1 + 6);
     assert_eq!(sidecar["layout_version"], 4);
+    assert!(serde_json::to_value(&layout).unwrap().get("path_priority").is_none(), "version 4 writes as before");
+    let prio = Env::new(scene.clone(), rec.clone(), SimConfig { path_priority: true, ..SimConfig::default() }, 1);
+    let prio_sidecar = serde_json::to_value(prio.layout().sidecar()).unwrap();
+    assert_eq!((prio_sidecar["layout_version"].as_u64(), prio.layout().len()), (Some(5), layout.len()));
+    assert!(prio_sidecar["observation"]["path_ahead_rule"].as_str().unwrap().contains("priority (layout version 5)"));
     assert_eq!(sidecar["observation"]["path_ahead"]["offset"], layout.len() - 6);
     assert_eq!(layout.path_offset(), Some(layout.len() - 6));
     assert_eq!(sidecar["observation"]["route_waypoints"]["offset"], layout.route_offset());

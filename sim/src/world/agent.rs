@@ -291,6 +291,6 @@ impl Driver {
         });
         let s = &self.state;
         let me = ahead::Me { half_length: 0.5 * self.length, half_width: 0.5 * self.width, vx: s.vx, vy: s.vy };
-        ahead::features(&me, &path, others, range)
+        ahead::features(&me, &path, others, range, layout.path_priority)
     }
 }

@@ -75,6 +75,8 @@ pub struct SimConfig {
     pub pace: bool,
     /// Whether observations end with what stands on the route ahead ([`super::ahead`]).
     pub path: bool,
+    /// With the path ahead: the rule of priority among vehicles ([`ObsLayout::path_priority`]).
+    pub path_priority: bool,
 }
 
 impl Default for SimConfig {
@@ -90,6 +92,7 @@ impl Default for SimConfig {
             motion: Motion::Chord,
             pace: true,
             path: true,
+            path_priority: false,
         }
     }
 }
@@ -136,6 +139,7 @@ impl SimConfig {
             motion: layout.motion,
             pace: layout.pace,
             path: layout.path,
+            path_priority: layout.path_priority,
         }
     }
 }
@@ -383,6 +387,7 @@ impl Env {
             pace: cfg.pace,
             pace_default_mps: cfg.pace.then(|| median_pace(&rec)).flatten(),
             path: cfg.path,
+            path_priority: cfg.path && cfg.path_priority,
         };
         let most = (rec.first_frame..=rec.last_frame()).map(|f| rec.active(f).len()).max().unwrap_or(0);
         let slot = Slot { track: 0, driver: Driver::new(&layout), active: false, fresh: false, released: false };

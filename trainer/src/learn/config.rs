@@ -96,6 +96,10 @@ pub struct SimSection {
     /// it, its relative speed, whether it is vulnerable, and the gap to where another road user
     /// will be within 2 s (layout version 4).
     pub path: bool,
+    /// With `path`: the gaps to where others will be leave out the vehicles this agent gets
+    /// ahead of by half a second, so two cars converging on a point agree who goes first
+    /// (layout version 5; off by default).
+    pub path_priority: bool,
 }
 
 impl Default for SimSection {
@@ -112,6 +116,7 @@ impl Default for SimSection {
             motion: d.motion,
             pace: d.pace,
             path: d.path,
+            path_priority: d.path_priority,
         }
     }
 }
@@ -130,6 +135,7 @@ impl SimSection {
             motion: self.motion,
             pace: self.pace,
             path: self.path,
+            path_priority: self.path_priority,
         }
     }
 
@@ -372,6 +378,7 @@ route = true                  # observations carry waypoints of the route to the
 motion = "chord"              # "chord": to the displaced point, heading along it; "arc": a curvature-limited arc
 pace = true                   # observations end with the agent's pace (its recorded trip's mean speed)
 path = true                   # observations end with what stands on the route ahead (gap, relative speed)
+path_priority = false         # with path: leave out of the gaps the vehicles this car reaches a point before
 
 [net]
 conv1 = 15                    # channels of the first 1x1 convolution (paper: 15)

@@ -728,6 +728,7 @@ mod tests {
             pace: false,
             pace_default_mps: None,
             path: false,
+            path_priority: false,
         };
         assert!(EgoCues::of(&layout, 0.0).is_none());
         let cues = EgoCues::of(&layout, 1.0).unwrap();
