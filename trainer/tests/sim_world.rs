@@ -114,7 +114,8 @@ fn bad_requests_name_the_agent_and_frame() {
 fn observations_follow_the_sidecar_layout() {
     let (scene, rec) = setup(90.0);
     let car = rec.tracks.iter().find(|t| t.class.is_vehicle() && t.states.len() > 200).unwrap();
-    let mut env = Env::new(scene.clone(), rec.clone(), SimConfig::default(), 1);
+    let v4 = SimConfig { path_priority: false, ..SimConfig::default() };
+    let mut env = Env::new(scene.clone(), rec.clone(), v4, 1);
     env.reset(car.first_frame + 30, &Control::Tracks(vec![car.id])).unwrap();
     let layout = env.layout().clone();
     let sidecar = serde_json::to_value(layout.sidecar()).unwrap();
@@ -122,7 +123,7 @@ fn observations_follow_the_sidecar_layout() {
     assert_eq!(layout.len(), 4 * 4 * 64 + 6 + 4 + 2 * 8 + 1 + 6);
     assert_eq!(sidecar["layout_version"], 4);
     assert!(serde_json::to_value(&layout).unwrap().get("path_priority").is_none(), "version 4 writes as before");
-    let prio = Env::new(scene.clone(), rec.clone(), SimConfig { path_priority: true, ..SimConfig::default() }, 1);
+    let prio = Env::new(scene.clone(), rec.clone(), SimConfig::default(), 1);
     let prio_sidecar = serde_json::to_value(prio.layout().sidecar()).unwrap();
     assert_eq!((prio_sidecar["layout_version"].as_u64(), prio.layout().len()), (Some(5), layout.len()));
     assert!(prio_sidecar["observation"]["path_ahead_rule"].as_str().unwrap().contains("priority (layout version 5)"));

@@ -92,7 +92,7 @@ impl Default for SimConfig {
             motion: Motion::Chord,
             pace: true,
             path: true,
-            path_priority: false,
+            path_priority: true,
         }
     }
 }

@@ -98,7 +98,7 @@ pub struct SimSection {
     pub path: bool,
     /// With `path`: the gaps to where others will be leave out the vehicles this agent gets
     /// ahead of by half a second, so two cars converging on a point agree who goes first
-    /// (layout version 5; off by default).
+    /// (layout version 5; false: version 4).
     pub path_priority: bool,
 }
 
@@ -378,7 +378,7 @@ route = true                  # observations carry waypoints of the route to the
 motion = "chord"              # "chord": to the displaced point, heading along it; "arc": a curvature-limited arc
 pace = true                   # observations end with the agent's pace (its recorded trip's mean speed)
 path = true                   # observations end with what stands on the route ahead (gap, relative speed)
-path_priority = false         # with path: leave out of the gaps the vehicles this car reaches a point before
+path_priority = true          # with path: leave out of the gaps the vehicles this car reaches a point before
 
 [net]
 conv1 = 15                    # channels of the first 1x1 convolution (paper: 15)
