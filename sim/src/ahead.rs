@@ -187,8 +187,8 @@ fn first_on(
     })
 }
 
-/// Whether vehicle `o` (its `probe` now) comes onto the path later than the agent gets to that
-/// point (`mine_first(gap, τ)`); a vehicle on the path now (the one ahead) never does.
+/// Whether vehicle `o` (its `probe` now, not on the path) comes onto the path later than the
+/// agent gets to that point (`mine_first(gap, τ)`).
 fn yields_to_me(
     path: &[GroundPoint],
     bounds: &Bounds,
@@ -198,9 +198,6 @@ fn yields_to_me(
     o: &Other,
     mine_first: &impl Fn(f64, f64) -> bool,
 ) -> bool {
-    if first_on(path, bounds, step, probe, reach, f64::INFINITY).is_some() {
-        return false;
-    }
     let last = HORIZONS_S[HORIZONS_S.len() - 1];
     let steps = (last / PRIORITY_STEP_S).round() as usize;
     (1..=steps).map(|k| k as f64 * PRIORITY_STEP_S).find_map(|tau| {
@@ -249,12 +246,19 @@ pub fn features(
         }
         let probe = Probe::new(fp, reach);
         let best = now.map_or(f64::INFINITY, |(_, a, _)| a);
-        if let Some((i, along)) = first_on(path, &bounds, step, &probe, reach, best) {
+        // the rule of priority needs to know whether the box is on the route at all, not only
+        // nearer than the best so far
+        let on_now = first_on(path, &bounds, step, &probe, reach, if priority { f64::INFINITY } else { best });
+        if let Some((i, along)) = on_now {
             if along < best {
                 now = Some((i, along, o));
             }
         }
-        if priority && !o.vulnerable && yields_to_me(path, &bounds, step, &probe, reach, &o, &mine_first) {
+        if priority
+            && !o.vulnerable
+            && on_now.is_none()
+            && yields_to_me(path, &bounds, step, &probe, reach, &o, &mine_first)
+        {
             continue;
         }
         for (&t, best) in HORIZONS_S.iter().zip(soon.iter_mut()) {

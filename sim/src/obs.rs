@@ -191,7 +191,7 @@ impl ObsLayout {
     pub fn sidecar(&self) -> Sidecar {
         Sidecar {
             layout_version: match (self.route_ahead_m.is_empty(), self.pace, self.path) {
-                (_, _, true) if self.path && self.path_priority => 5,
+                (_, _, true) if self.path_priority => 5,
                 (_, _, true) => 4,
                 (_, true, false) => 3,
                 (false, false, false) => 2,

@@ -200,8 +200,8 @@ const IMAGE_EXTENSIONS: [&str; 4] = ["jpg", "jpeg", "png", "bmp"];
 /// the image file whose name ends in the lowest number, all of them named alike.
 fn first_image(dir: &Path) -> Result<PathBuf, String> {
     let entries = std::fs::read_dir(dir).map_err(|e| format!("cannot read the folder: {e}"))?;
-    // (path, name before the number, digits, extension, number), in name order
-    let mut frames: Vec<(PathBuf, String, usize, String, u64)> = entries
+    // (path, name before the number, digits, extension), in name order
+    let mut frames: Vec<(PathBuf, String, usize, String)> = entries
         .flatten()
         .filter_map(|entry| {
             let path = entry.path();
@@ -211,8 +211,7 @@ fn first_image(dir: &Path) -> Result<PathBuf, String> {
                 return None;
             }
             let digits = stem.len() - stem.trim_end_matches(|c: char| c.is_ascii_digit()).len();
-            let n = stem.get(stem.len() - digits..)?.parse::<u64>().ok()?;
-            Some((path, stem[..stem.len() - digits].to_string(), digits, ext, n))
+            (digits > 0).then(|| (path, stem[..stem.len() - digits].to_string(), digits, ext))
         })
         .collect();
     frames.sort();
@@ -227,7 +226,8 @@ fn first_image(dir: &Path) -> Result<PathBuf, String> {
             first.3
         ));
     }
-    Ok(frames.iter().min_by_key(|f| f.4).map(|f| f.0.clone()).unwrap_or_else(|| first.0.clone()))
+    // named alike (one prefix, one width of digits), the first name is the lowest number
+    Ok(first.0.clone())
 }
 
 impl VideoSource {

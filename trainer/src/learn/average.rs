@@ -70,11 +70,10 @@ pub fn write_average(run: &Path, from: usize, to: usize, out: &Path) -> Result<V
     }
     let files: Vec<PathBuf> = snaps.iter().map(|(_, p)| p.clone()).collect();
     let mean = average(&files)?;
-    // written beside it, then renamed: a reader never sees half a file
-    let partial = out.with_extension("ot.partial");
-    Tensor::save_multi(&mean, &partial).with_context(|| format!("writing {}", partial.display()))?;
-    std::fs::File::open(&partial).and_then(|f| f.sync_all()).ok();
-    std::fs::rename(&partial, out).with_context(|| format!("renaming {} to {}", partial.display(), out.display()))?;
+    // through the project's safe output file: a reader never sees half a file
+    let mut file = vibe_shared::output::OutputFile::create(out)?;
+    Tensor::save_multi_to_stream(&mean, &mut file).with_context(|| format!("writing {}", out.display()))?;
+    file.commit()?;
     Ok(snaps.into_iter().map(|(e, _)| e).collect())
 }
 
