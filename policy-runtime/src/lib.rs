@@ -391,6 +391,7 @@ mod tests {
             pace_default_mps: Some(4.0),
             path: true,
             path_priority: false,
+            shield: false,
         };
         let mut v = serde_json::to_value(layout.sidecar()).unwrap();
         v["layout"] = serde_json::to_value(&layout).unwrap();

@@ -13,6 +13,7 @@
 //! - [`lidar`]: the exact pseudo-LiDAR scan (static layers and other agents).
 //! - [`ahead`]: what stands on the agent's route ahead, now and soon (gap, relative speed).
 //! - [`obs`]: the observation layout and its JSON sidecar.
+//! - [`shield`]: the limit on a policy's forward step from what stands on its route.
 //! - [`world`]: the simulator core (reset to any frame, playback, policy agents, collisions, goals).
 //! - [`batch`]: many environments stepped and observed in one call, in parallel.
 
@@ -27,6 +28,7 @@ pub mod obs;
 pub mod path;
 pub mod record;
 pub mod routes;
+pub mod shield;
 pub mod world;
 
 pub use batch::Batch;

@@ -129,6 +129,11 @@ pub struct ObsLayout {
     /// layouts of earlier versions read and write as before.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub path_priority: bool,
+    /// With the path ahead: the policy's forward step is limited by the shield
+    /// ([`super::shield`]; the exported graph applies it). Not written when off; the observation
+    /// itself is the same with or without it.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub shield: bool,
 }
 
 impl ObsLayout {
@@ -298,6 +303,16 @@ impl ObsLayout {
                     SidecarField { name: "forward".into(), meaning: "metres along the heading over one step".into() },
                     SidecarField { name: "left".into(), meaning: "metres across the heading (to the left)".into() },
                 ],
+                shield: (self.path && self.shield).then(|| {
+                    format!(
+                        "applied inside the exported graph, after the network: with g = path_gap * range_m (no limit when \
+                         path_gap = 1), v_l = max(0, speed + path_relative_speed) and v_max = sqrt(v_l^2 + 2 * {} * max(0, \
+                         g - {})), a forward displacement above v_max * dt is scaled down, forward and left by the same \
+                         factor; the output is what the agent drives",
+                        super::shield::BRAKE_MPS2,
+                        super::shield::STANDSTILL_M
+                    )
+                }),
                 motion_model: match self.motion {
                     Motion::Chord => "chord: position += rotate(heading) * (forward, left); heading = direction of \
                                       the displacement when it is longer than 0.05 m, else unchanged; velocity = \
@@ -411,6 +426,8 @@ pub struct SidecarOneHot {
 pub struct SidecarAction {
     pub length: usize,
     pub fields: Vec<SidecarField>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shield: Option<String>,
     pub motion_model: String,
 }
 

@@ -23,6 +23,7 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
         pace_default_mps: Some(4.2),
         path: true,
         path_priority: false,
+        shield: false,
     };
     let shape = Shape::of(&layout);
     let mut policy = seeded(21, || Policy::new(shape, &NetConfig::default(), Device::Cpu));
@@ -76,4 +77,69 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
     assert_eq!(back, layout);
     let back: SimRules = serde_json::from_value(side["simulator"].clone()).unwrap();
     assert_eq!(back, rules);
+}
+
+/// With the shield on, the exported graph gives what `Shield::apply` makes of tch's output, on
+/// observations whose speed and path-ahead values cover every branch (nothing on the route,
+/// within the standstill gap, a leader driving away, a car standing close ahead).
+#[test]
+fn the_exported_shield_matches_the_trainers() {
+    let layout = ObsLayout {
+        lidar: LidarConfig::default(),
+        stack: 4,
+        exit_ids: vec![1, 2, 3, 4],
+        dt: 1.0 / 15.0,
+        route_ahead_m: ROUTE_AHEAD_M.to_vec(),
+        motion: Motion::Chord,
+        pace: true,
+        pace_default_mps: Some(4.2),
+        path: true,
+        path_priority: true,
+        shield: true,
+    };
+    let shield = vibe_trainer::sim::shield::Shield::of(&layout).expect("a shield");
+    let shape = Shape::of(&layout);
+    let policy = seeded(5, || Policy::new(shape, &NetConfig::default(), Device::Cpu));
+    // a head that drives forward 0-1.2 m per step, so that the limit bites
+    tch::no_grad(|| {
+        for (name, mut t) in policy.vs.variables() {
+            if name == "head.bias" {
+                let b = Tensor::from_slice(&[0.6f32, 0.05]);
+                t.copy_(&b);
+            } else if name == "head.weight" {
+                let w = Tensor::randn(t.size(), (Kind::Float, Device::Cpu)) * 0.3;
+                t.copy_(&w);
+            }
+        }
+    });
+    let n = 2000usize;
+    let len = layout.len();
+    let mut obs: Vec<f32> = values(&(Tensor::rand([n as i64, len as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0));
+    let mut rng = vibe_shared::rng::SplitMix64::new(3);
+    for row in obs.chunks_exact_mut(len) {
+        row[shield.speed] = (rng.uniform() * 12.0) as f32;
+        row[shield.gap] = if rng.uniform() < 0.2 { 1.0 } else { (rng.uniform() * 0.6) as f32 };
+        row[shield.gap + 1] = (rng.uniform() * 16.0 - 12.0) as f32;
+    }
+    let mut want: Vec<[f64; 2]> = values(&tch::no_grad(|| policy.mean(&policy.norm.apply(&matrix(&obs, len, Device::Cpu)))))
+        .chunks(2)
+        .map(|a| [a[0] as f64, a[1] as f64])
+        .collect();
+    let unshielded = want.clone();
+    shield.apply_rows(&obs, len, &mut want);
+    let limited = want.iter().zip(&unshielded).filter(|(a, b)| a[0] < b[0] - 1e-3).count();
+    assert!(limited > n / 10 && limited < n * 9 / 10, "{limited} of {n} limited: the test should cover both");
+
+    let model = policy_onnx(&policy, &layout, &[]).expect("graph");
+    let mut session = session_from_bytes(&model.to_bytes(), 1).expect("ort session");
+    let (_, got) = run_single_f32(&mut session, &[n, len], &obs).expect("run");
+    let worst = got.chunks(2).zip(&want).map(|(g, w)| (g[0] as f64 - w[0]).abs().max((g[1] as f64 - w[1]).abs())).fold(0.0, f64::max);
+    println!("max |ort - shielded tch| over {n} observations ({limited} limited): {worst:e}");
+    assert!(worst < 1e-5, "the exported shield and the trainer's disagree by {worst}");
+    let rules = SimRules { exit_match_m: 8.0, goal_radius_m: 3.0, offroad_tolerance_m: 1.0 };
+    let routes = Routes::from_file(RoutesFile { version: ROUTES_VERSION, match_m: 8.0, routes: Vec::new() }).unwrap();
+    let side = sidecar(&layout, &routes, rules, Provenance { algorithm: "bc", seed: 1, epochs: 1 });
+    assert!(side["action"]["shield"].as_str().is_some_and(|s| s.contains("v_max")), "{}", side["action"]);
+    let back: ObsLayout = serde_json::from_value(side["layout"].clone()).unwrap();
+    assert!(back.shield);
 }

@@ -24,6 +24,7 @@ pub fn write_policy(dir: &Path) -> (PathBuf, PathBuf) {
         pace_default_mps: Some(4.0),
         path: true,
         path_priority: false,
+        shield: false,
     };
     let len = layout.len();
     let mut w = vec![0.0f32; 2 * len];

@@ -77,6 +77,8 @@ pub struct SimConfig {
     pub path: bool,
     /// With the path ahead: the rule of priority among vehicles ([`ObsLayout::path_priority`]).
     pub path_priority: bool,
+    /// With the path ahead: the policy's forward step is limited by [`crate::shield`].
+    pub shield: bool,
 }
 
 impl Default for SimConfig {
@@ -93,6 +95,7 @@ impl Default for SimConfig {
             pace: true,
             path: true,
             path_priority: true,
+            shield: false,
         }
     }
 }
@@ -140,6 +143,7 @@ impl SimConfig {
             pace: layout.pace,
             path: layout.path,
             path_priority: layout.path_priority,
+            shield: layout.shield,
         }
     }
 }
@@ -388,6 +392,7 @@ impl Env {
             pace_default_mps: cfg.pace.then(|| median_pace(&rec)).flatten(),
             path: cfg.path,
             path_priority: cfg.path && cfg.path_priority,
+            shield: cfg.path && cfg.shield,
         };
         let most = (rec.first_frame..=rec.last_frame()).map(|f| rec.active(f).len()).max().unwrap_or(0);
         let slot = Slot { track: 0, driver: Driver::new(&layout), active: false, fresh: false, released: false };

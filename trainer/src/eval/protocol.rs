@@ -209,11 +209,15 @@ impl Driver for PolicyDriver {
             }
             None => [0.0, 0.0],
         };
-        for (o, a) in out.iter_mut().zip(acts) {
+        let shield = crate::sim::shield::Shield::of(env.layout());
+        for ((o, a), row) in out.iter_mut().zip(acts).zip(self.obs.chunks_exact(len)) {
             *o = match &mut self.sample {
                 Some(rng) => [a[0] + std[0] * rng.normal(), a[1] + std[1] * rng.normal()],
                 None => a,
             };
+            if let Some(s) = &shield {
+                *o = s.apply(row, *o);
+            }
         }
         Ok(())
     }

@@ -148,6 +148,7 @@ impl RunSource {
         cfg.sim.pace = layout.pace;
         cfg.sim.path = layout.path;
         cfg.sim.path_priority = layout.path_priority;
+        cfg.sim.shield = layout.shield;
         let routes = Arc::new(crate::sim::routes::Routes::of_run(&dir, &layout)?);
         let json = |p: PathBuf| -> serde_json::Value {
             std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default()

@@ -45,6 +45,7 @@ pub fn closed_loop(
     let mut env = Env::new(scene.clone(), rec.clone(), cfg, 1);
     env.set_routes(routes.clone());
     let len = env.layout().len();
+    let shield = crate::sim::shield::Shield::of(env.layout());
     let mut obs = vec![0.0f32; len];
     let mut info = [StepInfo::default()];
     for &t in &chosen {
@@ -53,7 +54,10 @@ pub fn closed_loop(
         let mut n = 0usize;
         while env.slot_track(0).is_some() && n < *steps.last().expect("times") {
             env.observe(0, &mut obs);
-            let a = mean_actions(policy, &obs, len)[0];
+            let mut a = mean_actions(policy, &obs, len)[0];
+            if let Some(s) = &shield {
+                a = s.apply(&obs, a);
+            }
             env.step(&[a], &mut info)?;
             n += 1;
             if info[0].done {

@@ -100,6 +100,9 @@ pub struct SimSection {
     /// ahead of by half a second, so two cars converging on a point agree who goes first
     /// (layout version 5; false: version 4).
     pub path_priority: bool,
+    /// With `path`: the policy's forward step is limited so that braking at 4 m/s² stops it 1 m
+    /// behind the road user on its route now (`sim::shield`; in the exported graph too).
+    pub shield: bool,
 }
 
 impl Default for SimSection {
@@ -117,6 +120,7 @@ impl Default for SimSection {
             pace: d.pace,
             path: d.path,
             path_priority: d.path_priority,
+            shield: d.shield,
         }
     }
 }
@@ -136,6 +140,7 @@ impl SimSection {
             pace: self.pace,
             path: self.path,
             path_priority: self.path_priority,
+            shield: self.shield,
         }
     }
 
@@ -379,6 +384,7 @@ motion = "chord"              # "chord": to the displaced point, heading along i
 pace = true                   # observations end with the agent's pace (its recorded trip's mean speed)
 path = true                   # observations end with what stands on the route ahead (gap, relative speed)
 path_priority = true          # with path: leave out of the gaps the vehicles this car reaches a point before
+shield = false                # with path: never drive faster than braking at 4 m/s^2 allows before the road user on the route
 
 [net]
 conv1 = 15                    # channels of the first 1x1 convolution (paper: 15)

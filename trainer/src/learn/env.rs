@@ -241,6 +241,10 @@ impl VecEnv for SimVecEnv {
         self.batch.layout().len()
     }
 
+    fn shield(&self) -> Option<crate::sim::shield::Shield> {
+        crate::sim::shield::Shield::of(self.batch.layout())
+    }
+
     fn observe(&mut self, obs: &mut [f32], active: &mut [bool]) {
         self.batch.observe(obs);
         let slots = self.batch.slots();

@@ -75,10 +75,74 @@ pub fn policy_onnx(policy: &Policy, layout: &ObsLayout, meta: &[(&str, &str)]) -
     let h1 = dense(&mut g, &h, "core.fc1", true)?;
     let cat = g.concat(&[&h1, &tail], 1);
     let h2 = dense(&mut g, &cat, "core.fc2", true)?;
-    let out = dense(&mut g, &h2, "head", false)?;
+    let mut out = dense(&mut g, &h2, "head", false)?;
+    if let Some(s) = crate::sim::shield::Shield::of(layout) {
+        out = shield_nodes(&mut g, &x, &out, &s);
+    }
     g.rename(&out, OUTPUT);
     g.output(OUTPUT, ElemType::F32, &[Dim::param("batch"), Dim::Fixed(2)]);
     g.build(17, "vibe-train", meta).map_err(|e| anyhow::anyhow!("building the policy graph: {e}"))
+}
+
+/// The shield ([`crate::sim::shield::Shield::apply`]) on the network's output `out` `[batch, 2]`
+/// from the raw observation `x`, in f32.
+fn shield_nodes(g: &mut GraphBuilder, x: &str, out: &str, s: &crate::sim::shield::Shield) -> String {
+    use crate::sim::shield::{BRAKE_MPS2, MIN_FORWARD_M, SOON_OFFSET, STANDSTILL_M};
+    let column = |g: &mut GraphBuilder, t: &str, i: usize, stem: &str| {
+        let starts = g.initializer_i64(&format!("{stem}_starts"), &[1], &[i as i64]);
+        let ends = g.initializer_i64(&format!("{stem}_ends"), &[1], &[i as i64 + 1]);
+        let axes = g.initializer_i64(&format!("{stem}_axes"), &[1], &[1]);
+        let col = g.fresh_name(stem);
+        g.node("Slice", &[t, &starts, &ends, &axes], &[&col], Vec::<Attr>::new());
+        col
+    };
+    let constant = |g: &mut GraphBuilder, stem: &str, v: f64| g.initializer_f32(stem, &[], &[v as f32]);
+    let op = |g: &mut GraphBuilder, kind: &str, inputs: &[&str], stem: &str| {
+        let o = g.fresh_name(stem);
+        g.node(kind, inputs, &[&o], Vec::<Attr>::new());
+        o
+    };
+    let range = constant(g, "shield_range", s.range_m);
+    let standstill = constant(g, "shield_standstill", STANDSTILL_M);
+    let twice_brake = constant(g, "shield_twice_brake", 2.0 * BRAKE_MPS2);
+    let dt = constant(g, "shield_dt", s.dt);
+    let floor = constant(g, "shield_min_forward", MIN_FORWARD_M);
+    let one = constant(g, "shield_one", 1.0);
+    // a speed no limit reaches: a gap of 1 (nothing there) limits nothing
+    let free = constant(g, "shield_free", 1e9);
+    // 2 · BRAKE · max(0, gap · range − STANDSTILL), and whether that gap holds a road user
+    let braking = |g: &mut GraphBuilder, gap: &str| {
+        let metres = g.mul(gap, &range);
+        let room = g.sub(&metres, &standstill);
+        let room = g.relu(&room);
+        let there = op(g, "Less", &[gap, &one], "shield_there");
+        (g.mul(&room, &twice_brake), there)
+    };
+    let speed = column(g, x, s.speed, "shield_speed");
+    let gap = column(g, x, s.gap, "shield_gap");
+    let rel = column(g, x, s.gap + 1, "shield_rel");
+    let lead = g.add(&speed, &rel);
+    let lead = g.relu(&lead);
+    let lead2 = g.mul(&lead, &lead);
+    let (brake, there) = braking(g, &gap);
+    let v2 = g.add(&lead2, &brake);
+    let v = op(g, "Sqrt", &[&v2], "shield_v");
+    let mut v = op(g, "Where", &[&there, &v, &free], "shield_v_now");
+    for k in 0..s.soon {
+        let soon = column(g, x, s.gap + SOON_OFFSET + k, &format!("shield_soon{k}"));
+        let (brake, there) = braking(g, &soon);
+        let vk = op(g, "Sqrt", &[&brake], "shield_v_soon");
+        let vk = op(g, "Where", &[&there, &vk, &free], "shield_v_soon_or_free");
+        v = op(g, "Min", &[&v, &vk], "shield_v_least");
+    }
+    let forward = column(g, out, 0, "shield_forward");
+    let most = g.mul(&v, &dt);
+    let den = op(g, "Max", &[&forward, &floor], "shield_den");
+    let ratio = g.div(&most, &den);
+    let k = op(g, "Min", &[&ratio, &one], "shield_k");
+    let forth = op(g, "Greater", &[&forward, &floor], "shield_forth");
+    let k_or_one = op(g, "Where", &[&forth, &k, &one], "shield_scale");
+    g.mul(out, &k_or_one)
 }
 
 /// Where an exported policy came from (the sidecar's `training` key).

@@ -35,6 +35,12 @@ pub trait VecEnv {
     fn rows(&self) -> usize;
     /// Values per observation.
     fn obs_len(&self) -> usize;
+    /// The shield between the policy's actions and the agents' motion, if the layout has one
+    /// ([`crate::sim::shield`]): the rollout steps with the shielded actions and keeps the sampled
+    /// ones for the update (as an environment that clips its actions).
+    fn shield(&self) -> Option<crate::sim::shield::Shield> {
+        None
+    }
     /// Write every row's observation (`rows × obs_len`) and whether it holds an agent.
     fn observe(&mut self, obs: &mut [f32], active: &mut [bool]);
     /// Apply the actions of the active rows. For each row: its outcome, its reward from the
@@ -193,6 +199,7 @@ pub fn collect(
     rng: &mut SplitMix64,
 ) -> anyhow::Result<Rollout> {
     let (rows, len) = (env.rows(), env.obs_len());
+    let shield = env.shield();
     let device = policy.vs.device();
     let mut obs = vec![0.0f32; rows * len];
     let mut boot = vec![0.0f32; rows * len];
@@ -224,7 +231,10 @@ pub fn collect(
         let value = values(&tch::no_grad(|| critic.value(&xn)));
         actions.iter_mut().for_each(|a| *a = [0.0; 2]);
         for (k, &i) in idx.iter().enumerate() {
-            actions[i] = acts[k];
+            actions[i] = match &shield {
+                Some(s) => s.apply(&batch[k * len..(k + 1) * len], acts[k]),
+                None => acts[k],
+            };
         }
         env.step(&actions, &mut outcome, &mut reward, &mut boot)?;
         let mut truncated = Vec::new();

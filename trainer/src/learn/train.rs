@@ -445,26 +445,26 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// Load `run`'s final policy into `policy`, after checking that `run` was trained on the same
 /// observation layout and routes (`layout.json`, `routes.json`); the network's shape is checked by
-/// the load itself.
+/// the load itself. The shield may differ (it acts after the network, on the same observation).
 fn init_policy(policy: &mut Policy, run: &Path, layout: &crate::sim::obs::ObsLayout, routes: &Routes) -> Result<()> {
     // compared as written (text): a float read back may differ in its last bit
-    let same = |name: &str, ours: String, what: &str| -> Result<()> {
+    let same = |name: &str, ours: &[String], what: &str| -> Result<()> {
         let path = run.join(name);
         let theirs = std::fs::read_to_string(&path).with_context(|| {
             format!("--init-from: reading {} (is {} a training run?)", path.display(), run.display())
         })?;
-        anyhow::ensure!(theirs == ours, "--init-from: {} holds {what}", path.display());
+        anyhow::ensure!(ours.contains(&theirs), "--init-from: {} holds {what}", path.display());
         Ok(())
     };
-    same(
-        "layout.json",
-        serde_json::to_string_pretty(layout)?,
-        "another observation layout than this scene and data give",
-    )?;
+    let either: Vec<String> = [false, true]
+        .into_iter()
+        .map(|shield| serde_json::to_string_pretty(&crate::sim::obs::ObsLayout { shield, ..layout.clone() }))
+        .collect::<Result<_, _>>()?;
+    same("layout.json", &either, "another observation layout than this scene and data give")?;
     if !layout.route_ahead_m.is_empty() {
         same(
             "routes.json",
-            serde_json::to_string(&routes.to_file())?,
+            &[serde_json::to_string(&routes.to_file())?],
             "other routes than this training split gives (another scene or split?)",
         )?;
     }
@@ -729,6 +729,7 @@ mod tests {
             pace_default_mps: None,
             path: false,
             path_priority: false,
+            shield: false,
         };
         assert!(EgoCues::of(&layout, 0.0).is_none());
         let cues = EgoCues::of(&layout, 1.0).unwrap();
