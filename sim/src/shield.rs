@@ -3,20 +3,27 @@
 //! "Safe reinforcement learning via shielding", 2018; the braking rule of a car-following model).
 //!
 //! It reads only the observation the network reads — the agent's `speed` scalar and the
-//! path-ahead block's `path_gap` and `path_relative_speed` ([`super::ahead`]) — so it is a
-//! function of the observation and the exported ONNX graph carries it (a simulator gets it
-//! without code). With `g` the gap to the first road user on the route now (metres; none within
-//! range: no limit), `v_l = max(0, speed + relative speed)` that road user's speed along the
-//! route, the agent may drive this step at most
+//! path-ahead block's `path_gap`, `path_relative_speed`, `path_gap_1s` and `path_gap_2s`
+//! ([`super::ahead`]) — so it is a function of the observation and the exported ONNX graph
+//! carries it (a simulator gets it without code). With `g` the gap to the first road user on the
+//! route now (metres; none within range: no limit) and `v_l = max(0, speed + relative speed)`
+//! that road user's speed along the route, and `g_1`, `g_2` the gaps to the first point of the
+//! route another road user will cover in 1 and 2 s (the rule of priority has already left out
+//! the vehicles this one gets to first), the agent may drive this step at most
 //!
-//! `v_max = sqrt(v_l² + 2 · BRAKE · max(0, g − STANDSTILL))`
+//! `v_max = min(sqrt(v_l² + 2 · BRAKE · max(0, g − STANDSTILL)), sqrt(2 · BRAKE · max(0, g_k − STANDSTILL)))`
 //!
 //! (the speed from which braking at [`BRAKE_MPS2`] stops it [`STANDSTILL_M`] behind a road user
-//! that brakes as hard; Gipps' safe speed without the reaction time), that is `v_max · dt` metres
+//! that brakes as hard — Gipps' safe speed without the reaction time — and before a point that
+//! is about to be taken; a gap of 1, nothing there, limits nothing), that is `v_max · dt` metres
 //! forward. A longer forward displacement is scaled down whole (`forward` and `left` by the same
 //! factor, so the direction, and with it the heading change, is the network's); a displacement
 //! that does not go forward is left alone. Nothing else changes: the network, its observation and
-//! how it learns are the paper's.
+//! how it learns are the paper's (GAIL's rollouts drive the shielded actions and learn from the
+//! sampled ones, as from an environment that clips its actions).
+//!
+//! How many look-ahead gaps it uses ([`SOON_HORIZONS`] = 2) was chosen on the validation split
+//! of three seeds of BC at the paper's budget, between 0, 1 and 2 (BENCHMARKS.md, the shield).
 
 use super::obs::ObsLayout;
 
@@ -28,7 +35,7 @@ pub const STANDSTILL_M: f64 = 1.0;
 pub const MIN_FORWARD_M: f64 = 1e-6;
 /// How many of the path-ahead block's look-ahead gaps (`path_gap_1s`, `_2s`, `_3s`) the shield
 /// also stops before.
-pub const SOON_HORIZONS: usize = 1;
+pub const SOON_HORIZONS: usize = 2;
 /// Where `path_gap_1s` lies after `path_gap`.
 pub const SOON_OFFSET: usize = 3;
 
@@ -56,7 +63,7 @@ impl Shield {
             gap,
             range_m: layout.lidar.range,
             dt: layout.dt,
-            soon: std::env::var("VIBE_SHIELD_SOON").ok().and_then(|v| v.parse().ok()).unwrap_or(SOON_HORIZONS),
+            soon: SOON_HORIZONS,
         })
     }
 
@@ -128,6 +135,23 @@ mod tests {
         assert_eq!(s.apply(&[0.0, 0.0, 0.0], [0.0, 0.0]), [0.0, 0.0]);
         // an observation too short for the shield's indices is left alone
         assert_eq!(s.apply(&[8.0], [1.0, 0.0]), [1.0, 0.0]);
+    }
+
+    #[test]
+    fn a_point_about_to_be_taken_limits_like_a_standing_car_there() {
+        let s = Shield { soon: 2, ..shield() };
+        // [speed, path_gap, relative speed, vulnerable, gap in 1 s, gap in 2 s]
+        let free = [8.0, 1.0, 0.0, 0.0, 1.0, 1.0];
+        assert_eq!(s.apply(&free, [1.0, 0.0]), [1.0, 0.0]);
+        // a point 9 m ahead taken within 2 s: as a standing car there, 0.8 m per step
+        let a = s.apply(&[8.0, 1.0, 0.0, 0.0, 1.0, 9.0 / 30.0], [1.0, 0.5]);
+        assert!((a[0] - 0.8).abs() < 1e-5 && (a[1] - 0.4).abs() < 1e-5, "{a:?}");
+        // the nearest of the limits wins: within 1 s at 3 m (sqrt(16) = 4 m/s), the leader far
+        let a = s.apply(&[8.0, 0.9, 0.0, 0.0, 3.0 / 30.0, 9.0 / 30.0], [1.0, 0.0]);
+        assert!((a[0] - 0.4).abs() < 1e-5, "{a:?}");
+        // the look-ahead gaps beyond `soon` are not read
+        let one = Shield { soon: 1, ..shield() };
+        assert_eq!(one.apply(&[8.0, 1.0, 0.0, 0.0, 1.0, 9.0 / 30.0], [1.0, 0.0]), [1.0, 0.0]);
     }
 
     #[test]

@@ -81,7 +81,8 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
 
 /// With the shield on, the exported graph gives what `Shield::apply` makes of tch's output, on
 /// observations whose speed and path-ahead values cover every branch (nothing on the route,
-/// within the standstill gap, a leader driving away, a car standing close ahead).
+/// within the standstill gap, a leader driving away, a car standing close ahead, a point of the
+/// route taken within 1 or 2 s or none).
 #[test]
 fn the_exported_shield_matches_the_trainers() {
     let layout = ObsLayout {
@@ -120,6 +121,10 @@ fn the_exported_shield_matches_the_trainers() {
         row[shield.speed] = (rng.uniform() * 12.0) as f32;
         row[shield.gap] = if rng.uniform() < 0.2 { 1.0 } else { (rng.uniform() * 0.6) as f32 };
         row[shield.gap + 1] = (rng.uniform() * 16.0 - 12.0) as f32;
+        for k in 0..shield.soon {
+            row[shield.gap + vibe_trainer::sim::shield::SOON_OFFSET + k] =
+                if rng.uniform() < 0.6 { 1.0 } else { (rng.uniform() * 0.6) as f32 };
+        }
     }
     let mut want: Vec<[f64; 2]> = values(&tch::no_grad(|| policy.mean(&policy.norm.apply(&matrix(&obs, len, Device::Cpu)))))
         .chunks(2)

@@ -95,7 +95,7 @@ impl Default for SimConfig {
             pace: true,
             path: true,
             path_priority: true,
-            shield: false,
+            shield: true,
         }
     }
 }

@@ -101,7 +101,8 @@ pub struct SimSection {
     /// (layout version 5; false: version 4).
     pub path_priority: bool,
     /// With `path`: the policy's forward step is limited so that braking at 4 m/s² stops it 1 m
-    /// behind the road user on its route now (`sim::shield`; in the exported graph too).
+    /// behind the road user on its route now and before a point of it taken within 2 s
+    /// (`sim::shield`; in the exported graph too).
     pub shield: bool,
 }
 
@@ -384,7 +385,7 @@ motion = "chord"              # "chord": to the displaced point, heading along i
 pace = true                   # observations end with the agent's pace (its recorded trip's mean speed)
 path = true                   # observations end with what stands on the route ahead (gap, relative speed)
 path_priority = true          # with path: leave out of the gaps the vehicles this car reaches a point before
-shield = false                # with path: never drive faster than braking at 4 m/s^2 allows before the road user on the route
+shield = true                 # with path: never drive faster than braking at 4 m/s^2 allows before the road user on the route or a point taken within 2 s
 
 [net]
 conv1 = 15                    # channels of the first 1x1 convolution (paper: 15)
