@@ -126,10 +126,11 @@ fn the_exported_shield_matches_the_trainers() {
                 if rng.uniform() < 0.6 { 1.0 } else { (rng.uniform() * 0.6) as f32 };
         }
     }
-    let mut want: Vec<[f64; 2]> = values(&tch::no_grad(|| policy.mean(&policy.norm.apply(&matrix(&obs, len, Device::Cpu)))))
-        .chunks(2)
-        .map(|a| [a[0] as f64, a[1] as f64])
-        .collect();
+    let mut want: Vec<[f64; 2]> =
+        values(&tch::no_grad(|| policy.mean(&policy.norm.apply(&matrix(&obs, len, Device::Cpu)))))
+            .chunks(2)
+            .map(|a| [a[0] as f64, a[1] as f64])
+            .collect();
     let unshielded = want.clone();
     shield.apply_rows(&obs, len, &mut want);
     let limited = want.iter().zip(&unshielded).filter(|(a, b)| a[0] < b[0] - 1e-3).count();
@@ -138,7 +139,11 @@ fn the_exported_shield_matches_the_trainers() {
     let model = policy_onnx(&policy, &layout, &[]).expect("graph");
     let mut session = session_from_bytes(&model.to_bytes(), 1).expect("ort session");
     let (_, got) = run_single_f32(&mut session, &[n, len], &obs).expect("run");
-    let worst = got.chunks(2).zip(&want).map(|(g, w)| (g[0] as f64 - w[0]).abs().max((g[1] as f64 - w[1]).abs())).fold(0.0, f64::max);
+    let worst = got
+        .chunks(2)
+        .zip(&want)
+        .map(|(g, w)| (g[0] as f64 - w[0]).abs().max((g[1] as f64 - w[1]).abs()))
+        .fold(0.0, f64::max);
     println!("max |ort - shielded tch| over {n} observations ({limited} limited): {worst:e}");
     assert!(worst < 1e-5, "the exported shield and the trainer's disagree by {worst}");
     let rules = SimRules { exit_match_m: 8.0, goal_radius_m: 3.0, offroad_tolerance_m: 1.0 };

@@ -135,7 +135,12 @@ fn a_bc_policy_stays_on_the_road_in_closed_loop_on_held_out_traffic() {
     let len = env.layout().len();
     let (mut row, mut info, mut out) = (vec![0.0f32; len], [StepInfo::default()], [[0.0f64; 2]]);
     let (mut n, mut err_eval, mut err_train) = (0usize, 0.0, 0.0);
-    let want_train = mean_actions(&done.policy, &pairs_obs, len);
+    let mut want_train = mean_actions(&done.policy, &pairs_obs, len);
+    // the evaluation drives the network's action through the layout's shield; so does training's
+    // rollout, from the same observation
+    if let Some(shield) = vibe_trainer::sim::shield::Shield::of(env.layout()) {
+        shield.apply_rows(&pairs_obs, len, &mut want_train);
+    }
     for t in held_out.tracks.iter().filter(|t| t.class.is_vehicle() && t.states.len() >= 2) {
         env.reset(t.first_frame, &Control::Tracks(vec![t.id])).unwrap();
         while let Some(a) = env.expert_action(0) {
