@@ -305,12 +305,14 @@ impl ObsLayout {
                 ],
                 shield: (self.path && self.shield).then(|| {
                     format!(
-                        "applied inside the exported graph, after the network: with g = path_gap * range_m (no limit when \
-                         path_gap = 1), v_l = max(0, speed + path_relative_speed) and v_max = sqrt(v_l^2 + 2 * {} * max(0, \
-                         g - {})), a forward displacement above v_max * dt is scaled down, forward and left by the same \
-                         factor; the output is what the agent drives",
-                        super::shield::BRAKE_MPS2,
-                        super::shield::STANDSTILL_M
+                        "applied inside the exported graph, after the network: with g = path_gap * range_m, v_l = \
+                         max(0, speed + path_relative_speed) and g_k = path_gap_ks * range_m for k = 1..{n}, v_max is \
+                         the least of sqrt(v_l^2 + 2 * {b} * max(0, g - {s})) and each sqrt(2 * {b} * max(0, g_k - \
+                         {s})), a gap of 1 limiting nothing; a forward displacement above v_max * dt is scaled down, \
+                         forward and left by the same factor; the output is what the agent drives",
+                        n = super::shield::SOON_HORIZONS,
+                        b = super::shield::BRAKE_MPS2,
+                        s = super::shield::STANDSTILL_M
                     )
                 }),
                 motion_model: match self.motion {

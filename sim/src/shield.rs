@@ -58,8 +58,9 @@ impl Shield {
     /// The shield of a layout that asks for it (`shield`, which needs the path-ahead block).
     pub fn of(layout: &ObsLayout) -> Option<Self> {
         let gap = layout.path_offset()?;
+        let speed = super::obs::SCALARS.iter().position(|(name, _)| *name == "speed")?;
         layout.shield.then_some(Self {
-            speed: layout.lidar_len() + 2,
+            speed: layout.lidar_len() + speed,
             gap,
             range_m: layout.lidar.range,
             dt: layout.dt,
@@ -184,6 +185,12 @@ mod tests {
         layout.shield = true;
         let s = Shield::of(&layout).expect("shield");
         assert_eq!((s.speed, s.gap), (layout.lidar_len() + 2, layout.path_offset().unwrap()));
+        // the offsets the rule (and the exported graph) reads are the fields it means
+        assert_eq!(super::super::obs::SCALARS[s.speed - layout.lidar_len()].0, "speed");
+        let fields = super::super::ahead::FIELDS;
+        assert_eq!((fields[0].0, fields[1].0), ("path_gap", "path_relative_speed"));
+        assert_eq!(fields[SOON_OFFSET].0, "path_gap_1s");
+        assert_eq!(fields[SOON_OFFSET + SOON_HORIZONS - 1].0, "path_gap_2s");
         layout.path = false;
         assert_eq!(Shield::of(&layout), None);
     }

@@ -10,9 +10,10 @@ use vibe_trainer::sim::lidar::LidarConfig;
 use vibe_trainer::sim::obs::{Motion, ObsLayout, SimRules, ROUTE_AHEAD_M};
 use vibe_trainer::sim::routes::{Route, Routes, RoutesFile, ROUTES_VERSION};
 
-#[test]
-fn exported_policy_matches_tch_in_onnx_runtime() {
-    let layout = ObsLayout {
+/// The layout both tests export: every observation block on, the rule of priority and the
+/// shield as asked.
+fn layout(path_priority: bool, shield: bool) -> ObsLayout {
+    ObsLayout {
         lidar: LidarConfig::default(),
         stack: 4,
         exit_ids: vec![1, 2, 3, 4],
@@ -22,9 +23,14 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
         pace: true,
         pace_default_mps: Some(4.2),
         path: true,
-        path_priority: false,
-        shield: false,
-    };
+        path_priority,
+        shield,
+    }
+}
+
+#[test]
+fn exported_policy_matches_tch_in_onnx_runtime() {
+    let layout = layout(false, false);
     let shape = Shape::of(&layout);
     let mut policy = seeded(21, || Policy::new(shape, &NetConfig::default(), Device::Cpu));
     // a normaliser with non-trivial statistics, and weights away from their initialisation
@@ -85,19 +91,7 @@ fn exported_policy_matches_tch_in_onnx_runtime() {
 /// route taken within 1 or 2 s or none).
 #[test]
 fn the_exported_shield_matches_the_trainers() {
-    let layout = ObsLayout {
-        lidar: LidarConfig::default(),
-        stack: 4,
-        exit_ids: vec![1, 2, 3, 4],
-        dt: 1.0 / 15.0,
-        route_ahead_m: ROUTE_AHEAD_M.to_vec(),
-        motion: Motion::Chord,
-        pace: true,
-        pace_default_mps: Some(4.2),
-        path: true,
-        path_priority: true,
-        shield: true,
-    };
+    let layout = layout(true, true);
     let shield = vibe_trainer::sim::shield::Shield::of(&layout).expect("a shield");
     let shape = Shape::of(&layout);
     let policy = seeded(5, || Policy::new(shape, &NetConfig::default(), Device::Cpu));
