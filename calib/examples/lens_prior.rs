@@ -23,19 +23,10 @@ const IMAGE: ImageSize = ImageSize { width: 768, height: 576 };
 const SIGMA_K1: f64 = 0.1;
 const SIGMA_PP: f64 = 0.2 * 768.0;
 
-fn quantile(mut v: Vec<f64>, p: f64) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[((v.len() - 1) as f64 * p).round() as usize]
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+/// The project's nearest-rank quantile (as `vibe-train bench` and the subsets table use it), on
+/// an owned vector; NaN when empty.
+fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
+    vibe_calib::synthetic::quantile(&mut v, q)
 }
 
 /// The parameters free in the fit (pose, f, aspect, principal point, and k1 if `lens`), and the
@@ -276,8 +267,8 @@ fn main() {
                 let spread = if window >= 1.0 { "whole frame".to_string() } else { format!("window ≥ {window}") };
                 println!(
                     "| {n} | {spread} | {name} | {:.3} ({:.3}) | {worst:.2} | {above} of {} |",
-                    median(chosen.clone()),
-                    median(plane.clone()),
+                    quantile(chosen, 0.5),
+                    quantile(plane.clone(), 0.5),
                     subsets.len()
                 );
             }
